@@ -1,0 +1,25 @@
+"""dem-strain: micromechanical stress and strain tensors of 2D granular assemblies.
+
+Kruyt & Rothenburg (1996): the average displacement gradient of a 2D assembly is a sum over
+contacts of relative displacement times the polygon vector of the contact network's
+tessellation, dual to the stress sum of contact force times branch vector.
+
+Flow: readers -> Snapshot -> ContactNetwork -> tensors -> trajectory -> protocols -> reports.
+Sign convention: tension positive (the paper); LAMMPS pressure is compression positive.
+"""
+
+from .lammps_env import preload_mpi as _preload_mpi
+
+# Load the mpich wheel's libmpi now so that a later `import lammps` just works (DESIGN.md);
+# failure is silent here because the core does not need LAMMPS. `import_lammps` is strict.
+_preload_mpi(strict=False)
+
+from .errors import DemStrainError, InputError, LammpsError, NetworkError  # noqa: E402
+from .snapshot import Cell, Contacts, Snapshot, WallBox, WallContacts  # noqa: E402
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Cell", "Contacts", "Snapshot", "WallBox", "WallContacts",
+    "DemStrainError", "InputError", "LammpsError", "NetworkError",
+]

@@ -1,0 +1,51 @@
+"""Errors that dem-strain raises on purpose.
+
+Every error names where the problem is (file, frame) and what it is, in one line, so the
+CLI can print it as is and exit non-zero.
+"""
+
+from __future__ import annotations
+
+
+class DemStrainError(Exception):
+    """Base class: a problem dem-strain detected and refuses to paper over."""
+
+    def __init__(self, problem: str, *, file: str | None = None, frame: int | None = None,
+                 timestep: int | None = None):
+        self.problem = problem
+        self.file = file
+        self.frame = frame
+        self.timestep = timestep
+        super().__init__(self._line())
+
+    def _line(self) -> str:
+        where = []
+        if self.file:
+            where.append(str(self.file))
+        if self.frame is not None:
+            where.append(f"frame {self.frame}")
+        if self.timestep is not None:
+            where.append(f"timestep {self.timestep}")
+        prefix = ", ".join(where)
+        return f"{prefix}: {self.problem}" if prefix else self.problem
+
+    def located(self, *, file: str | None = None, frame: int | None = None,
+                timestep: int | None = None) -> "DemStrainError":
+        """Return a copy of this error with missing location fields filled in."""
+        err = type(self)(self.problem,
+                         file=self.file or file,
+                         frame=self.frame if self.frame is not None else frame,
+                         timestep=self.timestep if self.timestep is not None else timestep)
+        return err
+
+
+class InputError(DemStrainError):
+    """Input data (files, arrays, column maps) that is malformed or inconsistent."""
+
+
+class NetworkError(DemStrainError):
+    """The contact network cannot be tessellated: non-planar, non-percolating, degenerate."""
+
+
+class LammpsError(DemStrainError):
+    """LAMMPS failed, or a run went wrong (blow-up, lost atoms)."""

@@ -1,0 +1,54 @@
+"""Make the PyPI ``lammps`` wheel importable without environment variables.
+
+The wheel's ``liblammps.so`` links ``libmpi.so.12`` but does not ship it; the ``mpich`` wheel
+puts it at ``sys.prefix/lib``, where the dynamic loader does not look. Loading it first with
+``RTLD_GLOBAL`` lets ``import lammps`` resolve it (DESIGN.md, "Facts about the dependencies").
+
+Only the protocol layer imports :func:`import_lammps`; the core never imports LAMMPS.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import sys
+
+from .errors import LammpsError
+
+_MPI_HANDLE = None
+
+
+def mpi_library_path() -> str:
+    """Where the ``mpich`` wheel installs ``libmpi.so.12`` for this interpreter."""
+    return os.path.join(sys.prefix, "lib", "libmpi.so.12")
+
+
+def preload_mpi(strict: bool = False) -> bool:
+    """Load the mpich wheel's libmpi globally. Returns True when it is loaded.
+
+    With ``strict`` a missing library raises :class:`LammpsError` with the fix.
+    """
+    global _MPI_HANDLE
+    if _MPI_HANDLE is not None:
+        return True
+    path = mpi_library_path()
+    try:
+        _MPI_HANDLE = ctypes.CDLL(path, mode=ctypes.RTLD_GLOBAL)
+    except OSError as exc:
+        if strict:
+            raise LammpsError(
+                f"cannot load the MPI library LAMMPS needs ({path}: {exc}); "
+                "install the mpich wheel into this environment: pip install mpich") from None
+        return False
+    return True
+
+
+def import_lammps():
+    """Return the ``lammps`` module, with libmpi loaded first; clear error if unusable."""
+    preload_mpi(strict=True)
+    try:
+        import lammps  # noqa: PLC0415  (deliberately lazy: the core must not need LAMMPS)
+    except ImportError as exc:
+        raise LammpsError(f"cannot import the lammps Python module: {exc}; "
+                          "install it with: pip install lammps") from None
+    return lammps

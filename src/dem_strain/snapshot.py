@@ -1,0 +1,391 @@
+"""The 2D snapshot model: a cell, particles, contacts and (optionally) wall contacts.
+
+A :class:`Snapshot` is what every reader produces and what the contact network consumes.
+It knows no file format and no LAMMPS. Conventions (DESIGN.md):
+
+* ``Contacts.force[c]`` is the force on particle ``id1`` exerted by particle ``id2``.
+* ``Contacts.branch[c]`` is ``x(id1) - x(id2)`` of the *interacting image* (LAMMPS's
+  ``dx, dy``); the paper's contact vector is ``l = -branch``, from id1 to id2.
+* Image flags ``image`` make unwrapped positions ``positions + H @ image``.
+* The cell matrix ``H`` has the cell vectors as columns: ``a = (lx, 0)``, ``b = (xy, ly)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from .errors import InputError
+
+# Branch vectors from a dump are printed with ~16 digits; a mismatch beyond this (relative to
+# the cell size) means the branch vector belongs to another pair or another frame.
+BRANCH_TOLERANCE = 1e-6
+
+
+@dataclass(frozen=True)
+class Cell:
+    """A 2D simulation cell: origin and the matrix whose columns are the cell vectors.
+
+    ``periodic`` is True for a cell periodic in x and y (orthogonal or triclinic); False for
+    a non-periodic box (walls, or a free assembly).
+    """
+
+    origin: np.ndarray
+    matrix: np.ndarray
+    periodic: bool = True
+
+    def __post_init__(self):
+        origin = np.asarray(self.origin, dtype=float).reshape(2)
+        matrix = np.asarray(self.matrix, dtype=float).reshape(2, 2)
+        object.__setattr__(self, "origin", origin)
+        object.__setattr__(self, "matrix", matrix)
+        if not np.all(np.isfinite(matrix)) or not np.all(np.isfinite(origin)):
+            raise InputError("cell has non-finite bounds or tilt")
+        if matrix[1, 0] != 0.0:
+            raise InputError("cell matrix must be upper triangular (LAMMPS convention)")
+        if not (matrix[0, 0] > 0 and matrix[1, 1] > 0):
+            raise InputError(f"cell has zero or negative area (lx={matrix[0, 0]:g}, "
+                             f"ly={matrix[1, 1]:g})")
+
+    @classmethod
+    def from_bounds(cls, xlo: float, xhi: float, ylo: float, yhi: float, xy: float = 0.0,
+                    periodic: bool = True) -> "Cell":
+        """Cell from LAMMPS ``xlo xhi ylo yhi`` and tilt ``xy`` (not the dump's bounding box)."""
+        return cls(origin=(xlo, ylo), matrix=((xhi - xlo, xy), (0.0, yhi - ylo)),
+                   periodic=periodic)
+
+    @property
+    def lx(self) -> float:
+        return float(self.matrix[0, 0])
+
+    @property
+    def ly(self) -> float:
+        return float(self.matrix[1, 1])
+
+    @property
+    def xy(self) -> float:
+        return float(self.matrix[0, 1])
+
+    @property
+    def area(self) -> float:
+        """Cell area S = lx * ly."""
+        return float(self.matrix[0, 0] * self.matrix[1, 1])
+
+    @property
+    def inverse(self) -> np.ndarray:
+        return np.linalg.inv(self.matrix)
+
+    def fractional(self, x: np.ndarray) -> np.ndarray:
+        """Fractional (scaled) coordinates of points ``x`` (N, 2)."""
+        return (np.asarray(x, dtype=float) - self.origin) @ self.inverse.T
+
+    def cartesian(self, s: np.ndarray) -> np.ndarray:
+        """Cartesian coordinates of fractional coordinates ``s`` (N, 2)."""
+        return np.asarray(s, dtype=float) @ self.matrix.T + self.origin
+
+    def shift(self, n: np.ndarray) -> np.ndarray:
+        """Cartesian vectors ``H n`` of integer image shifts ``n`` (M, 2)."""
+        return np.asarray(n, dtype=float) @ self.matrix.T
+
+
+@dataclass(frozen=True)
+class WallBox:
+    """Four axis-aligned walls bounding a non-periodic assembly: x = xlo, xhi; y = ylo, yhi.
+
+    Wall index: 0 = xlo, 1 = xhi, 2 = ylo, 3 = yhi.
+    """
+
+    xlo: float
+    xhi: float
+    ylo: float
+    yhi: float
+
+    def __post_init__(self):
+        if not (self.xhi > self.xlo and self.yhi > self.ylo):
+            raise InputError(f"walls enclose zero or negative area ({self})")
+
+    @property
+    def area(self) -> float:
+        return (self.xhi - self.xlo) * (self.yhi - self.ylo)
+
+    @property
+    def corners(self) -> np.ndarray:
+        """Corners counter-clockwise from (xlo, ylo)."""
+        return np.array([[self.xlo, self.ylo], [self.xhi, self.ylo],
+                         [self.xhi, self.yhi], [self.xlo, self.yhi]])
+
+    def project(self, wall: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """Project ``points`` onto walls ``wall`` (index per point): the wall contact points."""
+        wall = np.asarray(wall)
+        out = np.array(points, dtype=float, copy=True)
+        out[wall == 0, 0] = self.xlo
+        out[wall == 1, 0] = self.xhi
+        out[wall == 2, 1] = self.ylo
+        out[wall == 3, 1] = self.yhi
+        return out
+
+    def nearest_wall(self, points: np.ndarray) -> np.ndarray:
+        """Index of the wall nearest each point (used to attribute contact points)."""
+        p = np.asarray(points, dtype=float)
+        dist = np.stack([np.abs(p[:, 0] - self.xlo), np.abs(p[:, 0] - self.xhi),
+                         np.abs(p[:, 1] - self.ylo), np.abs(p[:, 1] - self.yhi)], axis=1)
+        return np.argmin(dist, axis=1)
+
+
+@dataclass(frozen=True)
+class Contacts:
+    """Particle-particle contacts. ``force`` on id1 from id2; ``branch`` = x(id1) - x(id2)."""
+
+    id1: np.ndarray
+    id2: np.ndarray
+    force: np.ndarray
+    branch: np.ndarray | None = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "id1", np.asarray(self.id1, dtype=np.int64).reshape(-1))
+        object.__setattr__(self, "id2", np.asarray(self.id2, dtype=np.int64).reshape(-1))
+        object.__setattr__(self, "force", np.asarray(self.force, dtype=float).reshape(-1, 2))
+        if self.branch is not None:
+            object.__setattr__(self, "branch",
+                               np.asarray(self.branch, dtype=float).reshape(-1, 2))
+        m = len(self.id1)
+        if len(self.id2) != m or len(self.force) != m or (
+                self.branch is not None and len(self.branch) != m):
+            raise InputError("contact arrays have different lengths")
+
+    def __len__(self) -> int:
+        return len(self.id1)
+
+    @classmethod
+    def empty(cls) -> "Contacts":
+        return cls(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 2)))
+
+
+@dataclass(frozen=True)
+class WallContacts:
+    """Particle-wall contacts: particle id, contact point on the wall, force on the particle."""
+
+    particle: np.ndarray
+    point: np.ndarray
+    force: np.ndarray
+
+    def __post_init__(self):
+        object.__setattr__(self, "particle",
+                           np.asarray(self.particle, dtype=np.int64).reshape(-1))
+        object.__setattr__(self, "point", np.asarray(self.point, dtype=float).reshape(-1, 2))
+        object.__setattr__(self, "force", np.asarray(self.force, dtype=float).reshape(-1, 2))
+        if not (len(self.particle) == len(self.point) == len(self.force)):
+            raise InputError("wall contact arrays have different lengths")
+
+    def __len__(self) -> int:
+        return len(self.particle)
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """One frame: cell, particles, contacts, and for walled boxes the walls and wall contacts.
+
+    Build one directly from arrays (the API) or with :mod:`dem_strain.readers`.
+    Call :meth:`validated` (readers do) to check it once; derived arrays are cached.
+    """
+
+    cell: Cell
+    ids: np.ndarray
+    positions: np.ndarray
+    contacts: Contacts
+    radii: np.ndarray | None = None
+    image: np.ndarray | None = None
+    walls: WallBox | None = None
+    wall_contacts: WallContacts | None = None
+    timestep: int = 0
+    source: str | None = None
+    frame: int | None = None
+    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "ids", np.asarray(self.ids, dtype=np.int64).reshape(-1))
+        object.__setattr__(self, "positions",
+                           np.asarray(self.positions, dtype=float).reshape(-1, 2))
+        if self.radii is not None:
+            object.__setattr__(self, "radii", np.asarray(self.radii, dtype=float).reshape(-1))
+        if self.image is not None:
+            object.__setattr__(self, "image", np.asarray(self.image, dtype=np.int64).reshape(-1, 2))
+
+    # -- errors carry the location of this snapshot ---------------------------------------
+    def error(self, problem: str) -> InputError:
+        return InputError(problem, file=self.source, frame=self.frame, timestep=self.timestep)
+
+    # -- basic sizes ------------------------------------------------------------------------
+    @property
+    def n_particles(self) -> int:
+        return len(self.ids)
+
+    @property
+    def n_contacts(self) -> int:
+        return len(self.contacts)
+
+    @property
+    def area(self) -> float:
+        """Area S of the assembly: the cell (periodic) or the wall box (walls)."""
+        if self.walls is not None:
+            return self.walls.area
+        return self.cell.area
+
+    def with_location(self, *, source: str | None = None, frame: int | None = None) -> "Snapshot":
+        return replace(self, source=source if source is not None else self.source,
+                       frame=frame if frame is not None else self.frame, _cache={})
+
+    # -- derived arrays ---------------------------------------------------------------------
+    @property
+    def unwrapped(self) -> np.ndarray:
+        """Unwrapped positions ``x + H @ image`` (positions as given when no image flags)."""
+        if self.image is None:
+            return self.positions
+        return self.positions + self.cell.shift(self.image)
+
+    def index_of(self, ids: np.ndarray, what: str = "particle") -> np.ndarray:
+        """Row index of each particle id; error naming the first unknown id."""
+        order = self._cache.get("id_order")
+        if order is None:
+            order = np.argsort(self.ids, kind="stable")
+            self._cache["id_order"] = order
+        ids = np.asarray(ids, dtype=np.int64)
+        sorted_ids = self.ids[order]
+        pos = np.searchsorted(sorted_ids, ids)
+        pos_clipped = np.minimum(pos, len(sorted_ids) - 1) if len(sorted_ids) else pos
+        bad = (pos >= len(sorted_ids)) | (sorted_ids[pos_clipped] != ids) if len(sorted_ids) \
+            else np.ones(len(ids), bool)
+        if np.any(bad):
+            first = int(ids[np.flatnonzero(bad)[0]])
+            raise self.error(f"{what} names unknown particle id {first} "
+                             f"({int(bad.sum())} such rows)")
+        return order[pos]
+
+    def contact_indices(self) -> tuple[np.ndarray, np.ndarray]:
+        """Row indices (i1, i2) of each contact's particles."""
+        cached = self._cache.get("contact_indices")
+        if cached is None:
+            cached = (self.index_of(self.contacts.id1, "contact"),
+                      self.index_of(self.contacts.id2, "contact"))
+            self._cache["contact_indices"] = cached
+        return cached
+
+    def contact_shifts(self) -> np.ndarray:
+        """Integer image shift n of each contact: ``l = x2 - x1 + H n`` (positions as given).
+
+        From the branch vector when the contacts carry one (checked against the positions),
+        else the minimum image. Non-periodic cells have n = 0.
+        """
+        cached = self._cache.get("contact_shifts")
+        if cached is not None:
+            return cached
+        i1, i2 = self.contact_indices()
+        sep = self.positions[i2] - self.positions[i1]
+        m = len(i1)
+        if not self.cell.periodic:
+            shifts = np.zeros((m, 2), np.int64)
+            target = sep
+        else:
+            hinv = self.cell.inverse
+            if self.contacts.branch is not None:
+                target = -self.contacts.branch
+                shifts = np.rint((target - sep) @ hinv.T).astype(np.int64)
+            else:
+                shifts = -np.rint(sep @ hinv.T).astype(np.int64)
+                target = None
+        if self.contacts.branch is not None and m:
+            lvec = sep + self.cell.shift(shifts)
+            scale = max(self.cell.lx, self.cell.ly)
+            err = np.abs(lvec + self.contacts.branch).max(axis=1)
+            bad = err > BRANCH_TOLERANCE * scale
+            if np.any(bad):
+                c = int(np.flatnonzero(bad)[0])
+                raise self.error(
+                    f"branch vector of contact {int(self.contacts.id1[c])}-"
+                    f"{int(self.contacts.id2[c])} does not match the positions (off by "
+                    f"{err[c]:.3g}; {int(bad.sum())} such contacts)")
+        self._cache["contact_shifts"] = shifts
+        return shifts
+
+    def branch_vectors(self) -> np.ndarray:
+        """Contact vectors l^c from the centre of id1 to that of id2 (the paper's l)."""
+        cached = self._cache.get("branch_vectors")
+        if cached is None:
+            i1, i2 = self.contact_indices()
+            cached = (self.positions[i2] - self.positions[i1]
+                      + self.cell.shift(self.contact_shifts()))
+            self._cache["branch_vectors"] = cached
+        return cached
+
+    def wall_indices(self) -> np.ndarray:
+        """Row index of the particle of each wall contact."""
+        if self.wall_contacts is None:
+            return np.zeros(0, np.int64)
+        return self.index_of(self.wall_contacts.particle, "wall contact")
+
+    def net_forces(self) -> np.ndarray:
+        """Net contact force (particle and wall contacts) on every particle, (N, 2)."""
+        i1, i2 = self.contact_indices()
+        net = np.zeros((self.n_particles, 2))
+        np.add.at(net, i1, self.contacts.force)
+        np.add.at(net, i2, -self.contacts.force)
+        if self.wall_contacts is not None and len(self.wall_contacts):
+            np.add.at(net, self.wall_indices(), self.wall_contacts.force)
+        return net
+
+    # -- validation -------------------------------------------------------------------------
+    def validated(self) -> "Snapshot":
+        """Check the snapshot once; raise :class:`InputError` naming the problem."""
+        if self.n_particles == 0:
+            raise self.error("no particles")
+        if not np.all(np.isfinite(self.positions)):
+            raise self.error("particle positions contain NaN or infinite values")
+        if self.radii is not None:
+            if len(self.radii) != self.n_particles:
+                raise self.error("radii and positions have different lengths")
+            if not np.all(np.isfinite(self.radii)):
+                raise self.error("radii contain NaN or infinite values")
+        if self.image is not None and len(self.image) != self.n_particles:
+            raise self.error("image flags and positions have different lengths")
+        if len(np.unique(self.ids)) != self.n_particles:
+            vals, counts = np.unique(self.ids, return_counts=True)
+            raise self.error(f"duplicate particle id {int(vals[counts > 1][0])} "
+                             f"({int((counts > 1).sum())} ids repeated)")
+        c = self.contacts
+        if not np.all(np.isfinite(c.force)):
+            raise self.error("contact forces contain NaN or infinite values")
+        if c.branch is not None and not np.all(np.isfinite(c.branch)):
+            raise self.error("contact branch vectors contain NaN or infinite values")
+        self_contact = c.id1 == c.id2
+        if np.any(self_contact):
+            raise self.error(f"contact of particle {int(c.id1[self_contact][0])} with itself")
+        self.contact_indices()
+        self.contact_shifts()
+        self._check_duplicate_contacts()
+        if self.walls is not None and self.cell.periodic:
+            raise self.error("walls given for a periodic cell")
+        if self.wall_contacts is not None:
+            if self.walls is None:
+                raise self.error("wall contacts given without walls")
+            w = self.wall_contacts
+            if not (np.all(np.isfinite(w.point)) and np.all(np.isfinite(w.force))):
+                raise self.error("wall contacts contain NaN or infinite values")
+            self.wall_indices()
+        return self
+
+    def _check_duplicate_contacts(self) -> None:
+        if self.n_contacts < 2:
+            return
+        i1, i2 = self.contact_indices()
+        n = self.contact_shifts()
+        lo = np.minimum(i1, i2)
+        hi = np.maximum(i1, i2)
+        sign = np.where(i1 <= i2, 1, -1)[:, None]
+        key = np.column_stack([lo, hi, sign * n])
+        uniq, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+        if len(uniq) != len(key):
+            dup = np.flatnonzero(counts[inverse.reshape(-1)] > 1)
+            a, b = int(self.contacts.id1[dup[0]]), int(self.contacts.id2[dup[0]])
+            raise self.error(f"duplicate contact between particles {a} and {b} "
+                             f"({len(key) - len(uniq)} duplicate rows; list each pair once)")
