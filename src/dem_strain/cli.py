@@ -1,0 +1,98 @@
+"""Command line: ``dem-strain analyze | demo | ...``. A thin layer over the API.
+
+Errors print one line (file, frame, problem) and exit non-zero; ``--debug`` shows the
+traceback. Output files are written atomically, so a failed run leaves none behind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from .errors import DemStrainError
+
+EXIT_INPUT = 2
+
+
+def _add_analyze(sub):
+    p = sub.add_parser("analyze", help="stress and strain tensors of LAMMPS dumps",
+                       description="Analyse a dump custom (particles) + dump local (contacts) "
+                       "pair: per-frame stress (8)/(4), per-increment displacement gradient "
+                       "(19)/(15), total deformation. Tension positive.")
+    p.add_argument("--atoms", required=True, help="dump custom: id x y (or xs ys / xu yu) "
+                   "[radius] [ix iy]")
+    p.add_argument("--contacts", required=True, help="dump local: id1 id2 fx fy [dx dy]")
+    p.add_argument("--columns", default=None,
+                   help="map our contact columns to yours, e.g. "
+                   "id1=c_pr[1],id2=c_pr[2],fx=fnx+ftx,fy=fny+fty,dx=dx,dy=dy")
+    p.add_argument("--walls", default=None, choices=["box"],
+                   help="'box': the assembly is bounded by walls on the dump's box")
+    p.add_argument("--method", default="fast", choices=["fast", "reference"])
+    p.add_argument("--json", required=True, help="output JSON file (written atomically)")
+    p.set_defaults(func=_cmd_analyze)
+
+
+def _cmd_analyze(args) -> int:
+    from .api import analyze
+    from .reports import atomic_write_json, format_tensor
+    t0 = time.perf_counter()
+    result = analyze(args.atoms, args.contacts, columns=args.columns, method=args.method,
+                     walls=args.walls)
+    data = result.as_dict()
+    data["wall_time_s"] = time.perf_counter() - t0
+    atomic_write_json(args.json, data)
+    if not args.quiet:
+        last = result.frames[-1]
+        print(f"{len(result.frames)} frame(s), {len(result.increments)} increment(s); "
+              f"last frame: {last.n_particles} particles, {last.n_contacts} contacts, "
+              f"{last.n_rattlers} rattlers")
+        print(format_tensor("stress (8)  ", last.stress))
+        if result.increments:
+            print(format_tensor("total F     ", result.deformation_gradient))
+        print(f"wrote {args.json}")
+    return 0
+
+
+def _add_demo(sub):
+    p = sub.add_parser("demo", help="run a small LAMMPS scene and analyse it")
+    p.add_argument("--particles", type=int, default=400)
+    p.add_argument("--out", default="out/demo")
+    p.set_defaults(func=_cmd_demo)
+
+
+def _cmd_demo(args) -> int:
+    from .demo import run_demo
+    return run_demo(particles=args.particles, out=args.out, quiet=args.quiet)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="dem-strain",
+        description="Micromechanical stress and strain of 2D granular assemblies "
+                    "(Kruyt & Rothenburg 1996) from LAMMPS.")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks")
+    parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_analyze(sub)
+    _add_demo(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except DemStrainError as err:
+        if args.debug:
+            raise
+        print(f"dem-strain: error: {err}", file=sys.stderr)
+        return EXIT_INPUT
+    except KeyboardInterrupt:
+        print("dem-strain: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

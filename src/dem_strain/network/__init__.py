@@ -1,0 +1,169 @@
+"""The contact network of a snapshot and its tessellation into polygons.
+
+>>> net = ContactNetwork().compute(snapshot)
+>>> net.polygon_vectors, net.branch_vectors, net.area
+
+One class, two tessellation methods: ``"fast"`` (vectorised numpy/scipy, the default) and
+``"reference"`` (networkx ``PlanarEmbedding`` + shapely polygons, readable, slow).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import NetworkError
+from ..snapshot import Snapshot
+from . import fast, reference
+from .graph import CONTACT, CORNER, PARTICLE, SIDE, WALL, WALL_POINT, NetworkGraph, build_graph
+from .tessellation import Tessellation
+
+METHODS = {"fast": fast.tessellate, "reference": reference.tessellate}
+
+__all__ = ["ContactNetwork", "NetworkGraph", "Tessellation", "METHODS",
+           "CONTACT", "WALL", "SIDE", "PARTICLE", "WALL_POINT", "CORNER"]
+
+
+class ContactNetwork:
+    """Load-bearing contact network of one snapshot, tessellated into polygons.
+
+    ``compute(snapshot)`` returns self; results are read-only properties. Errors name the
+    snapshot's file and frame.
+    """
+
+    def __init__(self, method: str = "fast"):
+        if method not in METHODS:
+            raise ValueError(f"unknown tessellation method {method!r}; use one of {list(METHODS)}")
+        self.method = method
+        self._snapshot: Snapshot | None = None
+        self._graph: NetworkGraph | None = None
+        self._tess: Tessellation | None = None
+
+    def compute(self, snapshot: Snapshot) -> "ContactNetwork":
+        """Prune, lay out and tessellate the network of ``snapshot``."""
+        graph = None
+        try:
+            graph = build_graph(snapshot)
+            tess = METHODS[self.method](graph)
+        except NetworkError as err:
+            if err.file is None and err.frame is None:
+                err = err.located(file=snapshot.source, frame=snapshot.frame,
+                                  timestep=snapshot.timestep)
+                if "contacts cross" in err.problem:
+                    err = type(err)(err.problem + _crossing_hint(graph, snapshot), file=err.file,
+                                    frame=err.frame, timestep=err.timestep)
+            raise err from None
+        self._snapshot, self._graph, self._tess = snapshot, graph, tess
+        return self
+
+    # -- access -----------------------------------------------------------------------------
+    def _need(self):
+        if self._tess is None:
+            raise RuntimeError("call compute(snapshot) first")
+        return self._graph, self._tess
+
+    @property
+    def snapshot(self) -> Snapshot:
+        self._need()
+        return self._snapshot
+
+    @property
+    def graph(self) -> NetworkGraph:
+        return self._need()[0]
+
+    @property
+    def tessellation(self) -> Tessellation:
+        return self._need()[1]
+
+    @property
+    def area(self) -> float:
+        """S: area of the tessellated region (cell or enclosed boundary)."""
+        return self.tessellation.area
+
+    @property
+    def branch_vectors(self) -> np.ndarray:
+        """Contact vectors l of the network's edges (tail to head), (E, 2)."""
+        return self.graph.edge_vector
+
+    @property
+    def polygon_vectors(self) -> np.ndarray:
+        """Polygon vectors h of the network's edges, eq. (20), (E, 2)."""
+        return self.tessellation.polygon_vectors
+
+    @property
+    def n_rattlers(self) -> int:
+        """Particles dropped: rattlers, dangling chains and floating clusters."""
+        return self.graph.pruning.n_removed
+
+    @property
+    def n_particles(self) -> int:
+        """Particles in the network."""
+        return int(np.count_nonzero(self.graph.vertex_kind == PARTICLE))
+
+    @property
+    def n_contacts(self) -> int:
+        """Particle-particle contacts in the network."""
+        return int(np.count_nonzero(self.graph.edge_kind == CONTACT))
+
+    @property
+    def n_polygons(self) -> int:
+        return self.tessellation.n_polygons
+
+    @property
+    def coordination(self) -> float:
+        """Coordination number of the network: 2 (contacts + wall contacts) / particles."""
+        g = self.graph
+        ends = np.count_nonzero(g.edge_kind == CONTACT) * 2 + np.count_nonzero(g.edge_kind == WALL)
+        return ends / max(self.n_particles, 1)
+
+    @property
+    def particle_rows(self) -> np.ndarray:
+        """Snapshot rows of the network's particles."""
+        g = self.graph
+        return g.particle[g.vertex_kind == PARTICLE]
+
+    def euler_characteristic(self) -> int:
+        """V - E + F: 0 on the torus, 2 on the plane (outer face counted)."""
+        return self.graph.n_vertices - self.graph.n_edges + self.tessellation.n_faces
+
+
+def _crossing_hint(graph: NetworkGraph | None, snapshot: Snapshot) -> str:
+    """Name two contacts that cross (slow search, only on the error path)."""
+    if graph is None:
+        return ""
+    try:
+        from shapely import STRtree
+        from shapely.geometry import LineString
+    except ImportError:  # pragma: no cover - shapely is a dependency
+        return ""
+    a = graph.positions[graph.tail]
+    b = a + graph.edge_vector
+    images = [(0.0, 0.0)]
+    if graph.periodic:
+        images = [tuple(graph.cell_matrix @ np.array([i, j])) for i in (-1, 0, 1)
+                  for j in (-1, 0, 1)]
+    segs, owner = [], []
+    for dx, dy in images:
+        off = np.array([dx, dy])
+        for e in range(graph.n_edges):
+            segs.append(LineString([a[e] + off, b[e] + off]))
+            owner.append(e)
+    tree = STRtree(segs)
+    left, right = tree.query(segs, predicate="crosses")
+    for i, j in zip(left, right):
+        e1, e2 = owner[i], owner[j]
+        if e1 == e2:
+            continue
+        ends1 = {int(graph.tail[e1]), int(graph.head[e1])}
+        ends2 = {int(graph.tail[e2]), int(graph.head[e2])}
+        if ends1 & ends2:
+            continue
+        return (f"; contacts {_name(graph, snapshot, e1)} and {_name(graph, snapshot, e2)} "
+                "cross")
+    return ""
+
+
+def _name(graph: NetworkGraph, snapshot: Snapshot, e: int) -> str:
+    def vname(v):
+        row = graph.particle[v]
+        return str(int(snapshot.ids[row])) if row >= 0 else f"wall-point{v}"
+    return f"{vname(graph.tail[e])}-{vname(graph.head[e])}"

@@ -1,0 +1,215 @@
+"""The contact graph that gets tessellated: load-bearing particles, contacts, boundary.
+
+From a :class:`~dem_strain.snapshot.Snapshot` this module
+
+1. drops rattlers and dangling chains repeatedly (vertices with fewer than two contacts carry
+   no load and close no polygon), and particles in clusters not connected to the main
+   network, and counts all of them;
+2. lays out the vertices and edges the tessellation needs:
+
+   * periodic cell: vertices are particles; an edge per contact with its image shift n, so
+     that ``l = x_head - x_tail + H n`` (the paper's contact vector l^c, tail = id1);
+   * walls: particles plus *boundary vertices*, one per wall contact (the contact point on the
+     wall) and the four corners of the wall box; edges are the contacts, one particle-to-wall
+     edge per wall contact, and the boundary sides between consecutive boundary vertices
+     along each wall;
+   * a free assembly (non-periodic, no walls): particles and contacts; the outer face of the
+     network is the boundary.
+
+Vectorised numpy/scipy only: it is shared by the fast path and the reference path.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from ..errors import NetworkError
+from ..snapshot import Snapshot
+
+# Edge kinds
+CONTACT, WALL, SIDE = 0, 1, 2
+# Vertex kinds
+PARTICLE, WALL_POINT, CORNER = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class Pruning:
+    """Which particles carry load; counts of those dropped, by reason."""
+
+    kept: np.ndarray            # bool (N,): particle is a vertex of the network
+    n_rattlers: int             # no contact at all
+    n_dangling: int             # removed by repeated pruning of vertices of degree < 2
+    n_floating: int             # in a cluster not connected to the main network
+
+    @property
+    def n_removed(self) -> int:
+        return self.n_rattlers + self.n_dangling + self.n_floating
+
+
+@dataclass(frozen=True)
+class NetworkGraph:
+    """Vertices and edges of the contact network, ready for tessellation.
+
+    ``edge_vector[e]`` is ``l`` from ``tail[e]`` to ``head[e]``; ``shift[e]`` its image shift
+    relative to the snapshot's positions (zero off the torus). ``particle[v]`` is the snapshot
+    row of vertex ``v`` (-1 for boundary vertices); ``contact[e]`` the snapshot contact row
+    (CONTACT edges) or wall-contact row (WALL edges), -1 for sides.
+    """
+
+    positions: np.ndarray
+    vertex_kind: np.ndarray
+    particle: np.ndarray
+    wall_of_vertex: np.ndarray  # wall index of WALL_POINT vertices, -1 otherwise
+    tail: np.ndarray
+    head: np.ndarray
+    edge_vector: np.ndarray
+    shift: np.ndarray
+    edge_kind: np.ndarray
+    contact: np.ndarray
+    periodic: bool
+    cell_matrix: np.ndarray
+    pruning: Pruning
+
+    @property
+    def n_vertices(self) -> int:
+        return len(self.positions)
+
+    @property
+    def n_edges(self) -> int:
+        return len(self.tail)
+
+
+def prune(snapshot: Snapshot) -> Pruning:
+    """Drop rattlers, dangling chains (repeatedly) and floating clusters; count each.
+
+    Wall contacts count towards a particle's degree (the wall is a vertex that is never
+    dropped). The main network is the largest connected component; with walls, the one
+    touching the walls.
+    """
+    n = snapshot.n_particles
+    i1, i2 = snapshot.contact_indices()
+    wall_rows = snapshot.wall_indices()
+    degree = (np.bincount(i1, minlength=n) + np.bincount(i2, minlength=n)
+              + np.bincount(wall_rows, minlength=n))
+    rattler = degree == 0
+    alive = ~rattler
+    edge_alive = np.ones(len(i1), bool)
+    wall_alive = np.ones(len(wall_rows), bool)
+    # Each pass removes the current leaves; a chain of length L needs L passes.
+    while True:
+        leaves = alive & (degree < 2)
+        if not leaves.any():
+            break
+        alive &= ~leaves
+        dead_edges = edge_alive & (~alive[i1] | ~alive[i2])
+        edge_alive &= ~dead_edges
+        dead_walls = wall_alive & ~alive[wall_rows]
+        wall_alive &= ~dead_walls
+        degree = (np.bincount(i1[edge_alive], minlength=n)
+                  + np.bincount(i2[edge_alive], minlength=n)
+                  + np.bincount(wall_rows[wall_alive], minlength=n))
+    dangling = ~rattler & ~alive
+
+    # Floating clusters: connected components other than the main one.
+    floating = np.zeros(n, bool)
+    if alive.any():
+        wall_node = n  # all walls as one extra node, so walled networks stay one component
+        rows = np.concatenate([i1[edge_alive], wall_rows[wall_alive]])
+        cols = np.concatenate([i2[edge_alive], np.full(wall_alive.sum(), wall_node)])
+        adj = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n + 1, n + 1))
+        _, label = connected_components(adj, directed=False)
+        if wall_alive.any():
+            main = label[wall_node]
+        else:
+            counts = np.bincount(label[:n][alive])
+            main = int(np.argmax(counts))
+        floating = alive & (label[:n] != main)
+        alive &= ~floating
+    return Pruning(kept=alive, n_rattlers=int(rattler.sum()), n_dangling=int(dangling.sum()),
+                   n_floating=int(floating.sum()))
+
+
+def build_graph(snapshot: Snapshot) -> NetworkGraph:
+    """Lay out the vertices and edges of the snapshot's load-bearing contact network."""
+    pruning = prune(snapshot)
+    kept = pruning.kept
+    if kept.sum() < 3:
+        raise NetworkError("fewer than three load-bearing particles: no contact network "
+                           f"({pruning.n_rattlers} rattlers, {pruning.n_dangling} in dangling "
+                           "chains)", file=snapshot.source, frame=snapshot.frame,
+                           timestep=snapshot.timestep)
+    vertex_of_row = np.full(snapshot.n_particles, -1, np.int64)
+    rows = np.flatnonzero(kept)
+    vertex_of_row[rows] = np.arange(len(rows))
+
+    i1, i2 = snapshot.contact_indices()
+    keep_c = kept[i1] & kept[i2]
+    contact_rows = np.flatnonzero(keep_c)
+    tail = vertex_of_row[i1[keep_c]]
+    head = vertex_of_row[i2[keep_c]]
+    vec = snapshot.branch_vectors()[keep_c]
+    shift = snapshot.contact_shifts()[keep_c]
+
+    positions = [snapshot.positions[rows]]
+    vertex_kind = [np.full(len(rows), PARTICLE)]
+    particle = [rows]
+    wall_of_vertex = [np.full(len(rows), -1)]
+    tails, heads, vecs, shifts = [tail], [head], [vec], [shift]
+    kinds, contacts = [np.full(len(tail), CONTACT)], [contact_rows]
+
+    if snapshot.walls is not None:
+        walls = snapshot.walls
+        wall_rows = snapshot.wall_indices()
+        keep_w = kept[wall_rows] if len(wall_rows) else np.zeros(0, bool)
+        wc_rows = np.flatnonzero(keep_w)
+        points = snapshot.wall_contacts.point[wc_rows] if len(wc_rows) else np.zeros((0, 2))
+        wall_index = walls.nearest_wall(points) if len(points) else np.zeros(0, np.int64)
+        points = walls.project(wall_index, points)  # exactly on the wall line
+        base = len(rows)
+        n_pts = len(points)
+        wall_vertices = base + np.arange(n_pts)
+        corner_vertices = base + n_pts + np.arange(4)
+        positions += [points, walls.corners]
+        vertex_kind += [np.full(n_pts, WALL_POINT), np.full(4, CORNER)]
+        particle += [np.full(n_pts + 4, -1)]
+        wall_of_vertex += [wall_index, np.full(4, -1)]
+        # particle -> wall point edges
+        p_vertices = vertex_of_row[wall_rows[wc_rows]]
+        tails.append(p_vertices)
+        heads.append(wall_vertices)
+        vecs.append(points - snapshot.positions[wall_rows[wc_rows]])
+        shifts.append(np.zeros((n_pts, 2), np.int64))
+        kinds.append(np.full(n_pts, WALL))
+        contacts.append(wc_rows)
+        # boundary sides, counter-clockwise: bottom (y=ylo) left->right, right wall upwards,
+        # top right->left, left wall downwards; corners close each wall.
+        corner = walls.corners
+        side_t, side_h = [], []
+        all_pos = np.concatenate([points, corner])
+        for wall_id, start, end, axis, sign in ((2, 0, 1, 0, 1), (1, 1, 2, 1, 1),
+                                                (3, 2, 3, 0, -1), (0, 3, 0, 1, -1)):
+            on_wall = np.flatnonzero(wall_index == wall_id)
+            order = on_wall[np.argsort(sign * points[on_wall, axis], kind="stable")]
+            chain = np.concatenate([[n_pts + start], order, [n_pts + end]])
+            side_t.append(chain[:-1])
+            side_h.append(chain[1:])
+        side_t = np.concatenate(side_t)
+        side_h = np.concatenate(side_h)
+        tails.append(base + side_t)
+        heads.append(base + side_h)
+        vecs.append(all_pos[side_h] - all_pos[side_t])
+        shifts.append(np.zeros((len(side_t), 2), np.int64))
+        kinds.append(np.full(len(side_t), SIDE))
+        contacts.append(np.full(len(side_t), -1))
+
+    return NetworkGraph(
+        positions=np.concatenate(positions), vertex_kind=np.concatenate(vertex_kind),
+        particle=np.concatenate(particle), wall_of_vertex=np.concatenate(wall_of_vertex),
+        tail=np.concatenate(tails).astype(np.int64), head=np.concatenate(heads).astype(np.int64),
+        edge_vector=np.concatenate(vecs), shift=np.concatenate(shifts).astype(np.int64),
+        edge_kind=np.concatenate(kinds), contact=np.concatenate(contacts).astype(np.int64),
+        periodic=snapshot.cell.periodic, cell_matrix=snapshot.cell.matrix, pruning=pruning)

@@ -1,0 +1,38 @@
+"""Writing results: atomically (temp file + rename), so no half-written output is left."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` to ``path`` via a temporary file in the same folder and a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def atomic_write_json(path: str | os.PathLike, data) -> Path:
+    """Write ``data`` as indented JSON, atomically."""
+    return atomic_write_text(path, json.dumps(data, indent=2, allow_nan=True) + "\n")
+
+
+def format_tensor(name: str, t) -> str:
+    """Two aligned rows of a 2x2 tensor, for terminal output."""
+    import numpy as np
+    a = np.asarray(t)
+    pad = " " * len(name)
+    return (f"{name} [[{a[0, 0]: .10e} {a[0, 1]: .10e}]\n"
+            f"{pad}  [{a[1, 0]: .10e} {a[1, 1]: .10e}]]")

@@ -1,0 +1,210 @@
+"""Multi-frame analysis: per-frame stress, per-increment displacement gradients, totals.
+
+Frames stream through: only the previous frame's network is kept, so a long dump never has
+to fit in memory. Each increment is measured on the network of the frame it starts from.
+Total deformation is composed exactly, F = prod_k (I + theta_k) (later increments on the
+left); the additive sum of theta_k is kept too, as the first-order alternative.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Iterable
+
+import numpy as np
+
+from .network import ContactNetwork
+from .snapshot import Snapshot
+from .tensor import Tensor2
+from .tensors import Increment, identity_residual, stress_boundary, stress_internal
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """Per-frame results (stress tension positive)."""
+
+    frame: int
+    timestep: int
+    area: float
+    n_particles: int
+    n_contacts: int
+    n_rattlers: int
+    coordination: float
+    stress: Tensor2
+    stress_boundary: Tensor2
+    identity_residual: float
+    cell: np.ndarray
+
+    def as_dict(self) -> dict:
+        return {"frame": self.frame, "timestep": self.timestep, "area": self.area,
+                "n_particles": self.n_particles, "n_contacts": self.n_contacts,
+                "n_rattlers": self.n_rattlers, "coordination": self.coordination,
+                "stress": self.stress.tolist(), "stress_boundary": self.stress_boundary.tolist(),
+                "identity_residual": self.identity_residual}
+
+
+@dataclass(frozen=True)
+class IncrementResult:
+    """One increment: displacement gradient (19) and its boundary form (15)."""
+
+    start: int          # timestep of the reference frame
+    end: int            # timestep of the current frame
+    displacement_gradient: Tensor2
+    boundary_displacement_gradient: Tensor2
+    identity_residual: float
+
+    def as_dict(self) -> dict:
+        return {"from": self.start, "to": self.end,
+                "displacement_gradient": self.displacement_gradient.tolist(),
+                "boundary_displacement_gradient": self.boundary_displacement_gradient.tolist(),
+                "identity_residual": self.identity_residual}
+
+
+def compose(gradients: Iterable) -> np.ndarray:
+    """Exact total deformation gradient F = (I + theta_n) ... (I + theta_1)."""
+    F = np.eye(2)
+    for theta in gradients:
+        F = (np.eye(2) + np.asarray(theta)) @ F
+    return F
+
+
+def log_strain(F) -> Tensor2:
+    """Logarithmic (Hencky) strain 1/2 log(F F^T): diag(log B/B0, log H/H0) for the
+    biaxial box of Kruyt & Rothenburg (1996), eq. (29)."""
+    F = np.asarray(F, dtype=float)
+    w, v = np.linalg.eigh(F @ F.T)
+    if np.any(w <= 0):
+        raise ValueError("deformation gradient is singular")
+    return Tensor2((v * (0.5 * np.log(w))) @ v.T)
+
+
+def shear_angle(F) -> float:
+    """Shear angle alpha of the cell's sheared side, tan(alpha) = F_xy / F_yy; eq. (30)."""
+    F = np.asarray(F, dtype=float)
+    return float(np.arctan2(F[0, 1], F[1, 1]))
+
+
+@dataclass
+class TrajectoryResult:
+    """Everything a trajectory analysis produced."""
+
+    frames: list = field(default_factory=list)
+    increments: list = field(default_factory=list)
+
+    @property
+    def deformation_gradient(self) -> np.ndarray:
+        """Composed micro deformation gradient F = prod (I + theta_k)."""
+        return compose(i.displacement_gradient for i in self.increments)
+
+    @property
+    def additive_gradient(self) -> np.ndarray:
+        """First-order total: the plain sum of the increments' theta_k."""
+        total = np.zeros((2, 2))
+        for i in self.increments:
+            total += np.asarray(i.displacement_gradient)
+        return total
+
+    @property
+    def boundary_deformation_gradient(self) -> np.ndarray:
+        return compose(i.boundary_displacement_gradient for i in self.increments)
+
+    def total(self) -> dict:
+        F = self.deformation_gradient
+        return {"deformation_gradient": F.tolist(), "log_strain": log_strain(F).tolist(),
+                "shear_angle": shear_angle(F),
+                "boundary_deformation_gradient": self.boundary_deformation_gradient.tolist(),
+                "additive_displacement_gradient": self.additive_gradient.tolist()}
+
+    def as_dict(self) -> dict:
+        return {"frames": [f.as_dict() for f in self.frames],
+                "increments": [i.as_dict() for i in self.increments],
+                "total": self.total()}
+
+    def frames_table(self):
+        """Per-frame results as a pandas DataFrame (one row per frame)."""
+        import pandas as pd
+        rows = []
+        for f in self.frames:
+            s, b = np.asarray(f.stress), np.asarray(f.stress_boundary)
+            rows.append({"frame": f.frame, "timestep": f.timestep, "area": f.area,
+                         "n_particles": f.n_particles, "n_contacts": f.n_contacts,
+                         "n_rattlers": f.n_rattlers, "coordination": f.coordination,
+                         "s_xx": s[0, 0], "s_xy": s[0, 1], "s_yx": s[1, 0], "s_yy": s[1, 1],
+                         "sb_xx": b[0, 0], "sb_xy": b[0, 1], "sb_yx": b[1, 0], "sb_yy": b[1, 1],
+                         "identity_residual": f.identity_residual})
+        return pd.DataFrame(rows)
+
+    def increments_table(self):
+        """Per-increment displacement gradients as a pandas DataFrame."""
+        import pandas as pd
+        rows = []
+        for i in self.increments:
+            t, b = np.asarray(i.displacement_gradient), np.asarray(i.boundary_displacement_gradient)
+            rows.append({"from": i.start, "to": i.end,
+                         "t_xx": t[0, 0], "t_xy": t[0, 1], "t_yx": t[1, 0], "t_yy": t[1, 1],
+                         "tb_xx": b[0, 0], "tb_xy": b[0, 1], "tb_yx": b[1, 0], "tb_yy": b[1, 1],
+                         "identity_residual": i.identity_residual})
+        return pd.DataFrame(rows)
+
+
+def analyze_frame(snapshot: Snapshot, network: ContactNetwork, index: int) -> FrameResult:
+    """Per-frame stress (8) and (4), counts and identity (25) residual."""
+    return FrameResult(frame=index, timestep=int(snapshot.timestep), area=snapshot.area,
+                       n_particles=snapshot.n_particles, n_contacts=snapshot.n_contacts,
+                       n_rattlers=network.n_rattlers, coordination=network.coordination,
+                       stress=stress_internal(snapshot), stress_boundary=stress_boundary(snapshot),
+                       identity_residual=identity_residual(network),
+                       cell=snapshot.cell.matrix.copy())
+
+
+class Trajectory:
+    """Analyse a sequence of snapshots: ``Trajectory().compute(snapshots)`` returns self.
+
+    ``on_frame(frame_result, increment_result_or_None)`` is called as each frame finishes,
+    so callers can stream results to disk.
+    """
+
+    def __init__(self, method: str = "fast",
+                 on_frame: Callable[[FrameResult, IncrementResult | None], None] | None = None):
+        self.method = method
+        self.on_frame = on_frame
+        self.result = TrajectoryResult()
+
+    def compute(self, snapshots: Iterable[Snapshot]) -> "Trajectory":
+        previous: ContactNetwork | None = None
+        for k, snap in enumerate(snapshots):
+            net = ContactNetwork(self.method).compute(snap)
+            frame = analyze_frame(snap, net, k)
+            inc = None
+            if previous is not None:
+                increment = Increment(previous).compute(snap)
+                inc = IncrementResult(
+                    start=int(previous.snapshot.timestep), end=int(snap.timestep),
+                    displacement_gradient=increment.displacement_gradient,
+                    boundary_displacement_gradient=increment.boundary_displacement_gradient,
+                    identity_residual=self.result.frames[-1].identity_residual)
+                self.result.increments.append(inc)
+            self.result.frames.append(frame)
+            if self.on_frame is not None:
+                self.on_frame(frame, inc)
+            previous = net
+        return self
+
+    @property
+    def frames(self) -> list:
+        return self.result.frames
+
+    @property
+    def increments(self) -> list:
+        return self.result.increments
+
+    @property
+    def deformation_gradient(self) -> np.ndarray:
+        return self.result.deformation_gradient
+
+    def as_dict(self) -> dict:
+        return self.result.as_dict()
+
+
+__all__ = ["Trajectory", "TrajectoryResult", "FrameResult", "IncrementResult", "compose",
+           "log_strain", "shear_angle", "analyze_frame"]
