@@ -1,0 +1,24 @@
+"""Readers of LAMMPS output: ``dump custom``, ``dump local`` and data files -> Snapshots.
+
+Public API::
+
+    read_dump_custom(path) -> Iterator[AtomsFrame]
+    read_dump_local(path, columns=None) -> Iterator[LocalFrame]
+    ColumnMap.parse("id1=c_pr[1],id2=c_pr[2],fx=c_pl[1]+c_pl[3],...") -> ColumnMap
+    read_snapshots(atoms_path, contacts_path, columns=None, walls=None) -> Iterator[Snapshot]
+    read_snapshot(atoms_path, contacts_path, columns=None, walls=None, timestep=None)
+    read_data(path, periodic=True) -> DataFile;  DataFile.snapshot(contacts=None)
+
+Every reader streams (one frame in memory), reads plain or gzipped files, and raises
+:class:`dem_strain.errors.InputError` naming file, frame and problem on bad input.
+"""
+
+from .columns import ColumnMap
+from .datafile import DataFile, read_data
+from .dump import AtomsFrame, LocalFrame, read_dump_custom, read_dump_local
+from .pairing import read_snapshot, read_snapshots
+
+__all__ = [
+    "AtomsFrame", "ColumnMap", "DataFile", "LocalFrame", "read_data", "read_dump_custom",
+    "read_dump_local", "read_snapshot", "read_snapshots",
+]

@@ -1,0 +1,244 @@
+"""Byte-level plumbing shared by the readers: open (plain or gzip), stream lines, parse blocks.
+
+Header lines are few and read one at a time; data rows are read as one byte block (the N-th
+newline is found with numpy) and parsed by the pandas C tokenizer, so no Python loop ever
+runs per data row and only one frame is held in memory.
+"""
+
+from __future__ import annotations
+
+import gzip
+import io
+import os
+import re
+import zlib
+from typing import BinaryIO
+
+import numpy as np
+import pandas as pd
+
+from ..errors import InputError
+
+CHUNK = 1 << 22  # 4 MiB reads: large enough to amortise, small enough to stream
+_GZIP_MAGIC = b"\x1f\x8b"
+
+
+def open_binary(path: str | os.PathLike) -> BinaryIO:
+    """Open ``path`` for binary reading, transparently gunzipping; InputError if impossible."""
+    name = os.fspath(path)
+    try:
+        with open(name, "rb") as probe:
+            magic = probe.read(2)
+        if magic == _GZIP_MAGIC:
+            return gzip.open(name, "rb")
+        return open(name, "rb")
+    except FileNotFoundError:
+        raise InputError("file not found", file=name) from None
+    except IsADirectoryError:
+        raise InputError("is a directory, not a file", file=name) from None
+    except OSError as exc:
+        raise InputError(f"cannot open file ({exc.strerror or exc})", file=name) from None
+
+
+class ByteReader:
+    """A buffered line reader over a (possibly gzipped) file that counts lines.
+
+    ``readline`` serves header lines; ``read_lines(n)`` returns the next ``n`` lines as one
+    bytes block without splitting them in Python.
+    """
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = os.fspath(path)
+        self._raw = open_binary(path)
+        self._buf = b""
+        self._pos = 0
+        self._eof = False
+        self.line = 0  # lines consumed so far (1-based number of the last line read)
+
+    def close(self) -> None:
+        self._raw.close()
+
+    def __enter__(self) -> "ByteReader":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _read_chunk(self) -> bytes:
+        try:
+            chunk = self._raw.read(CHUNK)
+        except (OSError, EOFError, zlib.error) as exc:
+            # gzip raises BadGzipFile (an OSError) or EOFError on a corrupt/truncated stream
+            raise InputError(f"cannot read file: {exc} (corrupt or truncated?)",
+                             file=self.path) from None
+        if not chunk:
+            self._eof = True
+        return chunk
+
+    def readline(self) -> bytes | None:
+        """Next line without its newline, or None at end of file."""
+        while True:
+            i = self._buf.find(b"\n", self._pos)
+            if i >= 0:
+                line = self._buf[self._pos:i]
+                self._pos = i + 1
+                self.line += 1
+                return line
+            if self._eof:
+                if self._pos < len(self._buf):
+                    line = self._buf[self._pos:]
+                    self._pos = len(self._buf)
+                    self.line += 1
+                    return line
+                return None
+            chunk = self._read_chunk()
+            self._buf = self._buf[self._pos:] + chunk
+            self._pos = 0
+
+    def at_eof(self) -> bool:
+        """True when nothing but whitespace is left."""
+        while True:
+            if self._buf[self._pos:].strip():
+                return False
+            if self._eof:
+                return True
+            self._buf = self._read_chunk()
+            self._pos = 0
+
+    def read_lines(self, n: int) -> tuple[bytes, int]:
+        """The next ``n`` lines as one block, and how many were actually there (< n at EOF)."""
+        parts: list[bytes] = []
+        need = n
+        got = 0
+        while need > 0:
+            buf, pos = self._buf, self._pos
+            avail = len(buf) - pos
+            # Count newlines in a growing window: a tiny frame must not scan a whole chunk.
+            window = min(avail, max(4096, need * 96))
+            while True:
+                count = buf.count(b"\n", pos, pos + window)
+                if count >= need or window == avail:
+                    break
+                window = min(avail, 2 * window)
+            if count >= need:
+                arr = np.frombuffer(buf, np.uint8, count=window, offset=pos)
+                end = pos + int(np.flatnonzero(arr == 10)[need - 1]) + 1
+                parts.append(buf[pos:end])
+                self._pos = end
+                got += need
+                need = 0
+                break
+            if avail:
+                parts.append(buf[pos:])
+            got += count
+            need -= count
+            self._buf, self._pos = b"", 0
+            if self._eof:
+                break
+            self._buf = self._read_chunk()
+        block = b"".join(parts)
+        if need > 0 and block and not block.endswith(b"\n"):
+            got += 1  # a last line without a newline at end of file still counts
+        self.line += got
+        return block, got
+
+
+def parse_block(block: bytes, ncols: int, *, file: str, first_line: int,
+                frame: int | None = None, timestep: int | None = None,
+                comment: str | None = None) -> np.ndarray:
+    """Parse whitespace-separated numeric rows into a float64 array of shape (rows, ncols).
+
+    ``first_line`` is the file line number of the block's first row, for error messages.
+    """
+    where = dict(file=file, frame=frame, timestep=timestep)
+    if not block.strip():
+        return np.zeros((0, ncols))
+    # Leading blank lines (data-file sections) would shift the reported line numbers.
+    body = block.lstrip()
+    first_line += block.count(b"\n", 0, len(block) - len(body))
+    block = body
+    _check_row_width(block, ncols, first_line, where, comment)
+    try:
+        df = pd.read_csv(io.BytesIO(block), sep=r"\s+", header=None, dtype=np.float64,
+                         comment=comment, engine="c")
+    except pd.errors.ParserError as exc:
+        msg = str(exc)
+        # "Expected 3 fields in line 5, saw 4": translate the block line to a file line
+        m = re.search(r"Expected (\d+) fields in line (\d+), saw (\d+)", msg)
+        if m:
+            raise InputError(f"line {first_line + int(m.group(2)) - 1} has {m.group(3)} "
+                             f"values, expected {ncols}", **where) from None
+        raise InputError(f"cannot parse data rows starting at line {first_line}: {msg}",
+                         **where) from None
+    except pd.errors.EmptyDataError:
+        return np.zeros((0, ncols))
+    except ValueError as exc:
+        raise InputError(f"non-numeric value in data rows starting at line {first_line} "
+                         f"({exc})", **where) from None
+    arr = df.to_numpy(dtype=np.float64)
+    if arr.shape[1] != ncols:
+        raise InputError(f"data rows starting at line {first_line} have {arr.shape[1]} "
+                         f"values, expected {ncols}", **where)
+    if np.isnan(arr).any():
+        # pandas pads a short row with NaN: tell that apart from a NaN in the file
+        _check_all_rows(block, ncols, first_line, where, comment)
+    return arr
+
+
+def _check_all_rows(block: bytes, ncols: int, first_line: int, where: dict,
+                    comment: str | None) -> None:
+    """Count the values on every line (vectorised) and name the first line with the wrong
+    number. Blank and comment-only lines are allowed."""
+    b = np.frombuffer(block, np.uint8)
+    nl = b == 10
+    line_id = np.cumsum(nl) - nl
+    ws = nl | (b == 32) | (b == 9) | (b == 13)
+    if comment:
+        h = (b == ord(comment)).astype(np.int64)
+        ch = np.cumsum(h)
+        starts = np.r_[0, np.flatnonzero(nl) + 1]
+        starts = starts[starts < len(b)]
+        base = np.zeros(int(line_id[-1]) + 1, np.int64)
+        base[line_id[starts]] = ch[starts] - h[starts]
+        ws |= (ch - base[line_id]) > 0
+    token_start = ~ws & np.r_[True, ws[:-1]]
+    counts = np.bincount(line_id[token_start], minlength=int(line_id[-1]) + 1)
+    bad = np.flatnonzero((counts != 0) & (counts != ncols))
+    if len(bad):
+        k = int(bad[0])
+        raise InputError(f"line {first_line + k} has {counts[k]} values, expected {ncols}",
+                         **where)
+
+
+def _check_row_width(block: bytes, ncols: int, first_line: int, where: dict,
+                     comment: str | None) -> None:
+    """Check the first and last rows: pandas infers the width from the first row and pads a
+    short last row (a file cut mid-line) with NaN, which could hide in an unused column."""
+    first = block.split(b"\n", 1)[0]
+    last_start = block.rstrip().rfind(b"\n") + 1
+    last = block[last_start:]
+    last_no = first_line + block.count(b"\n", 0, last_start)
+    for no, row in ((first_line, first), (last_no, last)):
+        if comment:
+            row = row.split(comment.encode(), 1)[0]
+        k = len(row.split())
+        if k and k != ncols:
+            raise InputError(f"line {no} has {k} values, expected {ncols}", **where)
+
+
+def first_bad_row(mask_ok: np.ndarray) -> int | None:
+    """Index of the first False in a boolean row mask, or None."""
+    bad = np.flatnonzero(~mask_ok)
+    return int(bad[0]) if len(bad) else None
+
+
+def exact_ints(values: np.ndarray, what: str, *, file: str, first_line: int,
+               frame: int | None = None, timestep: int | None = None) -> np.ndarray:
+    """Convert float values that must be integers (ids, types, image flags) to int64 exactly."""
+    v = np.asarray(values, dtype=np.float64)
+    ok = np.isfinite(v) & (v == np.rint(v)) & (np.abs(v) < 2.0 ** 53)
+    i = first_bad_row(ok)
+    if i is not None:
+        raise InputError(f"{what} on line {first_line + i} is not an integer ({v[i]!r})",
+                         file=file, frame=frame, timestep=timestep)
+    return v.astype(np.int64)

@@ -1,0 +1,432 @@
+"""Streaming readers of LAMMPS ``dump custom`` (particles) and ``dump local`` (contacts).
+
+Both read one frame at a time (a long dump never has to fit in memory), plain or gzipped,
+and accept the header items LAMMPS writes (``UNITS`` and ``TIME`` included). Box bounds
+follow the LAMMPS Howto triclinic page: a triclinic dump stores the *bounding box* plus the
+tilts, which are converted back to ``xlo xhi ylo yhi``.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from typing import Collection, Iterator, Sequence
+
+import numpy as np
+
+from ..errors import InputError
+from ..snapshot import Cell
+from ._io import ByteReader, exact_ints, first_bad_row, parse_block
+
+# z of a 2D assembly must vanish; beyond this fraction of the box size it is 3D data.
+Z_TOLERANCE = 1e-9
+
+_POSITION_SETS = (("x", "y", False, False), ("xs", "ys", True, False),
+                  ("xu", "yu", False, True), ("xsu", "ysu", True, True))
+
+
+@dataclass(frozen=True)
+class Box:
+    """A dump frame's box: the 2D cell plus the z bounds (kept to check z = 0 data)."""
+
+    cell: Cell
+    zlo: float
+    zhi: float
+
+
+@dataclass(frozen=True)
+class AtomsFrame:
+    """One ``dump custom`` frame, converted to the Snapshot conventions.
+
+    ``positions`` are Cartesian; when ``image`` is set, ``positions + H @ image`` are the
+    unwrapped positions. ``columns`` holds every column of the frame as read (float64).
+    """
+
+    timestep: int
+    cell: Cell
+    ids: np.ndarray
+    positions: np.ndarray
+    radii: np.ndarray | None
+    image: np.ndarray | None
+    frame: int
+    source: str
+    types: np.ndarray | None = None
+    columns: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
+
+    @property
+    def n_atoms(self) -> int:
+        return len(self.ids)
+
+    @property
+    def unwrapped(self) -> np.ndarray:
+        """Unwrapped positions (the positions themselves without image flags)."""
+        if self.image is None:
+            return self.positions
+        return self.positions + self.cell.shift(self.image)
+
+
+@dataclass(frozen=True)
+class LocalFrame:
+    """One ``dump local`` frame: named float64 columns, the timestep and the cell.
+
+    Dict-like on column names: ``frame["c_pl[1]"]``, ``"fx" in frame``, ``frame.keys()``.
+    ``first_line`` is the file line of the first entry (for error messages).
+    """
+
+    timestep: int
+    cell: Cell
+    data: dict[str, np.ndarray]
+    n_entries: int
+    frame: int
+    source: str
+    first_line: int = 0
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        try:
+            return self.data[name]
+        except KeyError:
+            raise InputError(f"no column {name!r}; columns present: {', '.join(self.data)}",
+                             file=self.source, frame=self.frame,
+                             timestep=self.timestep) from None
+
+    def __contains__(self, name: object) -> bool:
+        return name in self.data
+
+    def __iter__(self):
+        return iter(self.data)
+
+    def keys(self):
+        return self.data.keys()
+
+    @property
+    def names(self) -> list[str]:
+        return list(self.data)
+
+
+# ---------------------------------------------------------------------------------------
+# Frame headers
+# ---------------------------------------------------------------------------------------
+
+@dataclass
+class _Header:
+    timestep: int
+    count: int
+    box: Box
+    names: list[str]
+    first_line: int  # file line of the first data row
+
+
+def _value_line(r: ByteReader, item: str, frame: int, timestep: int | None) -> str:
+    line = r.readline()
+    if line is None:
+        raise InputError(f"file ends after 'ITEM: {item}' (truncated frame)", file=r.path,
+                         frame=frame, timestep=timestep)
+    return line.decode("ascii", "replace").strip()
+
+
+def _int_value(r: ByteReader, item: str, frame: int, timestep: int | None) -> int:
+    text = _value_line(r, item, frame, timestep)
+    try:
+        return int(text.split()[0])
+    except (ValueError, IndexError):
+        raise InputError(f"line {r.line}: 'ITEM: {item}' is followed by {text!r}, "
+                         f"not an integer", file=r.path, frame=frame,
+                         timestep=timestep) from None
+
+
+def _parse_box(r: ByteReader, tokens: list[str], frame: int, timestep: int | None) -> Box:
+    where = dict(file=r.path, frame=frame, timestep=timestep)
+    rest = tokens[2:]
+    if "abc" in rest or "origin" in rest:
+        raise InputError("general triclinic box ('BOX BOUNDS abc origin') is not supported; "
+                         "write the dump without 'dump_modify triclinic/general yes'", **where)
+    triclinic = rest[:3] == ["xy", "xz", "yz"]
+    flags = rest[3:] if triclinic else rest
+    rows = []
+    for _ in range(3):
+        text = _value_line(r, "BOX BOUNDS", frame, timestep)
+        try:
+            vals = [float(v) for v in text.split()]
+        except ValueError:
+            vals = []
+        if len(vals) != (3 if triclinic else 2) or not np.all(np.isfinite(vals)):
+            raise InputError(f"line {r.line}: bad box bounds line {text!r} (expected "
+                             f"{3 if triclinic else 2} finite numbers)", **where)
+        rows.append(vals)
+    if triclinic:
+        (xlo_b, xhi_b, xy), (ylo_b, yhi_b, xz), (zlo, zhi, yz) = rows
+        if xz != 0.0 or yz != 0.0:
+            raise InputError(f"3D data: box tilts xz={xz:g}, yz={yz:g} are nonzero", **where)
+        # LAMMPS writes the bounding box of the tilted cell; undo that (Howto triclinic).
+        xlo = xlo_b - min(0.0, xy, xz, xy + xz)
+        xhi = xhi_b - max(0.0, xy, xz, xy + xz)
+        ylo = ylo_b - min(0.0, yz)
+        yhi = yhi_b - max(0.0, yz)
+    else:
+        (xlo, xhi), (ylo, yhi), (zlo, zhi) = rows
+        xy = 0.0
+    # Old LAMMPS versions wrote no boundary flags; such dumps came from periodic boxes.
+    px, py = (flags[0] == "pp", flags[1] == "pp") if len(flags) >= 2 else (True, True)
+    if px != py:
+        raise InputError(f"box is periodic in one direction only (boundary "
+                         f"{flags[0]} {flags[1]}); dem_strain needs x and y both periodic "
+                         f"or both bounded", **where)
+    try:
+        cell = Cell.from_bounds(xlo, xhi, ylo, yhi, xy, periodic=px)
+    except InputError as exc:
+        raise exc.located(**where) from None
+    return Box(cell=cell, zlo=zlo, zhi=zhi)
+
+
+def _read_header(r: ByteReader, kind: str, frame: int) -> _Header | None:
+    """Read one frame header; None at a clean end of file. ``kind`` is ATOMS or ENTRIES."""
+    timestep = count = box = None
+    started = False
+    while True:
+        raw = r.readline()
+        if raw is None:
+            if not started:
+                return None
+            raise InputError("file ends inside a frame header (truncated frame)",
+                             file=r.path, frame=frame, timestep=timestep)
+        text = raw.decode("ascii", "replace").strip()
+        if not text:
+            continue
+        if not text.startswith("ITEM:"):
+            raise InputError(f"line {r.line}: expected an 'ITEM:' line, found {text[:60]!r} "
+                             f"(not a LAMMPS dump, or more rows than the header says)",
+                             file=r.path, frame=frame, timestep=timestep)
+        started = True
+        item = text[5:].strip()
+        tokens = item.split()
+        if item == "TIMESTEP":
+            timestep = _int_value(r, item, frame, timestep)
+        elif item.startswith("NUMBER OF"):
+            what = item[len("NUMBER OF"):].strip()
+            expected = "ATOMS" if kind == "ATOMS" else "ENTRIES"
+            if what != expected:
+                other = "dump local" if what == "ENTRIES" else "dump custom"
+                raise InputError(f"line {r.line}: 'ITEM: {item}': this is a {other} file, "
+                                 f"expected 'NUMBER OF {expected}'", file=r.path,
+                                 frame=frame, timestep=timestep)
+            count = _int_value(r, item, frame, timestep)
+            if count < 0:
+                raise InputError(f"line {r.line}: negative count {count}", file=r.path,
+                                 frame=frame, timestep=timestep)
+        elif tokens[:2] == ["BOX", "BOUNDS"]:
+            box = _parse_box(r, tokens, frame, timestep)
+        elif tokens and tokens[0] in ("UNITS", "TIME"):
+            _value_line(r, item, frame, timestep)
+        elif tokens and tokens[0] in ("ATOMS", "ENTRIES"):
+            if tokens[0] != kind:
+                other = "dump local" if tokens[0] == "ENTRIES" else "dump custom"
+                raise InputError(f"line {r.line}: 'ITEM: {tokens[0]}': this is a {other} "
+                                 f"file", file=r.path, frame=frame, timestep=timestep)
+            missing = [n for n, v in (("TIMESTEP", timestep), (f"NUMBER OF {kind}"
+                                      if kind == "ATOMS" else "NUMBER OF ENTRIES", count),
+                                      ("BOX BOUNDS", box)) if v is None]
+            if missing:
+                raise InputError(f"line {r.line}: frame header lacks "
+                                 f"{', '.join('ITEM: ' + m for m in missing)}",
+                                 file=r.path, frame=frame, timestep=timestep)
+            names = tokens[1:]
+            dup = sorted({n for n in names if names.count(n) > 1})
+            if dup:
+                raise InputError(f"line {r.line}: column {dup[0]!r} appears twice",
+                                 file=r.path, frame=frame, timestep=timestep)
+            return _Header(timestep, count, box, names, r.line + 1)
+        else:
+            raise InputError(f"line {r.line}: unknown header item {text[:60]!r}",
+                             file=r.path, frame=frame, timestep=timestep)
+
+
+def _read_rows(r: ByteReader, h: _Header, frame: int, what: str) -> bytes:
+    block, got = r.read_lines(h.count)
+    where = dict(file=r.path, frame=frame, timestep=h.timestep)
+    if got < h.count:
+        raise InputError(f"truncated frame: header says {h.count} {what}, file ends after "
+                         f"{got}", **where)
+    pos = block.find(b"ITEM:")
+    if pos >= 0:
+        found = block.count(b"\n", 0, pos)
+        raise InputError(f"truncated frame: header says {h.count} {what}, found {found} "
+                         f"before the next 'ITEM:' line", **where)
+    return block
+
+
+def _frames(path: str | os.PathLike, kind: str,
+            timesteps: Collection[int] | None) -> Iterator[tuple[ByteReader, _Header, int,
+                                                                 bytes | None]]:
+    """Yield (reader, header, frame index, data block or None if skipped) per frame."""
+    with ByteReader(path) as r:
+        frame = 0
+        while True:
+            h = _read_header(r, kind, frame)
+            if h is None:
+                if frame == 0:
+                    raise InputError("file is empty (no dump frames)", file=r.path)
+                return
+            what = "atoms" if kind == "ATOMS" else "entries"
+            block = _read_rows(r, h, frame, what)
+            if timesteps is not None and h.timestep not in timesteps:
+                block = None
+            yield r, h, frame, block
+            frame += 1
+
+
+# ---------------------------------------------------------------------------------------
+# dump custom
+# ---------------------------------------------------------------------------------------
+
+def read_dump_custom(path: str | os.PathLike, *,
+                     timesteps: Collection[int] | None = None) -> Iterator[AtomsFrame]:
+    """Iterate over the frames of a LAMMPS ``dump custom`` (or ``dump atom``) file.
+
+    Needs ``id`` and positions (``x y``, ``xs ys``, ``xu yu`` or ``xsu ysu``); reads
+    ``type``, ``ix iy``, ``radius`` or ``diameter`` when present, any column order, plain
+    or gzipped. ``timesteps`` restricts parsing to those timesteps (others are skipped
+    cheaply; frame indices still count every frame). Raises InputError on bad input.
+    """
+    for r, h, frame, block in _frames(path, "ATOMS", timesteps):
+        if block is None:
+            continue
+        yield _atoms_frame(r.path, h, frame, block)
+
+
+def _atoms_frame(path: str, h: _Header, frame: int, block: bytes) -> AtomsFrame:
+    where = dict(file=path, frame=frame, timestep=h.timestep)
+    names = h.names
+    arr = parse_block(block, len(names), file=path, first_line=h.first_line, frame=frame,
+                      timestep=h.timestep)
+    if arr.shape[0] != h.count:
+        raise InputError(f"found {arr.shape[0]} atom rows, header says {h.count}", **where)
+    cols = {n: arr[:, i] for i, n in enumerate(names)}
+    cell = h.box.cell
+
+    def finite(name: str) -> np.ndarray:
+        v = cols[name]
+        i = first_bad_row(np.isfinite(v))
+        if i is not None:
+            raise InputError(f"column {name!r} has a NaN or infinite value on line "
+                             f"{h.first_line + i}", **where)
+        return v
+
+    if "id" not in cols:
+        raise InputError(f"dump custom needs an 'id' column; columns present: "
+                         f"{' '.join(names)}", **where)
+    ids = exact_ints(cols["id"], "atom id", file=path, first_line=h.first_line,
+                     frame=frame, timestep=h.timestep)
+    types = None
+    if "type" in cols:
+        types = exact_ints(cols["type"], "atom type", file=path, first_line=h.first_line,
+                           frame=frame, timestep=h.timestep)
+
+    available = {(a, b): (scaled, unwrapped) for a, b, scaled, unwrapped in _POSITION_SETS
+                 if a in cols and b in cols}
+    if not available:
+        raise InputError("dump custom needs positions: one of 'x y', 'xs ys', 'xu yu', "
+                         f"'xsu ysu'; columns present: {' '.join(names)}", **where)
+    has_image = "ix" in cols and "iy" in cols
+    wrapped = [k for k, (_, u) in available.items() if not u]
+    unwrapped = [k for k, (_, u) in available.items() if u]
+    # Wrapped positions with image flags are what LAMMPS integrates; else unwrapped; else
+    # wrapped positions alone (the contacts' branch vectors then fix the image shifts).
+    if wrapped and has_image:
+        key = wrapped[0]
+    elif unwrapped:
+        key = unwrapped[0]
+    else:
+        key = wrapped[0]
+    scaled, is_unwrapped = available[key]
+    xy = np.column_stack([finite(key[0]), finite(key[1])])
+    frac = xy if scaled else None
+    image = None
+    if is_unwrapped:
+        if cell.periodic:
+            s = frac if scaled else cell.fractional(xy)
+            image = np.floor(s).astype(np.int64)
+            positions = cell.cartesian(s - image)
+        else:
+            positions = cell.cartesian(frac) if scaled else xy
+    else:
+        positions = cell.cartesian(frac) if scaled else xy
+        if has_image:
+            image = np.column_stack([
+                exact_ints(cols[n], f"image flag {n}", file=path, first_line=h.first_line,
+                           frame=frame, timestep=h.timestep) for n in ("ix", "iy")])
+
+    _check_z(cols, h, where)
+
+    radii = None
+    if "radius" in cols:
+        radii = finite("radius").copy()
+    elif "diameter" in cols:
+        radii = finite("diameter") / 2.0
+    if radii is not None:
+        i = first_bad_row(radii >= 0)
+        if i is not None:
+            raise InputError(f"negative radius on line {h.first_line + i}", **where)
+    return AtomsFrame(timestep=h.timestep, cell=cell, ids=ids, positions=positions,
+                      radii=radii, image=image, frame=frame, source=path, types=types,
+                      columns=cols)
+
+
+def _check_z(cols: dict[str, np.ndarray], h: _Header, where: dict) -> None:
+    """Refuse 3D data: any z coordinate away from the plane z = 0."""
+    cell = h.box.cell
+    lz = h.box.zhi - h.box.zlo
+    tol = Z_TOLERANCE * max(cell.lx, cell.ly, abs(lz))
+    for name in ("z", "zu", "zs", "zsu"):
+        if name not in cols:
+            continue
+        z = cols[name]
+        if name in ("zs", "zsu"):
+            z = h.box.zlo + z * lz
+        bad = ~(np.abs(z) <= tol)  # NaN counts as bad
+        if np.any(bad):
+            i = int(np.flatnonzero(bad)[0])
+            raise InputError(f"3D data: column {name!r} gives z = {z[i]:g} on line "
+                             f"{h.first_line + i} (dem_strain handles 2D assemblies, z = 0)",
+                             **where)
+
+
+# ---------------------------------------------------------------------------------------
+# dump local
+# ---------------------------------------------------------------------------------------
+
+def read_dump_local(path: str | os.PathLike, columns: Sequence[str] | None = None, *,
+                    names: Sequence[str] | None = None,
+                    timesteps: Collection[int] | None = None) -> Iterator[LocalFrame]:
+    """Iterate over the frames of a LAMMPS ``dump local`` file.
+
+    ``columns``: keep only these columns (InputError naming the needed and present ones if
+    one is missing). ``names``: column names to use instead of the ``ITEM: ENTRIES`` line
+    (for files whose header names none). Frames with zero entries give empty arrays.
+    """
+    keep = list(columns) if columns is not None else None
+    for r, h, frame, block in _frames(path, "ENTRIES", timesteps):
+        if block is None:
+            continue
+        where = dict(file=r.path, frame=frame, timestep=h.timestep)
+        col_names = list(names) if names is not None else h.names
+        if names is not None and h.names and len(h.names) != len(col_names):
+            raise InputError(f"names= gives {len(col_names)} columns, the file's ENTRIES line "
+                             f"names {len(h.names)}", **where)
+        if not col_names:
+            raise InputError("'ITEM: ENTRIES' names no columns; pass names=[...]", **where)
+        arr = parse_block(block, len(col_names), file=r.path, first_line=h.first_line,
+                          frame=frame, timestep=h.timestep)
+        if arr.shape[0] != h.count:
+            raise InputError(f"found {arr.shape[0]} entry rows, header says {h.count}",
+                             **where)
+        data = {n: arr[:, i] for i, n in enumerate(col_names)}
+        if keep is not None:
+            missing = [c for c in keep if c not in data]
+            if missing:
+                raise InputError(f"needs columns {' '.join(keep)}; missing "
+                                 f"{' '.join(missing)}; columns present: "
+                                 f"{' '.join(col_names)}", **where)
+            data = {c: np.ascontiguousarray(data[c]) for c in keep}
+        yield LocalFrame(timestep=h.timestep, cell=h.box.cell, data=data,
+                         n_entries=h.count, frame=frame, source=r.path,
+                         first_line=h.first_line)
