@@ -1,0 +1,10 @@
+"""Protocols: the shipped LAMMPS decks and the runner that drives them in-situ.
+
+This layer (and only this layer) talks to LAMMPS; importing it does not import ``lammps``
+until a :class:`LammpsRun` is made.
+"""
+
+from .decks import DECKS, deck_dir, deck_path
+from .runner import PAIR_FIELDS, Frame, LammpsRun
+
+__all__ = ["DECKS", "PAIR_FIELDS", "Frame", "LammpsRun", "deck_dir", "deck_path"]

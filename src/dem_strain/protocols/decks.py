@@ -1,0 +1,33 @@
+"""Where the shipped LAMMPS decks live.
+
+The decks are in the repository's top-level ``lammps_inputs/`` (plain files, runnable with
+``lmp -in``). ``DEM_STRAIN_DECKS`` overrides the folder (e.g. for an installed package).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from ..errors import LammpsError
+
+DECKS = ("prepare", "biaxial", "shear", "biaxial-walls")
+
+
+def deck_dir() -> Path:
+    """The folder holding the shipped decks."""
+    env = os.environ.get("DEM_STRAIN_DECKS")
+    if env:
+        return Path(env)
+    # src/dem_strain/protocols/decks.py -> repository root
+    return Path(__file__).resolve().parents[3] / "lammps_inputs"
+
+
+def deck_path(name: str) -> Path:
+    """Path of shipped deck ``name`` (with or without ``.in``); clear error if missing."""
+    stem = name[:-3] if name.endswith(".in") else name
+    path = deck_dir() / f"{stem}.in"
+    if not path.is_file():
+        raise LammpsError(f"no shipped LAMMPS deck {stem!r} at {path} "
+                          f"(decks: {', '.join(DECKS)}; set DEM_STRAIN_DECKS to their folder)")
+    return path

@@ -1,0 +1,509 @@
+"""Drive a shipped LAMMPS deck through the ``lammps`` Python module and extract snapshots.
+
+:class:`LammpsRun` opens a deck with ``-var`` overrides, then :meth:`LammpsRun.run` does ONE
+``run N`` during which a ``fix external pf/callback`` hands control to Python on the wanted
+steps (a loop of ``run 1`` would stop fix deform from deforming: DESIGN.md). On each wanted
+step the state is gathered (over MPI ranks with mpi4py) into a
+:class:`dem_strain.snapshot.Snapshot`, together with LAMMPS's virial pressure tensor.
+
+Facts about the 22 Jul 2025 wheel this relies on (each is a test in
+tests/test_lammps_runner.py):
+
+* ``compute pair/local`` rows line up with ``compute property/local patom1 patom2`` only
+  when BOTH use ``cutoff radius``.
+* ``pair_style granular`` single() extras: p1 p2 p3 = tangential force on i, p4 = its
+  magnitude, p10 p11 p12 = x_i - x_j of the interacting image; ``fx fy`` = NORMAL force on i
+  only. The docs call p5-p9 rolling/twisting torques: without rolling/twisting models they
+  hold stale or uninitialised values (denormals seen here), so they are never read.
+* In the callback at step n the box is the one fix deform set at the end of step n-1: the
+  box the step-n forces (and ghost images, hence p10 p11) were computed in. So the first two
+  frames of a deforming run share a box; every frame is self-consistent.
+* The virial is only tallied on steps some output asked for: ``fix ave/time`` on the
+  pressure compute makes LAMMPS tally it on every callback step.
+* LAMMPS has no local-style variables ("Unknown variable style: local"), so a ``dump local``
+  cannot write normal + tangential summed: contacts.dump is written from Python instead.
+* An exception raised inside a ctypes callback is printed and swallowed; the callback stores
+  it and trips an internal variable watched by ``fix halt``, and :meth:`run` re-raises it.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from ..errors import LammpsError
+from ..lammps_env import import_lammps
+from ..snapshot import Cell, Contacts, Snapshot, WallBox, WallContacts
+
+# Prefix of every LAMMPS ID the runner defines, so it never collides with a deck's IDs.
+_P = "dsr_"
+
+# Columns asked from compute pair/local, by pair style family. Granular: normal force,
+# tangential force, x_i - x_j (p10 p11). gran/hooke/history has 10 extras: dx dy instead.
+PAIR_FIELDS = {
+    "granular": "fx fy p1 p2 p10 p11",
+    "gran": "fx fy p1 p2 dx dy",
+}
+
+# Image flags: 32-bit imageint packs 3 x 10 bits, each offset by 512 (LAMMPS lmptype.h).
+_IMGBITS, _IMGMASK, _IMGMAX = 10, 1023, 512
+
+
+@dataclass
+class Frame:
+    """One extracted state: the snapshot and LAMMPS's own view of it.
+
+    ``pressure`` is LAMMPS's virial pressure tensor (pxx, pyy, pxy), compression positive;
+    the tension-positive stress is ``-pressure``. ``natoms`` is the global atom count.
+    """
+
+    snapshot: Snapshot
+    pressure: np.ndarray
+    natoms: int
+    kinetic_energy: float = math.nan
+    atom_types: np.ndarray | None = None
+    bounds: tuple[float, float, float, float, float] | None = None  # xlo xhi ylo yhi xy, raw
+
+    @property
+    def timestep(self) -> int:
+        return self.snapshot.timestep
+
+    @property
+    def stress(self) -> np.ndarray:
+        """LAMMPS virial stress, tension positive, as a 2x2 tensor."""
+        pxx, pyy, pxy = self.pressure
+        return -np.array([[pxx, pxy], [pxy, pyy]])
+
+
+@dataclass
+class _RunPlan:
+    start: int
+    stop: int
+    every: int | None
+    dump_every: int | None
+    frames: list = field(default_factory=list)
+
+    def wanted(self, step: int) -> tuple[bool, bool]:
+        """(analyze?, dump?) at ``step``: every k steps from the start, first and last included."""
+        rel = step - self.start
+        if rel < 0 or step > self.stop:
+            return False, False
+        edge = step in (self.start, self.stop)
+        an = self.every is not None and (edge or rel % self.every == 0)
+        du = self.dump_every is not None and (edge or rel % self.dump_every == 0)
+        return an, du
+
+
+class LammpsRun:
+    """A LAMMPS instance running one deck, with in-situ snapshot extraction.
+
+    ``variables`` become ``-var NAME VALUE`` command-line arguments, which take precedence
+    over the deck's ``variable NAME index default`` lines. ``comm`` is an mpi4py
+    communicator (default: COMM_WORLD when running on more than one rank).
+    ``pair`` picks the pair/local columns (see :data:`PAIR_FIELDS`).
+    """
+
+    def __init__(self, deck: str | os.PathLike | None = None,
+                 variables: Mapping[str, object] | None = None, *,
+                 log: str | None = None, screen: bool = False, comm=None,
+                 pair: str = "granular", cmdargs: Sequence[str] = (),
+                 max_overlap: float = 0.5):
+        self._lammps = import_lammps()
+        args = ["-log", str(log) if log else "none"]
+        if not screen:
+            args += ["-screen", "none"]
+        for name, value in (variables or {}).items():
+            args += ["-var", str(name)] + str(value).split()
+        args += list(cmdargs)
+        self.comm = comm if comm is not None else _world_comm()
+        if pair not in PAIR_FIELDS:
+            raise LammpsError(f"unknown pair family {pair!r}; one of {sorted(PAIR_FIELDS)}")
+        self.pair = pair
+        # Largest overlap / smaller radius accepted before a state counts as blown up.
+        self.max_overlap = float(max_overlap)
+        try:
+            if self.comm is not None and self.comm.Get_size() > 1:
+                self.lmp = self._lammps.lammps(cmdargs=args, comm=self.comm)
+            else:
+                self.lmp = self._lammps.lammps(cmdargs=args)
+        except Exception as exc:  # the wrapper raises a bare Exception with LAMMPS's text
+            raise LammpsError(f"cannot start LAMMPS: {exc}") from None
+        self._defined = False
+        self._walls: list[str] | None = None
+        self._pending: BaseException | None = None
+        self._plan: _RunPlan | None = None
+        self._callback: Callable[[Frame], None] | None = None
+        self._dump_dir: Path | None = None
+        self.natoms0: int | None = None
+        if deck is not None:
+            self.file(deck)
+
+    # -- plain command access, with LAMMPS errors turned into LammpsError --------------------
+    @property
+    def rank(self) -> int:
+        return 0 if self.comm is None else self.comm.Get_rank()
+
+    def command(self, line: str) -> None:
+        """One LAMMPS command; a LAMMPS error becomes :class:`LammpsError` with its message."""
+        try:
+            self.lmp.command(line)
+        except Exception as exc:
+            raise LammpsError(_lammps_message(exc, line)) from None
+
+    def commands(self, lines: Iterable[str] | str) -> None:
+        if isinstance(lines, str):
+            lines = lines.splitlines()
+        for line in lines:
+            if line.strip():
+                self.command(line)
+
+    def file(self, deck: str | os.PathLike) -> None:
+        """Execute a deck file (relative paths in it resolve against the working directory)."""
+        path = Path(deck)
+        if not path.is_file():
+            raise LammpsError(f"no LAMMPS deck at {path}")
+        try:
+            self.lmp.file(str(path))
+        except Exception as exc:
+            raise LammpsError(_lammps_message(exc, None), file=str(path)) from None
+        self.natoms0 = int(self.lmp.get_natoms())
+
+    def close(self) -> None:
+        if getattr(self, "lmp", None) is not None:
+            self.lmp.close()
+            self.lmp = None
+
+    def __enter__(self) -> "LammpsRun":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @property
+    def timestep(self) -> int:
+        return int(self.lmp.extract_global("ntimestep"))
+
+    def variable(self, name: str):
+        """Value of an equal- or string-style LAMMPS variable (None if undefined)."""
+        # ask first: extract_variable on an unknown name leaves an error pending in the
+        # wrapper that the NEXT library call raises
+        if not self.lmp.has_id("variable", name):
+            return None
+        try:
+            return self.lmp.extract_variable(name)
+        except Exception:
+            return None
+
+    # -- extraction ------------------------------------------------------------------------
+    def _define(self) -> None:
+        """Computes the extraction needs; defined once, after the deck."""
+        if self._defined:
+            return
+        fields = PAIR_FIELDS[self.pair]
+        self.commands([
+            # both with `cutoff radius`, else the rows do not line up (test a)
+            f"compute {_P}pl all pair/local {fields} cutoff radius",
+            f"compute {_P}pp all property/local patom1 patom2 cutoff radius",
+            f"compute {_P}press all pressure NULL virial",
+            f"compute {_P}ke all ke",
+            # halt flag the callback sets when it caught an exception (see module doc)
+            f"variable {_P}abort internal 0",
+        ])
+        self._defined = True
+
+    def _wall_fixes(self) -> list[str]:
+        if self._walls is not None:
+            return self._walls
+        names = self.variable("wall_fixes")
+        self._walls = str(names).split() if names else []
+        return self._walls
+
+    def _local_atoms(self) -> dict[str, np.ndarray]:
+        lmp = self.lmp
+        n = int(lmp.extract_global("nlocal"))
+        npy = lmp.numpy
+        # copies: the numpy views point into LAMMPS memory, reallocated on the next step
+        out = {
+            "id": np.array(npy.extract_atom("id")[:n], dtype=np.int64),
+            "type": np.array(npy.extract_atom("type")[:n], dtype=np.int64),
+            "x": np.array(npy.extract_atom("x")[:n, :2], dtype=float),
+            "radius": np.array(npy.extract_atom("radius")[:n], dtype=float),
+        }
+        img = np.array(npy.extract_atom("image")[:n], dtype=np.int64)
+        out["image"] = np.column_stack([(img & _IMGMASK) - _IMGMAX,
+                                        ((img >> _IMGBITS) & _IMGMASK) - _IMGMAX])
+        return out
+
+    def _local_contacts(self) -> np.ndarray:
+        """(M, 8) rows id1 id2 fnx fny ftx fty dx dy of this rank."""
+        from lammps import LMP_SIZE_ROWS, LMP_STYLE_LOCAL, LMP_TYPE_ARRAY  # noqa: PLC0415
+        lmp = self.lmp
+        rows = lmp.extract_compute(f"{_P}pl", LMP_STYLE_LOCAL, LMP_SIZE_ROWS)
+        rows2 = lmp.extract_compute(f"{_P}pp", LMP_STYLE_LOCAL, LMP_SIZE_ROWS)
+        if rows != rows2:
+            raise LammpsError(f"pair/local has {rows} rows but property/local {rows2}")
+        if not rows:
+            return np.zeros((0, 8))
+        forces = np.array(lmp.numpy.extract_compute(f"{_P}pl", LMP_STYLE_LOCAL, LMP_TYPE_ARRAY),
+                          dtype=float).reshape(rows, 6)
+        pairs = np.array(lmp.numpy.extract_compute(f"{_P}pp", LMP_STYLE_LOCAL, LMP_TYPE_ARRAY),
+                         dtype=float).reshape(rows, 2)
+        return np.column_stack([pairs, forces])
+
+    def _local_walls(self) -> list[np.ndarray]:
+        """Per wall fix: (m, 5) rows id fx fy px py of this rank's atoms touching it."""
+        from lammps import LMP_STYLE_ATOM, LMP_TYPE_ARRAY  # noqa: PLC0415
+        out = []
+        n = int(self.lmp.extract_global("nlocal"))
+        ids = np.array(self.lmp.numpy.extract_atom("id")[:n], dtype=float)
+        for fid in self._wall_fixes():
+            arr = self.lmp.numpy.extract_fix(fid, LMP_STYLE_ATOM, LMP_TYPE_ARRAY)
+            arr = np.zeros((0, 8)) if arr is None else np.array(arr[:n], dtype=float)
+            touch = arr[:, 0] != 0  # column 0 = contact flag
+            out.append(np.column_stack([ids[touch], arr[touch, 1], arr[touch, 2],
+                                        arr[touch, 4], arr[touch, 5]]))
+        return out
+
+    def _gather(self, parts):
+        if self.comm is None or self.comm.Get_size() == 1:
+            return [parts]
+        return self.comm.allgather(parts)
+
+    def extract(self) -> Frame:
+        """The current state as a :class:`Frame` (gathered over all ranks, on every rank).
+
+        Call between runs, or let :meth:`run` call it in-situ.
+        """
+        from lammps import LMP_STYLE_GLOBAL, LMP_TYPE_SCALAR, LMP_TYPE_VECTOR  # noqa: PLC0415
+        self._define()
+        lmp = self.lmp
+        step = self.timestep
+        box = lmp.extract_box()
+        (xlo, ylo, _), (xhi, yhi, _), xy, _, _, periodicity, _ = box
+        walls_ids = self._wall_fixes()
+        parts = (self._local_atoms(), self._local_contacts(),
+                 self._local_walls() if walls_ids else [])
+        allparts = self._gather(parts)
+        atoms = {k: np.concatenate([p[0][k] for p in allparts]) for k in parts[0]}
+        rows = np.concatenate([p[1] for p in allparts])
+        order = np.argsort(atoms["id"], kind="stable")
+        atoms = {k: v[order] for k, v in atoms.items()}
+        natoms = int(lmp.get_natoms())
+        if self.natoms0 is not None and natoms != self.natoms0:
+            raise LammpsError(f"lost atoms: {self.natoms0 - natoms} of {self.natoms0}",
+                              timestep=step)
+        contacts = _canonical_contacts(rows)
+        periodic = bool(periodicity[0] and periodicity[1])
+        cell = Cell.from_bounds(xlo, xhi, ylo, yhi, xy, periodic=periodic)
+        walls = wall_contacts = None
+        if walls_ids:
+            vals = [self.variable(n) for n in ("wall_xlo", "wall_xhi", "wall_ylo", "wall_yhi")]
+            if any(v is None for v in vals):
+                raise LammpsError("deck names wall fixes but not the variables "
+                                  "wall_xlo wall_xhi wall_ylo wall_yhi")
+            walls = WallBox(*map(float, vals))
+            w = [np.concatenate([p[2][i] for p in allparts]) for i in range(len(walls_ids))]
+            wall = np.concatenate(w) if w else np.zeros((0, 5))
+            wo = np.lexsort((np.concatenate([np.full(len(a), i) for i, a in enumerate(w)]),
+                             wall[:, 0]))
+            wall = wall[wo]
+            wall_contacts = WallContacts(wall[:, 0].astype(np.int64), wall[:, 3:5], wall[:, 1:3])
+        snap = Snapshot(cell, atoms["id"], atoms["x"], contacts, radii=atoms["radius"],
+                        image=atoms["image"] if periodic else None, walls=walls,
+                        wall_contacts=wall_contacts, timestep=step)
+        self._check_blowup(snap)
+        press = np.array(lmp.numpy.extract_compute(f"{_P}press", LMP_STYLE_GLOBAL,
+                                                   LMP_TYPE_VECTOR), dtype=float)
+        ke = float(lmp.extract_compute(f"{_P}ke", LMP_STYLE_GLOBAL, LMP_TYPE_SCALAR))
+        return Frame(snap, np.array([press[0], press[1], press[3]]), natoms, ke, atoms["type"],
+                     (float(xlo), float(xhi), float(ylo), float(yhi), float(xy)))
+
+    def _check_blowup(self, snap: Snapshot) -> None:
+        bad = None
+        if not np.all(np.isfinite(snap.positions)):
+            bad = "non-finite positions"
+        elif len(snap.contacts) and not np.all(np.isfinite(snap.contacts.force)):
+            bad = "non-finite contact forces"
+        elif len(snap.contacts) and snap.radii is not None and snap.contacts.branch is not None:
+            i1, i2 = snap.contact_indices()
+            dist = np.hypot(*snap.contacts.branch.T)
+            rmin = np.minimum(snap.radii[i1], snap.radii[i2])
+            ratio = (snap.radii[i1] + snap.radii[i2] - dist) / rmin
+            if ratio.max() > self.max_overlap:
+                bad = (f"overlap {ratio.max():.3g} of the smaller radius "
+                       f"(limit {self.max_overlap:g})")
+        if bad:
+            raise LammpsError(f"run blew up: {bad}", timestep=snap.timestep)
+
+    # -- the run ---------------------------------------------------------------------------
+    def run(self, steps: int, analyze_every: int | None = None,
+            callback: Callable[[Frame], None] | None = None, *,
+            dump_every: int | None = None, dump_dir: str | os.PathLike = ".",
+            keep: bool | None = None) -> list[Frame]:
+        """One ``run steps`` with extraction at the start, every k steps, and at the end.
+
+        ``callback(frame)`` is called on every rank for every extracted frame. Frames are
+        returned too when ``keep`` (default: when no callback is given). ``dump_every=K``
+        writes ``atoms.dump`` and ``contacts.dump`` into ``dump_dir`` (rank 0), first and
+        last frame included, floats with 17 significant digits.
+        """
+        steps = int(steps)
+        if steps < 0:
+            raise LammpsError(f"negative run length {steps}")
+        for name, val in (("analyze_every", analyze_every), ("dump_every", dump_every)):
+            if val is not None and int(val) < 1:
+                raise LammpsError(f"{name} must be >= 1, got {val}")
+        self._define()
+        start = self.timestep
+        keep = callback is None if keep is None else keep
+        plan = _RunPlan(start, start + steps, analyze_every, dump_every)
+        self._plan, self._callback, self._keep = plan, callback, keep
+        if dump_every is not None:
+            self._dump_dir = Path(dump_dir)
+            if self.rank == 0:
+                self._dump_dir.mkdir(parents=True, exist_ok=True)
+                for name in ("atoms.dump", "contacts.dump"):
+                    (self._dump_dir / name).write_text("")
+        # fix external calls back when ntimestep % ncall == 0 (absolute steps, also in
+        # setup): ncall = gcd of everything wanted makes each wanted step a callback step.
+        ncall = 0
+        for v in (start, start + steps, analyze_every, dump_every):
+            if v:
+                ncall = math.gcd(ncall, int(v))
+        ncall = max(ncall, 1)
+        want_any = analyze_every is not None or dump_every is not None
+        self._pending = None
+        if want_any:
+            self.commands([
+                f"fix {_P}ext all external pf/callback {ncall} 1",
+                # makes LAMMPS tally the virial on every callback step
+                f"fix {_P}vir all ave/time {ncall} 1 {ncall} c_{_P}press[*]",
+                f"fix {_P}halt all halt 1 v_{_P}abort > 0.5 error continue",
+            ])
+            self.lmp.set_fix_external_callback(f"{_P}ext", self._on_step, None)
+        try:
+            self.command(f"run {steps}")
+        finally:
+            if want_any:
+                for fid in ("ext", "vir", "halt"):
+                    try:
+                        self.lmp.command(f"unfix {_P}{fid}")
+                    except Exception:
+                        pass
+            self._plan = None
+        if self._pending is not None:
+            err, self._pending = self._pending, None
+            self.lmp.set_internal_variable(f"{_P}abort", 0.0)
+            raise err
+        natoms = int(self.lmp.get_natoms())
+        if self.natoms0 is not None and natoms != self.natoms0:
+            raise LammpsError(f"lost atoms: {self.natoms0 - natoms} of {self.natoms0}",
+                              timestep=self.timestep)
+        return plan.frames
+
+    def _on_step(self, _caller, step, nlocal, _tag, _x, fext) -> None:
+        fext[:] = 0.0  # fix external adds this array to the forces: add nothing
+        plan = self._plan
+        if plan is None or self._pending is not None:
+            return
+        analyze, dump = plan.wanted(int(step))
+        if not (analyze or dump):
+            return
+        try:
+            frame = self.extract()
+            if dump:
+                self._write_dumps(frame)
+            if analyze:
+                if self._keep:
+                    plan.frames.append(frame)
+                if self._callback is not None:
+                    self._callback(frame)
+        except BaseException as exc:  # noqa: BLE001  (re-raised by run())
+            self._pending = exc if isinstance(exc, Exception) else LammpsError(repr(exc))
+            self.lmp.set_internal_variable(f"{_P}abort", 1.0)
+
+    # -- dumps -----------------------------------------------------------------------------
+    def _write_dumps(self, frame: Frame) -> None:
+        if self.rank != 0 or self._dump_dir is None:
+            return
+        snap = frame.snapshot
+        c = snap.cell
+        # the raw LAMMPS bounds: xlo + lx need not round back to xhi
+        xlo, xhi, ylo, yhi, xy = frame.bounds
+        pb = "pp" if c.periodic else "ff"
+        # triclinic header always: readers get the tilt explicitly (0 for orthogonal);
+        # LAMMPS writes the bounding box xlo+min(0,xy), xhi+max(0,xy) on the x line.
+        bounds = (f"ITEM: BOX BOUNDS xy xz yz {pb} {pb} pp\n"
+                  f"{xlo + min(0.0, xy)!r} {xhi + max(0.0, xy)!r} {xy!r}\n"
+                  f"{ylo!r} {yhi!r} 0.0\n-0.5 0.5 0.0\n")
+        image = snap.image if snap.image is not None else np.zeros((snap.n_particles, 2), int)
+        types = frame.atom_types if frame.atom_types is not None else \
+            np.ones(snap.n_particles, int)
+        lines = [f"ITEM: TIMESTEP\n{snap.timestep}\nITEM: NUMBER OF ATOMS\n{snap.n_particles}\n",
+                 bounds, "ITEM: ATOMS id type x y radius ix iy\n"]
+        lines += [f"{i} {t} {x!r} {y!r} {r!r} {ix} {iy}\n" for i, t, (x, y), r, (ix, iy)
+                  in zip(snap.ids.tolist(), types.tolist(), snap.positions.tolist(),
+                         snap.radii.tolist(), image.tolist())]
+        with open(self._dump_dir / "atoms.dump", "a") as fh:
+            fh.write("".join(lines))
+        k = snap.contacts
+        lines = [f"ITEM: TIMESTEP\n{snap.timestep}\nITEM: NUMBER OF ENTRIES\n{len(k)}\n",
+                 bounds, "ITEM: ENTRIES id1 id2 fx fy dx dy\n"]
+        lines += [f"{a} {b} {fx!r} {fy!r} {dx!r} {dy!r}\n" for a, b, (fx, fy), (dx, dy)
+                  in zip(k.id1.tolist(), k.id2.tolist(), k.force.tolist(), k.branch.tolist())]
+        with open(self._dump_dir / "contacts.dump", "a") as fh:
+            fh.write("".join(lines))
+
+
+def _canonical_contacts(rows: np.ndarray) -> Contacts:
+    """Contacts from rows id1 id2 fnx fny ftx fty dx dy, oriented id1 < id2 and sorted.
+
+    Which particle LAMMPS lists first depends on neighbour-list order and, across ranks, on
+    a tag-parity rule; flipping (force and branch change sign) makes serial and MPI runs
+    give the same arrays.
+    """
+    if len(rows) == 0:
+        return Contacts(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 2)),
+                        np.zeros((0, 2)))
+    id1 = np.rint(rows[:, 0]).astype(np.int64)  # ids come as float64
+    id2 = np.rint(rows[:, 1]).astype(np.int64)
+    force = rows[:, 2:4] + rows[:, 4:6]  # normal + tangential = total force on id1 from id2
+    branch = rows[:, 6:8].copy()
+    flip = id1 > id2
+    id1[flip], id2[flip] = id2[flip], id1[flip].copy()
+    force[flip] *= -1.0
+    branch[flip] *= -1.0
+    order = np.lexsort((branch[:, 1], branch[:, 0], id2, id1))
+    return Contacts(id1[order], id2[order], force[order], branch[order])
+
+
+def _lammps_message(exc: BaseException, line: str | None) -> str:
+    msg = str(exc).strip() or type(exc).__name__
+    return msg if line is None else f"{msg} (command: {line})"
+
+
+def _world_comm():
+    """mpi4py COMM_WORLD when more than one rank runs; None in a serial run.
+
+    Importing mpi4py is skipped when no MPI launcher set the usual environment variables,
+    so a serial run never needs mpi4py.
+    """
+    launched = any(k in os.environ for k in ("PMI_RANK", "PMI_SIZE", "OMPI_COMM_WORLD_SIZE",
+                                              "PMIX_RANK", "HYDRA_CONTROL_FD"))
+    if not launched:
+        return None
+    try:
+        from mpi4py import MPI  # noqa: PLC0415
+    except ImportError:
+        size = int(os.environ.get("PMI_SIZE", os.environ.get("OMPI_COMM_WORLD_SIZE", "1")))
+        if size > 1:
+            raise LammpsError(
+                "running on several MPI ranks needs mpi4py to gather contacts: "
+                "pip install mpi4py") from None
+        return None
+    return MPI.COMM_WORLD

@@ -1,0 +1,405 @@
+"""LAMMPS runner and decks: one test per DESIGN.md trap, on ~150-disk assemblies.
+
+Every LAMMPS fact the runner relies on is pinned here against the installed wheel
+(lammps 2025.7.22); where the LAMMPS docs say otherwise the test says so.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.lammps
+
+try:
+    from dem_strain.lammps_env import import_lammps
+    import_lammps()
+except Exception as exc:  # noqa: BLE001
+    pytest.skip(f"LAMMPS unavailable: {exc}", allow_module_level=True)
+
+from dem_strain.errors import LammpsError  # noqa: E402
+from dem_strain.protocols import LammpsRun, deck_path  # noqa: E402
+
+N = 150
+SRC = Path(__file__).resolve().parents[1] / "src"
+
+
+@pytest.fixture(scope="module")
+def prepared(tmp_path_factory) -> Path:
+    """A small prepared assembly (restart + data) from prepare.in."""
+    d = tmp_path_factory.mktemp("prepared")
+    out = d / "p"
+    with LammpsRun(deck_path("prepare"), {"N": N, "seed": 12345, "compress_steps": 15000,
+                                          "relax_steps": 5000, "out": out}) as run:
+        assert run.lmp.get_natoms() == N
+    assert (d / "p.restart").is_file() and (d / "p.data").is_file()
+    return d / "p.restart"
+
+
+def _minimage(d: np.ndarray, lx: float, ly: float, xy: float = 0.0) -> np.ndarray:
+    d = np.array(d, dtype=float)
+    ny = np.rint(d[:, 1] / ly)
+    d[:, 0] -= ny * xy
+    d[:, 1] -= ny * ly
+    d[:, 0] -= np.rint(d[:, 0] / lx) * lx
+    return d
+
+
+def _raw_local(run: LammpsRun, cid: str) -> np.ndarray:
+    from lammps import LMP_SIZE_COLS, LMP_SIZE_ROWS, LMP_STYLE_LOCAL, LMP_TYPE_ARRAY
+    rows = run.lmp.extract_compute(cid, LMP_STYLE_LOCAL, LMP_SIZE_ROWS)
+    cols = run.lmp.extract_compute(cid, LMP_STYLE_LOCAL, LMP_SIZE_COLS)
+    if not rows:
+        return np.zeros((0, cols))
+    return np.array(run.lmp.numpy.extract_compute(cid, LMP_STYLE_LOCAL, LMP_TYPE_ARRAY),
+                    dtype=float).reshape(rows, cols)
+
+
+def _atoms(run: LammpsRun):
+    n = run.lmp.extract_global("nlocal")
+    ids = np.array(run.lmp.numpy.extract_atom("id")[:n], dtype=np.int64)
+    x = np.array(run.lmp.numpy.extract_atom("x")[:n, :2])
+    r = np.array(run.lmp.numpy.extract_atom("radius")[:n])
+    f = np.array(run.lmp.numpy.extract_atom("f")[:n, :2])
+    index = np.full(ids.max() + 1, -1)
+    index[ids] = np.arange(n)
+    return ids, x, r, f, index
+
+
+def _geometric_contacts(x, r, lx, ly) -> int:
+    d = _minimage((x[:, None, :] - x[None, :, :]).reshape(-1, 2), lx, ly)
+    dist = np.hypot(*d.T).reshape(len(x), len(x))
+    touch = dist < r[:, None] + r[None, :]
+    return int(np.triu(touch, 1).sum())
+
+
+# (a) rows of pair/local and property/local line up only with `cutoff radius` ------------------
+def test_pair_local_rows_align_with_property_local_and_p_indices(prepared):
+    run = LammpsRun(deck_path("shear"), {"restart": prepared, "steps": 0})
+    run.commands("""
+        compute pl all pair/local fx fy p1 p2 p3 p4 p10 p11 p12 cutoff radius
+        compute pp all property/local patom1 patom2 cutoff radius
+        compute ppn all property/local patom1 patom2
+        run 0
+    """)
+    pl, pp, ppn = (_raw_local(run, c) for c in ("pl", "pp", "ppn"))
+    ids, x, r, f, index = _atoms(run)
+    (xlo, ylo, _), (xhi, yhi, _), xy, *_ = run.lmp.extract_box()
+    # without `cutoff radius` property/local lists every neighbour pair (within the skin):
+    # more rows than pair/local, so row c of one is not contact c of the other
+    assert len(ppn) > len(pl) == len(pp) > 0
+    i1, i2 = index[pp[:, 0].astype(int)], index[pp[:, 1].astype(int)]
+    sep = x[i1] - x[i2]
+    d = _minimage(sep, xhi - xlo, yhi - ylo, xy)
+    # p10 p11 = x_i - x_j of the interacting image; p12 = dz = 0 in 2D
+    assert np.abs(pl[:, 6:8] - d).max() < 1e-9
+    assert np.all(pl[:, 8] == 0.0)
+    # ... and it is the image actually touching: the overlap is positive for every row
+    dist = np.hypot(*pl[:, 6:8].T)
+    assert np.all(dist < r[i1] + r[i2])
+    # fx fy = NORMAL force on patom1 (repulsive: along x_i - x_j); p1 p2 = tangential force
+    # (perpendicular to the branch), p3 = 0 in 2D, p4 = |p1 p2 p3|
+    nhat = pl[:, 6:8] / dist[:, None]
+    fn, ft = pl[:, 0:2], pl[:, 2:4]
+    fscale = np.abs(fn).max()
+    assert np.abs(fn[:, 0] * nhat[:, 1] - fn[:, 1] * nhat[:, 0]).max() < 1e-12 * fscale
+    assert np.all((fn * nhat).sum(1) > 0)
+    assert np.abs((ft * nhat).sum(1)).max() < 1e-8 * fscale
+    assert np.all(pl[:, 4] == 0.0)
+    assert np.allclose(pl[:, 5], np.hypot(ft[:, 0], ft[:, 1]), rtol=1e-12, atol=1e-14)
+    assert np.abs(ft).max() > 1e-3 * fscale  # the restart kept tangential history
+    # normal + tangential is the whole pair force on patom1: contact sums reproduce f
+    net = np.zeros_like(x)
+    np.add.at(net, i1, fn + ft)
+    np.add.at(net, i2, -(fn + ft))
+    assert np.abs(net - f).max() < 1e-10 * fscale
+    run.close()
+
+
+# (b) after read_restart the pair style must be re-issued ----------------------------------
+def test_restart_needs_pair_style_reissued(prepared):
+    run = LammpsRun()
+    run.commands(f"""
+        read_restart {prepared}
+        comm_modify vel yes
+        compute pp all property/local patom1 patom2 cutoff radius
+        run 0
+    """)
+    ids, x, r, f, index = _atoms(run)
+    (xlo, ylo, _), (xhi, yhi, _), *_ = run.lmp.extract_box()
+    touching = _geometric_contacts(x, r, xhi - xlo, yhi - ylo)
+    restored = len(_raw_local(run, "pp"))
+    assert restored < touching  # the restored style misses contacts
+    run.commands("""
+        pair_style granular
+        pair_coeff * * hooke 1.0e4 50.0 tangential linear_history 0.5e4 1.0 0.5 damping mass_velocity
+        run 0
+    """)
+    assert len(_raw_local(run, "pp")) == touching
+    run.close()
+
+
+# (c) flip no keeps the tilt beyond half a cell --------------------------------------------
+@pytest.mark.parametrize("flip", ["no", "yes"])
+def test_flip_no_keeps_tilt_beyond_half_cell(prepared, flip):
+    run = LammpsRun(deck_path("shear"), {"restart": prepared, "steps": 0, "gammadot": 2.0,
+                                         "rotation": 0})
+    if flip == "yes":  # the LAMMPS default, for contrast
+        run.commands("""
+            unfix load
+            fix load all deform 1 xy erate 2.0 remap v flip yes
+        """)
+    run.command("run 1500")
+    (xlo, _, _), (xhi, _, _), xy, *_ = run.lmp.extract_box()
+    lx = xhi - xlo
+    if flip == "no":
+        assert xy > 0.5 * lx
+    else:
+        assert abs(xy) <= 0.5 * lx + 1e-12
+    run.close()
+
+
+# (d) remap v loads tangential springs, remap x does not -----------------------------------
+def _tangential(c):
+    n = c.branch / np.hypot(*c.branch.T)[:, None]
+    return c.force - (c.force * n).sum(1)[:, None] * n
+
+
+def _shear_state(prepared, remap: str, gammadot: float, steps: int) -> dict:
+    run = LammpsRun(deck_path("shear"), {"restart": prepared, "steps": 0,
+                                         "gammadot": gammadot, "remap": remap})
+    c = run.run(steps, analyze_every=steps)[-1].snapshot.contacts
+    run.close()
+    return {(i, j): (t, b) for i, j, t, b in zip(c.id1, c.id2, _tangential(c), c.branch)}
+
+
+def test_remap_v_loads_tangential_springs_remap_x_does_not(prepared):
+    kt, gammadot, steps, dt = 0.5e4, 0.05, 20, 2.0e-4  # deck defaults for kt and dt
+    gamma = gammadot * steps * dt
+    # the same run without shear: removes what the residual dynamics do to the springs
+    rest = _shear_state(prepared, "v", 0.0, steps)
+    slope = {}
+    for remap in ("v", "x"):
+        sheared = _shear_state(prepared, remap, gammadot, steps)
+        common = sorted(set(sheared) & set(rest))
+        dft = np.array([sheared[p][0] - rest[p][0] for p in common])
+        lvec = -np.array([rest[p][1] for p in common])
+        n = lvec / np.hypot(*lvec.T)[:, None]
+        # affine relative displacement of id2 w.r.t. id1, tangential part: the spring pulls
+        # id1 along it, so an affinely loaded spring gives dft = +kt * delta_t
+        delta = np.column_stack([gamma * lvec[:, 1], np.zeros(len(lvec))])
+        delta_t = delta - (delta * n).sum(1)[:, None] * n
+        slope[remap] = (dft * delta_t).sum() / (delta_t * delta_t).sum()
+    # measured here: ~0.8 kt with remap v (rolling relieves some), ~0.02 kt with remap x
+    assert slope["v"] > 0.5 * kt
+    assert abs(slope["x"]) < 0.1 * kt
+
+
+# (e) in-situ extraction every step inside one run; the box moves every step ----------------
+def test_extraction_every_step_and_box_changes_every_step(prepared):
+    run = LammpsRun(deck_path("shear"), {"restart": prepared, "steps": 0})
+    start = run.timestep
+    frames = run.run(12, analyze_every=1)
+    steps = [f.timestep for f in frames]
+    assert steps == list(range(start, start + 13))
+    xy = np.array([f.snapshot.cell.xy for f in frames])
+    # In the callback at step n the box is the one fix deform set at the end of step n-1
+    # (the box the forces were computed in): the setup frame and step 1 share the box,
+    # after that it changes every step.
+    assert xy[1] == xy[0]
+    assert np.all(np.diff(xy[1:]) > 0)
+    # and a loop of `run 1` would not have deformed it: here the tilt is the imposed one
+    ly = frames[0].snapshot.cell.ly
+    assert xy[-1] == pytest.approx(1e-3 * ly * 2e-4 * 11, rel=1e-9)
+    # the LAMMPS timestep kept counting within one run
+    assert run.timestep == start + 12
+    run.close()
+
+
+# (f) contact-sum stress = -P of compute pressure NULL virial, triclinic periodic cell -------
+def test_contact_stress_equals_lammps_virial_triclinic(prepared):
+    run = LammpsRun(deck_path("shear"), {"restart": prepared, "steps": 0, "gammadot": 0.05})
+    frames = run.run(400, analyze_every=100)
+    frames += run.run(0, analyze_every=1)  # a run-0 state
+    for frame in frames[1:]:
+        s = frame.snapshot
+        assert s.cell.xy != 0.0 and s.cell.periodic
+        c = s.contacts
+        lvec = -c.branch  # from id1 to id2
+        # sigma_ij = (1/A) sum_c l_i f_j with f on id1 from id2 ... LAMMPS tallies
+        # pxy = (1/A) sum (x_i - x_j)_x f_y one-sided: sigma_xy = -pxy with l_x f_y
+        sig = np.einsum("ci,cj->ij", lvec, c.force) / s.cell.area
+        scale = np.abs(frame.pressure).max()
+        assert abs(sig[0, 0] + frame.pressure[0]) < 1e-10 * scale
+        assert abs(sig[1, 1] + frame.pressure[1]) < 1e-10 * scale
+        assert abs(sig[0, 1] + frame.pressure[2]) < 1e-10 * scale
+        # the other off-diagonal differs by the contact couples (not in moment balance):
+        # it is why the convention must be fixed, not a defect of the extraction
+        assert np.allclose(frame.stress, [[sig[0, 0], sig[0, 1]], [sig[0, 1], sig[1, 1]]],
+                           rtol=0, atol=1e-10 * scale)
+        s.validated()
+    run.close()
+
+
+# (g) dumps: first and last frame, full precision ------------------------------------------
+def test_dumps_have_first_and_last_frame_full_precision(prepared, tmp_path):
+    run = LammpsRun(deck_path("shear"), {"restart": prepared, "steps": 0})
+    start = run.timestep
+    frames = run.run(10, analyze_every=1, dump_every=4, dump_dir=tmp_path)
+    by_step = {f.timestep: f for f in frames}
+    atoms = _read_dump(tmp_path / "atoms.dump")
+    contacts = _read_dump(tmp_path / "contacts.dump")
+    want = [start, start + 4, start + 8, start + 10]
+    assert [t for t, *_ in atoms] == want == [t for t, *_ in contacts]
+    for (t, box, cols, data), (_, _, ccols, cdata) in zip(atoms, contacts):
+        s = by_step[t].snapshot
+        assert cols == ["id", "type", "x", "y", "radius", "ix", "iy"]
+        assert ccols == ["id1", "id2", "fx", "fy", "dx", "dy"]
+        assert np.array_equal(data[:, 0].astype(int), s.ids)
+        assert np.array_equal(data[:, 2:4], s.positions)  # bit for bit
+        assert np.array_equal(data[:, 4], s.radii)
+        assert np.array_equal(data[:, 5:7].astype(int), s.image)
+        assert np.array_equal(cdata[:, 2:4], s.contacts.force)
+        assert np.array_equal(cdata[:, 4:6], s.contacts.branch)
+        assert box[2] == s.cell.xy and box[3] == s.cell.origin[1]
+    run.close()
+
+
+def _read_dump(path: Path):
+    frames, lines, k = [], path.read_text().splitlines(), 0
+    while k < len(lines):
+        assert lines[k] == "ITEM: TIMESTEP"
+        t = int(lines[k + 1])
+        n = int(lines[k + 3])
+        xb = [float(v) for v in lines[k + 5].split()]
+        yb = [float(v) for v in lines[k + 6].split()]
+        cols = lines[k + 8].split()[2:]
+        data = np.array([[float(v) for v in ln.split()] for ln in lines[k + 9:k + 9 + n]])
+        frames.append((t, (xb[0], xb[1], xb[2], yb[0]), cols, data))
+        k += 9 + n
+    return frames
+
+
+# (h) MPI: 2 ranks give the same contact set and forces as one -----------------------------
+MPI_SCRIPT = textwrap.dedent("""
+    import sys
+    import numpy as np
+    from dem_strain.protocols import LammpsRun, deck_path
+    run = LammpsRun(deck_path("shear"), {"restart": sys.argv[1], "steps": 0})
+    frames = run.run(0, analyze_every=1)
+    s = frames[0].snapshot
+    size = 1 if run.comm is None else run.comm.Get_size()
+    if run.rank == 0:
+        np.savez(sys.argv[2], id1=s.contacts.id1, id2=s.contacts.id2, force=s.contacts.force,
+                 branch=s.contacts.branch, ids=s.ids, x=s.positions,
+                 pressure=frames[0].pressure, size=size)
+    more = run.run(20, analyze_every=10)  # in-situ gathering under MPI too
+    assert [f.timestep for f in more][-1] == frames[0].timestep + 20
+    run.close()
+""")
+
+
+@pytest.mark.mpi
+def test_mpi_two_ranks_match_serial(prepared, tmp_path):
+    mpiexec = Path(sys.executable).parent / "mpiexec"
+    if not mpiexec.exists():
+        pytest.skip(f"no mpiexec beside {sys.executable}")
+    try:
+        import mpi4py  # noqa: F401
+    except ImportError:
+        pytest.skip("mpi4py not installed (pip install mpi4py)")
+    script = tmp_path / "mpi_run.py"
+    script.write_text(MPI_SCRIPT)
+    env = dict(os.environ, PYTHONPATH=f"{SRC}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
+    results = {}
+    for n in (1, 2):
+        out = tmp_path / f"r{n}.npz"
+        cmd = [str(mpiexec), "-n", str(n), sys.executable, str(script), str(prepared), str(out)]
+        proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        results[n] = np.load(out)
+    a, b = results[1], results[2]
+    assert int(b["size"]) == 2
+    for key in ("id1", "id2", "ids"):
+        assert np.array_equal(a[key], b[key])
+    assert np.array_equal(a["x"], b["x"])
+    scale = np.abs(a["force"]).max()
+    assert np.abs(a["force"] - b["force"]).max() <= 1e-12 * scale
+    assert np.abs(a["branch"] - b["branch"]).max() <= 1e-12
+    assert np.abs(a["pressure"] - b["pressure"]).max() <= 1e-12 * np.abs(a["pressure"]).max()
+
+
+# (i) LAMMPS errors, lost atoms and blow-ups come back as LammpsError -----------------------
+def test_lammps_error_carries_lammps_message(prepared, tmp_path):
+    run = LammpsRun()
+    with pytest.raises(LammpsError, match="Unrecognized pair style 'nonsense'"):
+        run.command("pair_style nonsense")
+    run.close()
+    with pytest.raises(LammpsError, match="(?i)cannot open restart file"):
+        LammpsRun(deck_path("shear"), {"restart": tmp_path / "missing.restart", "steps": 0})
+
+
+def test_callback_error_stops_the_run_and_is_reraised(prepared):
+    run = LammpsRun(deck_path("shear"), {"restart": prepared, "steps": 0})
+    start = run.timestep
+
+    def boom(frame):
+        if frame.timestep >= start + 3:
+            raise ValueError("analysis failed")
+
+    with pytest.raises(ValueError, match="analysis failed"):
+        run.run(1000, analyze_every=1, callback=boom)
+    assert run.timestep < start + 10  # fix halt stopped the run right away
+    run.close()
+
+
+def test_blowup_and_lost_atoms_raise(prepared):
+    run = LammpsRun(deck_path("shear"), {"restart": prepared, "steps": 0}, max_overlap=1e-9)
+    with pytest.raises(LammpsError, match="blew up"):
+        run.run(5, analyze_every=1)
+    run.close()
+    run = LammpsRun(deck_path("biaxial-walls"), {"restart": prepared, "steps": 0})
+    run.commands("""
+        thermo_modify lost ignore
+        set atom 1 vx 1.0e4
+    """)
+    with pytest.raises(LammpsError, match="lost atoms"):
+        run.run(20, analyze_every=10)
+    run.close()
+
+
+# walls: wall contacts from the per-atom arrays of fix wall/gran/region ... contacts ---------
+def test_walls_deck_wall_contacts_balance_forces(prepared):
+    run = LammpsRun(deck_path("biaxial-walls"), {"restart": prepared, "steps": 0,
+                                                 "vwall": 2.0})
+    checks = []
+
+    def check(frame):
+        ids, x, r, f, index = _atoms(run)
+        s = frame.snapshot
+        net = s.net_forces()
+        checks.append((len(s.wall_contacts), np.abs(net - f[index[s.ids]]).max(),
+                       np.abs(f).max()))
+
+    run.run(1500, analyze_every=500, callback=check)
+    frame = run.extract()
+    s = frame.snapshot.validated()
+    assert not s.cell.periodic and s.walls is not None
+    assert s.walls.ylo > s.cell.origin[1]
+    w = s.wall_contacts
+    assert len(w) > 0
+    # contact points lie on the walls
+    on = np.minimum.reduce([abs(w.point[:, 0] - s.walls.xlo), abs(w.point[:, 0] - s.walls.xhi),
+                            abs(w.point[:, 1] - s.walls.ylo), abs(w.point[:, 1] - s.walls.yhi)])
+    assert on.max() < 1e-9
+    # pair + wall contact forces add up to LAMMPS's per-atom force, in-situ
+    for n_wall, err, scale in checks[1:]:
+        assert n_wall > 0 and err < 1e-9 * scale
+    run.close()
