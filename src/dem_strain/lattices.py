@@ -84,37 +84,40 @@ def retilt(snapshot: Snapshot, xy: float) -> Snapshot:
                     contacts=snapshot.contacts, radii=snapshot.radii).validated()
 
 
-def random_periodic_network(n: int, seed: int = 0, cell=None, jitter: float = 1.0) -> Snapshot:
-    """Periodic Delaunay network of ``n`` random points in ``cell`` (default unit-area square).
+def periodic_delaunay(positions: np.ndarray, cell: Cell) -> Contacts:
+    """Contacts of the periodic Delaunay triangulation of ``positions`` in ``cell``.
 
-    Triangulates the 3x3 periodic cover and keeps each edge once, with its image shift.
+    Triangulates the 3x3 periodic cover and keeps each torus edge once, with its image.
     """
-    rng = np.random.default_rng(seed)
-    if cell is None:
-        side = np.sqrt(float(n))
-        cell = Cell(origin=(0.0, 0.0), matrix=((side, 0.0), (0.0, side)), periodic=True)
-    frac = rng.random((n, 2)) * jitter
-    pos = cell.cartesian(frac)
+    pos = np.asarray(positions, dtype=float)
+    n = len(pos)
     offsets = np.array([(i, j) for j in (-1, 0, 1) for i in (-1, 0, 1)])
     cover = (pos[None, :, :] + cell.shift(offsets)[:, None, :]).reshape(-1, 2)
     owner = np.tile(np.arange(n), len(offsets))
     image = np.repeat(offsets, n, axis=0)
-    tri = Delaunay(cover)
-    s = tri.simplices
+    s = Delaunay(cover).simplices
     edges = np.concatenate([s[:, [0, 1]], s[:, [1, 2]], s[:, [2, 0]]])
-    central = (image[edges[:, 0]] == 0).all(axis=1)
-    edges = edges[central]
+    edges = edges[(image[edges[:, 0]] == 0).all(axis=1)]
     p, q = owner[edges[:, 0]], owner[edges[:, 1]]
     shift = image[edges[:, 1]]
     # Each torus edge appears twice (once from each end in the central cell): keep p<q, or
     # p==q with a lexicographically positive shift.
     keep = (p < q) | ((p == q) & ((shift[:, 0] > 0) | ((shift[:, 0] == 0) & (shift[:, 1] > 0))))
-    key = np.column_stack([p, q, shift])[keep]
-    key = np.unique(key, axis=0)
+    key = np.unique(np.column_stack([p, q, shift])[keep], axis=0)
     p, q, shift = key[:, 0], key[:, 1], key[:, 2:]
     l = pos[q] + cell.shift(shift) - pos[p]
+    return Contacts(p + 1, q + 1, np.zeros((len(p), 2)), -l)
+
+
+def random_periodic_network(n: int, seed: int = 0, cell=None) -> Snapshot:
+    """Periodic Delaunay network of ``n`` random points in ``cell`` (default: area n square)."""
+    rng = np.random.default_rng(seed)
+    if cell is None:
+        side = np.sqrt(float(n))
+        cell = Cell(origin=(0.0, 0.0), matrix=((side, 0.0), (0.0, side)), periodic=True)
+    pos = cell.cartesian(rng.random((n, 2)))
     return Snapshot(cell=cell, ids=np.arange(1, n + 1), positions=pos,
-                    contacts=Contacts(p + 1, q + 1, np.zeros((len(p), 2)), -l)).validated()
+                    contacts=periodic_delaunay(pos, cell)).validated()
 
 
 def random_planar_network(n: int, seed: int = 0, size: float | None = None) -> Snapshot:
@@ -131,3 +134,32 @@ def random_planar_network(n: int, seed: int = 0, size: float | None = None) -> S
     return Snapshot(cell=cell, ids=np.arange(1, n + 1), positions=pos,
                     contacts=Contacts(p + 1, q + 1, np.zeros((len(p), 2)),
                                       pos[p] - pos[q])).validated()
+
+
+def walled_lattice(n: int, jitter: float = 0.0, seed: int = 0, spacing: float = 1.0) -> Snapshot:
+    """An n x n square lattice of disks between four walls, each boundary disk touching its
+    wall(s); ``jitter`` moves the particles randomly (a fraction of the spacing, < 0.2 keeps
+    the network planar). Wall contact points are the projections of the centres on the walls.
+    """
+    from .snapshot import WallBox, WallContacts
+    rng = np.random.default_rng(seed)
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="xy")
+    pos = (np.column_stack([i.ravel(), j.ravel()]) + 0.5) * spacing
+    pos = pos + jitter * spacing * rng.uniform(-1, 1, pos.shape)
+    idx = np.arange(n * n).reshape(n, n)
+    p = np.concatenate([idx[:, :-1].ravel(), idx[:-1, :].ravel()])
+    q = np.concatenate([idx[:, 1:].ravel(), idx[1:, :].ravel()])
+    walls = WallBox(0.0, n * spacing, 0.0, n * spacing)
+    wall_particle, wall_index = [], []
+    for w, rows in ((0, idx[:, 0]), (1, idx[:, -1]), (2, idx[0, :]), (3, idx[-1, :])):
+        wall_particle.append(rows)
+        wall_index.append(np.full(len(rows), w))
+    wall_particle = np.concatenate(wall_particle)
+    points = walls.project(np.concatenate(wall_index), pos[wall_particle])
+    cell = Cell(origin=(0.0, 0.0), matrix=((n * spacing, 0.0), (0.0, n * spacing)),
+                periodic=False)
+    return Snapshot(cell=cell, ids=np.arange(1, n * n + 1), positions=pos,
+                    contacts=Contacts(p + 1, q + 1, np.zeros((len(p), 2)), pos[p] - pos[q]),
+                    radii=np.full(n * n, 0.5 * spacing), walls=walls,
+                    wall_contacts=WallContacts(wall_particle + 1, points,
+                                               np.zeros((len(points), 2)))).validated()

@@ -1,0 +1,116 @@
+"""Trajectories: increments between frames, exact composition, log strain, shear angle."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from conftest import ROUND_OFF, deform_periodic, with_zero_images
+
+from dem_strain.errors import InputError
+from dem_strain.lattices import periodic_delaunay, random_periodic_network
+from dem_strain.network import ContactNetwork
+from dem_strain.snapshot import Contacts, Snapshot
+from dem_strain.tensors import Increment
+from dem_strain.trajectory import Trajectory, compose, log_strain, shear_angle
+
+
+def _frames_from(s0: Snapshot, gradients, fluctuation=0.05, seed=0):
+    """A sequence of snapshots, each re-triangulated: the contact network changes."""
+    frames = [s0]
+    cur = s0
+    for k, g in enumerate(gradients):
+        nxt = deform_periodic(cur, g, fluctuation, seed=seed + k, timestep=(k + 1) * 100)
+        nxt = _retriangulated(nxt)
+        frames.append(nxt)
+        cur = nxt
+    return frames
+
+
+def _retriangulated(snap: Snapshot) -> Snapshot:
+    return replace(snap, contacts=periodic_delaunay(snap.positions, snap.cell),
+                   _cache={}).validated()
+
+
+def test_composed_increments_reproduce_the_cell_exactly():
+    rng = np.random.default_rng(1)
+    s0 = with_zero_images(random_periodic_network(150, seed=1))
+    grads = [np.triu(0.02 * rng.standard_normal((2, 2))) for _ in range(12)]
+    frames = _frames_from(s0, grads)
+    traj = Trajectory().compute(frames)
+    F_cell = frames[-1].cell.matrix @ np.linalg.inv(frames[0].cell.matrix)
+    np.testing.assert_allclose(traj.deformation_gradient, F_cell, atol=ROUND_OFF)
+    for inc, a, b in zip(traj.increments, frames[:-1], frames[1:]):
+        expected = b.cell.matrix @ np.linalg.inv(a.cell.matrix) - np.eye(2)
+        np.testing.assert_allclose(np.asarray(inc.displacement_gradient), expected, atol=ROUND_OFF)
+        assert inc.identity_residual < ROUND_OFF
+    # the additive sum is only first order
+    additive = np.eye(2) + traj.result.additive_gradient
+    assert np.abs(additive - F_cell).max() > 1e-4
+
+
+def test_biaxial_log_strain_and_shear_angle():
+    F = np.diag([1.1, 0.8])
+    np.testing.assert_allclose(np.asarray(log_strain(F)), np.diag(np.log([1.1, 0.8])), atol=1e-15)
+    assert shear_angle([[1.0, 0.3], [0.0, 1.0]]) == pytest.approx(np.arctan(0.3), abs=1e-15)
+
+
+def test_compose_orders_later_increments_on_the_left():
+    a = np.array([[0.0, 0.1], [0.0, 0.0]])
+    b = np.array([[0.2, 0.0], [0.0, 0.0]])
+    np.testing.assert_allclose(compose([a, b]), (np.eye(2) + b) @ (np.eye(2) + a))
+
+
+def test_biaxial_sequence_matches_paper_eq29():
+    s0 = with_zero_images(random_periodic_network(120, seed=2))
+    steps = [np.diag([0.004, -0.01])] * 10
+    frames = _frames_from(s0, steps, fluctuation=0.02)
+    traj = Trajectory().compute(frames)
+    B0, H0 = frames[0].cell.lx, frames[0].cell.ly
+    B, H = frames[-1].cell.lx, frames[-1].cell.ly
+    np.testing.assert_allclose(np.asarray(log_strain(traj.deformation_gradient)),
+                               np.diag([np.log(B / B0), np.log(H / H0)]), atol=ROUND_OFF)
+
+
+def test_shear_sequence_matches_paper_eq30():
+    s0 = with_zero_images(random_periodic_network(120, seed=3))
+    frames = [s0]
+    cur = s0
+    gamma_step = 0.01
+    for k in range(15):
+        # constant-volume simple shear of the cell: xy grows by gamma_step * ly each frame
+        g = np.array([[0.0, gamma_step * s0.cell.ly / cur.cell.ly], [0.0, 0.0]])
+        nxt = _retriangulated(deform_periodic(cur, g, 0.02, seed=k, timestep=k + 1))
+        frames.append(nxt)
+        cur = nxt
+    traj = Trajectory().compute(frames)
+    tan_alpha = (frames[-1].cell.xy - frames[0].cell.xy) / frames[0].cell.ly
+    F = traj.deformation_gradient
+    np.testing.assert_allclose(F - np.eye(2), [[0.0, tan_alpha], [0.0, 0.0]], atol=ROUND_OFF)
+    assert np.tan(shear_angle(F)) == pytest.approx(tan_alpha, rel=1e-12)
+
+
+def test_results_stream_through_the_callback():
+    s0 = with_zero_images(random_periodic_network(80, seed=4))
+    frames = _frames_from(s0, [np.diag([0.01, 0.0])] * 3)
+    seen = []
+    Trajectory(on_frame=lambda f, i: seen.append((f.timestep, i is None))).compute(iter(frames))
+    assert seen == [(0, True), (100, False), (200, False), (300, False)]
+
+
+def test_missing_particle_in_the_current_frame_is_an_error():
+    s0 = random_periodic_network(60, seed=5)
+    net = ContactNetwork().compute(s0)
+    s1 = Snapshot(cell=s0.cell, ids=s0.ids[1:], positions=s0.positions[1:],
+                  contacts=Contacts.empty(), source="b.dump", frame=3)
+    with pytest.raises(InputError, match=r"b.dump, frame 3.*unknown particle id 1"):
+        Increment(net).compute(s1)
+
+
+def test_tables_have_one_row_per_frame_and_increment():
+    s0 = with_zero_images(random_periodic_network(80, seed=6))
+    traj = Trajectory().compute(_frames_from(s0, [np.diag([0.01, 0.0])] * 2))
+    frames, incs = traj.result.frames_table(), traj.result.increments_table()
+    assert list(frames["timestep"]) == [0, 100, 200]
+    assert len(incs) == 2 and incs["t_xx"].iloc[0] == pytest.approx(0.01, rel=1e-10)
