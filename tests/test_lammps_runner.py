@@ -270,6 +270,16 @@ def test_dumps_have_first_and_last_frame_full_precision(prepared, tmp_path):
         assert np.array_equal(cdata[:, 4:6], s.contacts.branch)
         assert box[2] == s.cell.xy and box[3] == s.cell.origin[1]
     run.close()
+    # the package's own readers get the same snapshots back, bit for bit
+    readers = pytest.importorskip("dem_strain.readers")
+    back = list(readers.read_snapshots(tmp_path / "atoms.dump", tmp_path / "contacts.dump"))
+    assert [b.timestep for b in back] == want
+    for b in back:
+        s = by_step[b.timestep].snapshot
+        assert np.array_equal(b.cell.matrix, s.cell.matrix)
+        assert np.array_equal(b.positions, s.positions) and np.array_equal(b.image, s.image)
+        assert np.array_equal(b.contacts.id1, s.contacts.id1)
+        assert np.array_equal(b.contacts.force, s.contacts.force)
 
 
 def _read_dump(path: Path):
@@ -403,3 +413,73 @@ def test_walls_deck_wall_contacts_balance_forces(prepared):
     for n_wall, err, scale in checks[1:]:
         assert n_wall > 0 and err < 1e-9 * scale
     run.close()
+
+
+# gran/hooke/history: the same split (fx fy normal, p1 p2 tangential), dx dy for the branch --
+def test_gran_hooke_history_family(prepared):
+    run = LammpsRun(pair="gran")
+    run.commands(f"""
+        read_restart {prepared}
+        comm_modify vel yes
+        pair_style gran/hooke/history 1.0e4 0.5e4 50.0 50.0 0.5 1
+        pair_coeff * *
+        fix integ all nve/sphere
+        fix 2d all enforce2d
+        run 50
+    """)
+    frame = run.extract()
+    s = frame.snapshot
+    ids, x, r, f, index = _atoms(run)
+    assert np.abs(s.net_forces() - f[index[s.ids]]).max() < 1e-10 * np.abs(f).max()
+    sig = np.einsum("ci,cj->ij", -s.contacts.branch, s.contacts.force) / s.cell.area
+    scale = np.abs(frame.pressure).max()
+    assert np.abs([sig[0, 0] + frame.pressure[0], sig[1, 1] + frame.pressure[1],
+                   sig[0, 1] + frame.pressure[2]]).max() < 1e-10 * scale
+    run.close()
+
+
+# the decks as plain LAMMPS input (steps > 0 runs them to the end) -------------------------
+def test_biaxial_deck_strain_control(prepared):
+    steps, erate, dt = 1000, -0.01, 2.0e-4
+    for xfix in (1, 0):
+        run = LammpsRun(deck_path("biaxial"), {"restart": prepared, "steps": 0,
+                                               "erate": erate, "xfix": xfix})
+        frames = run.run(steps, analyze_every=steps)
+        c0, c1 = frames[0].snapshot.cell, frames[-1].snapshot.cell
+        # the callback box lags one step (see test e): ly after steps-1 steps of erate
+        assert c1.ly == pytest.approx(c0.ly * (1 + erate * (steps - 1) * dt), rel=1e-12)
+        if xfix:
+            assert c1.lx == c0.lx
+        else:  # x follows the confining pressure: it moved, and pxx stays near P = 10
+            assert c1.lx != c0.lx
+            assert frames[-1].pressure[0] == pytest.approx(10.0, rel=0.2)
+        run.close()
+
+
+def test_walls_move_at_constant_speed(prepared):
+    run = LammpsRun(deck_path("biaxial-walls"), {"restart": prepared, "steps": 0,
+                                                 "vwall": 0.5})
+    frames = run.run(400, analyze_every=200)
+    w0, w1 = frames[0].snapshot.walls, frames[-1].snapshot.walls
+    assert w1.ylo - w0.ylo == pytest.approx(0.5 * 400 * 2.0e-4, rel=1e-9)
+    assert w0.yhi - w1.yhi == pytest.approx(0.5 * 400 * 2.0e-4, rel=1e-9)
+    assert (w1.xlo, w1.xhi) == (w0.xlo, w0.xhi)
+    run.close()
+
+
+def test_decks_run_in_plain_lmp(tmp_path):
+    lmp = Path(sys.executable).parent / "lmp"
+    if not lmp.exists():
+        pytest.skip(f"no lmp executable beside {sys.executable}")
+    def deck(name, *args):
+        proc = subprocess.run([str(lmp), "-in", str(deck_path(name)), "-log", "none",
+                               *args], cwd=tmp_path, capture_output=True, text=True,
+                              timeout=120)
+        assert proc.returncode == 0 and "ERROR" not in proc.stdout, proc.stdout[-2000:]
+        return proc.stdout
+    out = deck("prepare", "-var", "N", "80", "-var", "compress_steps", "5000",
+               "-var", "relax_steps", "1000", "-var", "out", "small")
+    assert "PREPARED N=80" in out
+    assert (tmp_path / "small.restart").is_file() and (tmp_path / "small.data").is_file()
+    for name in ("biaxial", "shear", "biaxial-walls"):
+        deck(name, "-var", "restart", "small.restart", "-var", "steps", "200")

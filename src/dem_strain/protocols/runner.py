@@ -277,10 +277,15 @@ class LammpsRun:
     def extract(self) -> Frame:
         """The current state as a :class:`Frame` (gathered over all ranks, on every rank).
 
-        Call between runs, or let :meth:`run` call it in-situ.
+        Between runs this does a ``run 0`` (the virial is only valid on a step LAMMPS
+        tallied it); inside :meth:`run` it is called in-situ.
         """
+        if self._plan is None:
+            return self.run(0, analyze_every=1, keep=True)[0]
+        return self._extract()
+
+    def _extract(self) -> Frame:
         from lammps import LMP_STYLE_GLOBAL, LMP_TYPE_SCALAR, LMP_TYPE_VECTOR  # noqa: PLC0415
-        self._define()
         lmp = self.lmp
         step = self.timestep
         box = lmp.extract_box()
@@ -415,7 +420,7 @@ class LammpsRun:
         if not (analyze or dump):
             return
         try:
-            frame = self.extract()
+            frame = self._extract()
             if dump:
                 self._write_dumps(frame)
             if analyze:
