@@ -78,7 +78,7 @@ def group_average_stress(snapshot: Snapshot, n_classes: int = 36) -> Tensor2:
     sigma_ij = (M_S / S) sum_g <f_i l_j>(phi_g) E(phi_g) dphi over the particle contacts;
     identical to eq. (8) for any number of classes (wall contacts are not included).
     """
-    l = snapshot.branch_vectors()
+    l = snapshot.contact_vectors()
     classes = orientation_classes(l, n_classes)
     products = np.einsum("ci,cj->cij", snapshot.contacts.force, l)
     return _group_sum(classes, products, len(l) / snapshot.area)
@@ -135,7 +135,7 @@ def anisotropy(snapshot: Snapshot) -> Anisotropy:
     a and theta_a from the fabric tensor; a_n, a_t from least-squares fits of the per-contact
     normal and tangential forces against (1, cos 2 phi, sin 2 phi) (contact-weighted).
     """
-    l = snapshot.branch_vectors()
+    l = snapshot.contact_vectors()
     n = l / np.linalg.norm(l, axis=1)[:, None]
     t = np.column_stack([-n[:, 1], n[:, 0]])
     f = snapshot.contacts.force

@@ -18,9 +18,11 @@ import numpy as np
 
 from .errors import InputError
 
-# Branch vectors from a dump are printed with ~16 digits; a mismatch beyond this (relative to
-# the cell size) means the branch vector belongs to another pair or another frame.
-BRANCH_TOLERANCE = 1e-6
+# A branch vector that misses the positions by more than this fraction of its own length
+# belongs to another pair or another frame. (A dump of a deforming run prints the box after
+# the step's deformation while dx dy come from the force computation: a small mismatch of
+# order the per-step strain times the cell size is normal, so this is not round-off.)
+BRANCH_TOLERANCE = 1e-2
 
 
 @dataclass(frozen=True)
@@ -298,7 +300,7 @@ class Snapshot:
             lvec = sep + self.cell.shift(shifts)
             scale = max(self.cell.lx, self.cell.ly)
             err = np.abs(lvec + self.contacts.branch).max(axis=1)
-            bad = err > BRANCH_TOLERANCE * scale
+            bad = err > BRANCH_TOLERANCE * np.abs(self.contacts.branch).max(axis=1) + 1e-9 * scale
             if np.any(bad):
                 c = int(np.flatnonzero(bad)[0])
                 raise self.error(
@@ -309,7 +311,8 @@ class Snapshot:
         return shifts
 
     def branch_vectors(self) -> np.ndarray:
-        """Contact vectors l^c from the centre of id1 to that of id2 (the paper's l)."""
+        """Contact vectors l^c from the centre of id1 to that of id2 (the paper's l), from
+        the positions, the cell and the image shift: what the tessellation uses."""
         cached = self._cache.get("branch_vectors")
         if cached is None:
             i1, i2 = self.contact_indices()
@@ -317,6 +320,15 @@ class Snapshot:
                       + self.cell.shift(self.contact_shifts()))
             self._cache["branch_vectors"] = cached
         return cached
+
+    def contact_vectors(self) -> np.ndarray:
+        """Contact vectors l for the stress sum (8): ``-branch`` when the contacts carry the
+        branch vector the force law used (LAMMPS computes it from ghost atoms placed with the
+        box of the force computation, which in a deforming run can be one step older than
+        the box a dump prints), else :meth:`branch_vectors`."""
+        if self.contacts.branch is not None:
+            return -self.contacts.branch
+        return self.branch_vectors()
 
     def wall_indices(self) -> np.ndarray:
         """Row index of the particle of each wall contact."""

@@ -28,9 +28,10 @@ def stress_internal(snapshot: Snapshot) -> Tensor2:
 
     sigma_ij = (1/S) sum_c f_i^c l_j^c over all particle contacts, plus the wall contacts
     with l from the particle centre to the contact point (eq. (7)). Holds in any state and
-    equals the LAMMPS pair virial (sign flipped).
+    equals the LAMMPS pair virial (sign flipped). Uses the contacts' own branch vectors when
+    given (see :meth:`Snapshot.contact_vectors`).
     """
-    total = _outer_sum(snapshot.contacts.force, snapshot.branch_vectors())
+    total = _outer_sum(snapshot.contacts.force, snapshot.contact_vectors())
     w = snapshot.wall_contacts
     if w is not None and len(w):
         total += _outer_sum(w.force, w.point - snapshot.positions[snapshot.wall_indices()])

@@ -63,7 +63,7 @@ def write_dump_local(path: str | os.PathLike, snapshots: Iterable[Snapshot]) -> 
     with _open(path) as fh:
         for s in snapshots:
             c = s.contacts
-            branch = -s.branch_vectors()
+            branch = -s.contact_vectors()
             fh.write(f"ITEM: TIMESTEP\n{int(s.timestep)}\nITEM: NUMBER OF ENTRIES\n{len(c)}\n")
             fh.write(_box_lines(s))
             fh.write("ITEM: ENTRIES id1 id2 fx fy dx dy\n")

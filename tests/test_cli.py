@@ -1,0 +1,122 @@
+"""The CLI: `dem-strain analyze` end to end, on synthetic dumps and on an unseen LAMMPS scene."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from conftest import deform_periodic, with_zero_images
+from lammps_scene import COLUMNS, make_scene, read_virial
+
+from dem_strain.cli import main
+from dem_strain.lattices import periodic_delaunay, random_periodic_network
+from dem_strain.writers import write_dump_custom, write_dump_local
+from dataclasses import replace
+
+
+def _synthetic_dumps(tmp_path, frames=4):
+    s0 = with_zero_images(random_periodic_network(80, seed=1))
+    snaps = [s0]
+    for k in range(frames - 1):
+        nxt = deform_periodic(snaps[-1], [[0.01, 0.02], [0.0, -0.01]], 0.05, seed=k,
+                              timestep=100 * (k + 1))
+        snaps.append(replace(nxt, contacts=periodic_delaunay(nxt.positions, nxt.cell),
+                             _cache={}).validated())
+    write_dump_custom(tmp_path / "atoms.dump", snaps)
+    write_dump_local(tmp_path / "contacts.dump.gz", snaps)
+    return snaps
+
+
+def test_analyze_writes_the_documented_json(tmp_path, capsys):
+    snaps = _synthetic_dumps(tmp_path)
+    out = tmp_path / "r.json"
+    rc = main(["analyze", "--atoms", str(tmp_path / "atoms.dump"),
+               "--contacts", str(tmp_path / "contacts.dump.gz"), "--json", str(out)])
+    assert rc == 0
+    data = json.loads(out.read_text())
+    assert [f["timestep"] for f in data["frames"]] == [0, 100, 200, 300]
+    for key in ("area", "n_particles", "n_contacts", "n_rattlers", "coordination", "stress",
+                "stress_boundary"):
+        assert key in data["frames"][0]
+    inc = data["increments"][0]
+    assert (inc["from"], inc["to"]) == (0, 100)
+    F_cell = snaps[-1].cell.matrix @ np.linalg.inv(snaps[0].cell.matrix)
+    np.testing.assert_allclose(data["total"]["deformation_gradient"], F_cell, atol=1e-12)
+    assert all(i["identity_residual"] < 1e-12 for i in data["increments"])
+    assert "stress" in capsys.readouterr().out
+
+
+def test_bad_input_exits_nonzero_with_one_line_and_no_output(tmp_path, capsys):
+    _synthetic_dumps(tmp_path, frames=2)
+    out = tmp_path / "r.json"
+    rc = main(["analyze", "--atoms", str(tmp_path / "atoms.dump"),
+               "--contacts", str(tmp_path / "missing.dump"), "--json", str(out)])
+    assert rc != 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "missing.dump" in err[0]
+    assert not out.exists()
+
+
+def test_unknown_column_in_map_is_refused(tmp_path, capsys):
+    _synthetic_dumps(tmp_path, frames=2)
+    rc = main(["analyze", "--atoms", str(tmp_path / "atoms.dump"),
+               "--contacts", str(tmp_path / "contacts.dump.gz"),
+               "--columns", "id1=id1,id2=id2,fx=fnx+ftx,fy=fy", "--json", str(tmp_path / "o.json")])
+    assert rc != 0
+    assert "fnx" in capsys.readouterr().err
+
+
+@pytest.mark.lammps
+def test_unseen_lammps_scene_stress_is_virial_and_strain_is_the_cell(tmp_path):
+    """Periodic triclinic, frictional, rotating, bidisperse, deforming; LAMMPS's own dumps
+    with split force columns, analysed through the CLI and compared with LAMMPS."""
+    scene = make_scene(tmp_path / "scene")
+    out = tmp_path / "analysis.json"
+    assert main(["analyze", "--atoms", str(scene / "atoms.dump"),
+                 "--contacts", str(scene / "contacts.dump"), "--columns", COLUMNS,
+                 "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    virial = read_virial(scene / "virial.txt")
+    assert len(data["frames"]) == 7
+    compared = 0
+    for f in data["frames"]:
+        pxx, pyy, pxy = virial[f["timestep"]]
+        s = np.array(f["stress"])
+        scale = max(abs(pxx), abs(pyy))
+        # LAMMPS pressure is compression positive; its pxy is the one-sided sum dx * f_y
+        assert abs(s[0, 0] + pxx) <= 1e-10 * scale
+        assert abs(s[1, 1] + pyy) <= 1e-10 * scale
+        assert abs(s[1, 0] + pxy) <= 1e-10 * scale
+        compared += 1
+        assert f["identity_residual"] < 1e-10
+    assert compared == 7
+    cells = _cells_from_dump(scene / "atoms.dump")
+    for inc, (a, b) in zip(data["increments"], zip(cells[:-1], cells[1:])):
+        expected = b @ np.linalg.inv(a) - np.eye(2)
+        theta = np.array(inc["displacement_gradient"])
+        assert np.abs(theta - expected).max() <= 1e-10 * max(np.abs(expected).max(), 1e-3)
+    F = np.array(data["total"]["deformation_gradient"])
+    np.testing.assert_allclose(F, cells[-1] @ np.linalg.inv(cells[0]), rtol=0, atol=1e-12)
+    assert F[0, 1] > 0.005 and F[1, 1] < 0.9995  # it did deform
+
+
+def _cells_from_dump(path):
+    from dem_strain.readers import read_dump_custom
+    return [frame.cell.matrix for frame in read_dump_custom(path)]
+
+
+@pytest.mark.lammps
+def test_lammps_fact_dump_local_forces_miss_the_virial_with_damping(tmp_path):
+    """LAMMPS fact: dump local re-evaluates pair/local after the final velocity update, so
+    with velocity-dependent damping its forces are not the ones the virial summed. (Our
+    runner extracts in post_force, where they are.)"""
+    scene = make_scene(tmp_path / "damped", steps=200, damp=0.5)
+    out = tmp_path / "a.json"
+    assert main(["--quiet", "analyze", "--atoms", str(scene / "atoms.dump"), "--contacts",
+                 str(scene / "contacts.dump"), "--columns", COLUMNS, "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    virial = read_virial(scene / "virial.txt")
+    f = data["frames"][-1]
+    pxx = virial[f["timestep"]][0]
+    assert abs(f["stress"][0][0] + pxx) > 1e-8 * abs(pxx)
