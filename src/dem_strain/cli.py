@@ -76,7 +76,14 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     _add_analyze(sub)
     _add_demo(sub)
+    _register_moduli(sub)
     return parser
+
+
+def _register_moduli(sub) -> None:
+    """`dem-strain moduli` and `dem-strain study moduli` live with the moduli package."""
+    from .moduli.cli import register
+    register(sub)
 
 
 def main(argv=None) -> int:
