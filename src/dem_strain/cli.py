@@ -76,14 +76,16 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     _add_analyze(sub)
     _add_demo(sub)
-    _register_moduli(sub)
+    study = sub.add_parser("study", help="parameter studies that write figures and CSV")
+    studies = study.add_subparsers(dest="study", required=True)
+    _register_moduli(sub, studies)
     return parser
 
 
-def _register_moduli(sub) -> None:
+def _register_moduli(sub, studies) -> None:
     """`dem-strain moduli` and `dem-strain study moduli` live with the moduli package."""
     from .moduli.cli import register
-    register(sub)
+    register(sub, studies)
 
 
 def main(argv=None) -> int:
