@@ -7,6 +7,7 @@ import os
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from dem_strain.errors import InputError
 from dem_strain.readers import (ColumnMap, read_data, read_dump_custom, read_dump_local,
@@ -188,8 +189,10 @@ def test_any_column_order(tmp_path):
     cell = Cell.from_bounds(0, 5, 0, 5)
     names = ["radius", "y", "vx", "id", "x", "type"]
     rows = np.array([[0.4, 1.0, 9.0, 7, 2.0, 3], [0.2, 3.0, 8.0, 5, 4.0, 1]])
-    f = next(read_dump_custom(write(tmp_path / "o.dump",
-                                    dump_custom_text([(0, cell, rows)], names))))
+    text = dump_custom_text([(0, cell, rows)], names)
+    # dump_modify units yes / time yes add these items before the timestep
+    text = "ITEM: UNITS\nlj\nITEM: TIME\n0.25\n" + text
+    f = next(read_dump_custom(write(tmp_path / "o.dump", text)))
     np.testing.assert_array_equal(f.ids, [7, 5])
     np.testing.assert_array_equal(f.positions, [[2.0, 1.0], [4.0, 3.0]])
     np.testing.assert_array_equal(f.radii, [0.4, 0.2])
@@ -370,6 +373,13 @@ def test_snapshot_validation_errors_carry_location(tmp_path, system_files):
         list(read_snapshots(apath, bad, columns=GRANULAR_MAP))
     msg = str(e.value)
     assert "unknown.dump" in msg and "frame 0" in msg and "unknown particle id 99" in msg
+
+
+def test_duplicate_atom_ids_rejected(tmp_path, system_files):
+    apath, cpath, _ = system_files
+    dup = write(tmp_path / "dup.dump", apath.read_text().replace("\n2 1 ", "\n1 1 "))
+    with pytest.raises(InputError, match="dup.dump.*frame 0.*duplicate particle id 1"):
+        list(read_snapshots(dup, cpath, columns=GRANULAR_MAP))
 
 
 def test_walls_from_box(tmp_path):
@@ -695,3 +705,85 @@ def test_real_lammps_dumps(tmp_path):
     assert d.atom_style == "sphere" and d.n_atoms == 36
     order = np.argsort(d.ids)
     np.testing.assert_allclose(d.positions[order], s.positions, atol=1e-9)
+
+
+@pytest.mark.lammps
+def test_real_lammps_bpm_data_file(tmp_path):
+    """write_data of bonded bpm/sphere disks in a tilted cell reads back with its bonds."""
+    import ctypes
+    import sys
+    lib = os.path.join(sys.prefix, "lib", "libmpi.so.12")
+    if os.path.exists(lib):
+        ctypes.CDLL(lib, ctypes.RTLD_GLOBAL)
+    lammps_mod = pytest.importorskip("lammps")
+    lmp = lammps_mod.lammps(cmdargs=["-log", "none", "-screen", "none"])
+    data_path = tmp_path / "bpm.data"
+    try:
+        lmp.commands_string(f"""
+            units si
+            dimension 2
+            atom_style bpm/sphere
+            boundary p p p
+            comm_modify vel yes
+            lattice hex 1.0
+            region box prism 0 4 0 3 -0.5 0.5 0.5 0 0
+            create_box 1 box bond/types 1 extra/bond/per/atom 6 extra/special/per/atom 20
+            create_atoms 1 box
+            set type 1 diameter 1.0
+            set type 1 density 1.0
+            special_bonds lj/coul 0 1 1
+            bond_style bpm/rotational break no smooth no
+            bond_coeff 1 1000 500 0 0 1 1 1 1 0 0 0 0
+            pair_style bpm/spring
+            pair_coeff * * 1.0 1.0 1.0
+            neighbor 0.5 bin
+            create_bonds many all all 1 0.0 1.1
+            write_data {data_path}
+        """)
+        nbonds = lmp.extract_global("nbonds")
+        natoms = lmp.get_natoms()
+    finally:
+        lmp.close()
+    d = read_data(data_path)
+    assert d.atom_style == "bpm/sphere" and d.n_atoms == natoms
+    assert len(d.bonds) == nbonds
+    assert abs(d.cell.xy - 0.5) < 1e-12
+    s = d.snapshot()
+    lengths = np.linalg.norm(s.branch_vectors(), axis=1)
+    assert lengths.max() <= 1.1 + 1e-12
+
+
+@settings(max_examples=40, deadline=None)
+@given(sizes=st.lists(st.integers(0, 40), min_size=1, max_size=4),
+       xy=st.sampled_from([0.0, 0.4, -1.3]), chunk=st.sampled_from([16, 100, 1 << 22]),
+       gz=st.booleans(), perm_seed=st.integers(0, 1000))
+def test_round_trip_property(tmp_path_factory, sizes, xy, chunk, gz, perm_seed):
+    """Random frames, column orders, tilts, read-chunk sizes: read back exactly."""
+    rng = np.random.default_rng(perm_seed)
+    cell = Cell.from_bounds(-2.0, 3.0, 1.0, 4.5, xy=xy)
+    names = ["id", "type", "x", "y", "ix", "iy", "diameter"]
+    order = rng.permutation(len(names))
+    frames = []
+    for k, n in enumerate(sizes):
+        n = max(n, 1)
+        rows = np.column_stack([rng.permutation(n) + 1, rng.integers(1, 3, n),
+                                cell.cartesian(rng.random((n, 2))),
+                                rng.integers(-5, 6, (n, 2)), rng.random(n) + 0.1])
+        frames.append((10 * k, cell, rows[:, order]))
+    path = tmp_path_factory.mktemp("rt") / ("f.dump.gz" if gz else "f.dump")
+    write(path, dump_custom_text(frames, [names[i] for i in order]), gz=gz)
+    old = _io.CHUNK
+    _io.CHUNK = chunk
+    try:
+        got = list(read_dump_custom(path))
+    finally:
+        _io.CHUNK = old
+    assert [g.timestep for g in got] == [f[0] for f in frames]
+    inv = np.argsort(order)
+    for g, (_, _, rows) in zip(got, frames):
+        rows = rows[:, inv]
+        np.testing.assert_array_equal(g.ids, rows[:, 0])
+        np.testing.assert_array_equal(g.positions, rows[:, 2:4])
+        np.testing.assert_array_equal(g.image, rows[:, 4:6])
+        np.testing.assert_array_equal(g.radii, rows[:, 6] / 2)
+        np.testing.assert_allclose(g.cell.matrix, cell.matrix, rtol=1e-15)

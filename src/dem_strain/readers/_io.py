@@ -21,6 +21,7 @@ from ..errors import InputError
 
 CHUNK = 1 << 22  # 4 MiB reads: large enough to amortise, small enough to stream
 _GZIP_MAGIC = b"\x1f\x8b"
+_LEADING_WS = re.compile(rb"\s*")
 
 
 def open_binary(path: str | os.PathLike) -> BinaryIO:
@@ -153,10 +154,12 @@ def parse_block(block: bytes, ncols: int, *, file: str, first_line: int,
     where = dict(file=file, frame=frame, timestep=timestep)
     if not block.strip():
         return np.zeros((0, ncols))
-    # Leading blank lines (data-file sections) would shift the reported line numbers.
-    body = block.lstrip()
-    first_line += block.count(b"\n", 0, len(block) - len(body))
-    block = body
+    # Leading blank lines (data-file sections) would shift the reported line numbers;
+    # find them without copying a large block.
+    lead = _LEADING_WS.match(block).end()
+    if lead:
+        first_line += block.count(b"\n", 0, lead)
+        block = block[lead:]
     _check_row_width(block, ncols, first_line, where, comment)
     try:
         df = pd.read_csv(io.BytesIO(block), sep=r"\s+", header=None, dtype=np.float64,
@@ -214,15 +217,19 @@ def _check_row_width(block: bytes, ncols: int, first_line: int, where: dict,
                      comment: str | None) -> None:
     """Check the first and last rows: pandas infers the width from the first row and pads a
     short last row (a file cut mid-line) with NaN, which could hide in an unused column."""
-    first = block.split(b"\n", 1)[0]
-    last_start = block.rstrip().rfind(b"\n") + 1
-    last = block[last_start:]
-    last_no = first_line + block.count(b"\n", 0, last_start)
-    for no, row in ((first_line, first), (last_no, last)):
+    nl = block.find(b"\n")
+    first = block[:nl] if nl >= 0 else block
+    end = len(block)
+    while end and block[end - 1] in b" \t\r\n":  # a few trailing bytes, not a copy
+        end -= 1
+    last_start = block.rfind(b"\n", 0, end) + 1
+    for which, row in (("first", first), ("last", block[last_start:end])):
         if comment:
             row = row.split(comment.encode(), 1)[0]
         k = len(row.split())
         if k and k != ncols:
+            no = first_line if which == "first" else \
+                first_line + block.count(b"\n", 0, last_start)
             raise InputError(f"line {no} has {k} values, expected {ncols}", **where)
 
 
