@@ -115,11 +115,19 @@ def test_pair_local_rows_align_with_property_local_and_p_indices(prepared):
     assert np.all(pl[:, 4] == 0.0)
     assert np.allclose(pl[:, 5], np.hypot(ft[:, 0], ft[:, 1]), rtol=1e-12, atol=1e-14)
     assert np.abs(ft).max() > 1e-3 * fscale  # the restart kept tangential history
-    # normal + tangential is the whole pair force on patom1: contact sums reproduce f
-    net = np.zeros_like(x)
-    np.add.at(net, i1, fn + ft)
-    np.add.at(net, i2, -(fn + ft))
-    assert np.abs(net - f).max() < 1e-10 * fscale
+    # normal + tangential is the whole pair force on patom1: contact sums reproduce f.
+    # The compute pair/local docs call fx fy fz "the force between atoms I and J"; for the
+    # granular styles of this wheel they are the normal part only (fx fy alone miss f).
+    def net_of(force):
+        net = np.zeros_like(x)
+        np.add.at(net, i1, force)
+        np.add.at(net, i2, -force)
+        return net
+    assert np.abs(net_of(fn + ft) - f).max() < 1e-10 * fscale
+    assert np.abs(net_of(fn) - f).max() > 1e-3 * fscale
+    # p5..p9 (documented as rolling/twisting torques) are not read: with no rolling or
+    # twisting model this wheel leaves stale or uninitialised values there (denormals such
+    # as 3e-322 were seen), so no test can pin them.
     run.close()
 
 
@@ -306,6 +314,11 @@ MPI_SCRIPT = textwrap.dedent("""
     frames = run.run(0, analyze_every=1)
     s = frames[0].snapshot
     size = 1 if run.comm is None else run.comm.Get_size()
+    # each rank sees only its own contact rows: they add up to the gathered set exactly
+    local = len(run._local_contacts())
+    total = local if run.comm is None else run.comm.allreduce(local)
+    assert total == s.n_contacts, (total, s.n_contacts)
+    assert size == 1 or local < s.n_contacts
     if run.rank == 0:
         np.savez(sys.argv[2], id1=s.contacts.id1, id2=s.contacts.id2, force=s.contacts.force,
                  branch=s.contacts.branch, ids=s.ids, x=s.positions,

@@ -335,7 +335,9 @@ class LammpsRun:
         elif len(snap.contacts) and not np.all(np.isfinite(snap.contacts.force)):
             bad = "non-finite contact forces"
         elif len(snap.contacts) and snap.radii is not None and snap.contacts.branch is not None:
-            i1, i2 = snap.contact_indices()
+            # ids are sorted (extract sorts them): searchsorted is the index
+            i1 = np.searchsorted(snap.ids, snap.contacts.id1)
+            i2 = np.searchsorted(snap.ids, snap.contacts.id2)
             dist = np.hypot(*snap.contacts.branch.T)
             rmin = np.minimum(snap.radii[i1], snap.radii[i2])
             ratio = (snap.radii[i1] + snap.radii[i2] - dist) / rmin
@@ -483,7 +485,13 @@ def _canonical_contacts(rows: np.ndarray) -> Contacts:
     id1[flip], id2[flip] = id2[flip], id1[flip].copy()
     force[flip] *= -1.0
     branch[flip] *= -1.0
-    order = np.lexsort((branch[:, 1], branch[:, 0], id2, id1))
+    # one int64 key sorts fast; pairs seen through two images (tiny cells) tie: then sort
+    # by the branch too, so the order never depends on the rank layout
+    key = id1 * (int(id2.max()) + 1) + id2
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    if np.any(ks[1:] == ks[:-1]):
+        order = np.lexsort((branch[:, 1], branch[:, 0], id2, id1))
     return Contacts(id1[order], id2[order], force[order], branch[order])
 
 
