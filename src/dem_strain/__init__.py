@@ -16,10 +16,18 @@ _preload_mpi(strict=False)
 
 from .errors import DemStrainError, InputError, LammpsError, NetworkError  # noqa: E402
 from .snapshot import Cell, Contacts, Snapshot, WallBox, WallContacts  # noqa: E402
+from .network import ContactNetwork  # noqa: E402
+from .tensor import Tensor2  # noqa: E402
+from .tensors import (Increment, identity_residual, stress_boundary,  # noqa: E402
+                      stress_equilibrium_gap, stress_internal)
+from .trajectory import Trajectory  # noqa: E402
+from .api import analyze  # noqa: E402
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "Cell", "Contacts", "Snapshot", "WallBox", "WallContacts",
+    "Cell", "Contacts", "Snapshot", "WallBox", "WallContacts", "ContactNetwork", "Tensor2",
+    "Increment", "Trajectory", "analyze", "identity_residual", "stress_boundary",
+    "stress_equilibrium_gap", "stress_internal",
     "DemStrainError", "InputError", "LammpsError", "NetworkError",
 ]

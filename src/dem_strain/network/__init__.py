@@ -13,11 +13,16 @@ import numpy as np
 
 from ..errors import NetworkError
 from ..snapshot import Snapshot
-from . import fast, reference
+from . import fast
 from .graph import CONTACT, CORNER, PARTICLE, SIDE, WALL, WALL_POINT, NetworkGraph, build_graph
 from .tessellation import Tessellation
 
-METHODS = {"fast": fast.tessellate, "reference": reference.tessellate}
+def _reference_tessellate(graph: NetworkGraph) -> Tessellation:
+    from . import reference  # networkx + shapely: imported only when asked for
+    return reference.tessellate(graph)
+
+
+METHODS = {"fast": fast.tessellate, "reference": _reference_tessellate}
 
 __all__ = ["ContactNetwork", "NetworkGraph", "Tessellation", "METHODS",
            "CONTACT", "WALL", "SIDE", "PARTICLE", "WALL_POINT", "CORNER"]

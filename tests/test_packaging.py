@@ -1,0 +1,40 @@
+"""Packaging rules: LAMMPS loads by itself; the core imports neither lammps nor matplotlib."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+
+def _run(code: str) -> str:
+    env = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/tmp")}  # no LD_LIBRARY_PATH
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         check=True)
+    return out.stdout.strip()
+
+
+def test_core_does_not_import_lammps_or_matplotlib():
+    got = _run("import sys, dem_strain, dem_strain.readers, dem_strain.trajectory, "
+               "dem_strain.fabric; print('lammps' in sys.modules, 'matplotlib' in sys.modules)")
+    assert got == "False False"
+
+
+def test_lammps_imports_with_no_environment_variables():
+    got = _run("from dem_strain.lammps_env import import_lammps; "
+               "lmp = import_lammps().lammps(cmdargs=['-log','none','-screen','none']); "
+               "print(lmp.has_package('GRANULAR'), lmp.has_package('BPM')); lmp.close()")
+    assert got == "True True"
+
+
+def test_missing_mpi_library_gives_a_clear_error(monkeypatch):
+    import dem_strain.lammps_env as env
+    from dem_strain.errors import LammpsError
+    monkeypatch.setattr(env, "_MPI_HANDLE", None)
+    monkeypatch.setattr(env, "mpi_library_path", lambda: "/nonexistent/libmpi.so.12")
+    try:
+        env.preload_mpi(strict=True)
+    except LammpsError as err:
+        assert "pip install mpich" in str(err)
+    else:
+        raise AssertionError("no error for a missing libmpi")
