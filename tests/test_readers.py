@@ -686,7 +686,8 @@ def test_real_lammps_dumps(tmp_path):
             fix 2 all enforce2d
             timestep 0.001
             dump a all custom 5 {atoms_path} id type x y z ix iy radius
-            dump b all local 5 {pairs_path} c_pr[1] c_pr[2] c_pl[1] c_pl[2] c_pl[3] c_pl[4] c_pl[5] c_pl[6]
+            dump b all local 5 {pairs_path} c_pr[1] c_pr[2] &
+                 c_pl[1] c_pl[2] c_pl[3] c_pl[4] c_pl[5] c_pl[6]
             dump_modify a sort id format float %.17g
             dump_modify b format float %.17g
             run 10

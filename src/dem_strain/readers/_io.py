@@ -96,19 +96,11 @@ class ByteReader:
             self._buf = self._buf[self._pos:] + chunk
             self._pos = 0
 
-    def at_eof(self) -> bool:
-        """True when nothing but whitespace is left."""
-        while True:
-            if self._buf[self._pos:].strip():
-                return False
-            if self._eof:
-                return True
-            self._buf = self._read_chunk()
-            self._pos = 0
-
-    def read_lines(self, n: int) -> tuple[bytes, int]:
+    def read_lines(self, n: int) -> tuple[bytearray, int]:
         """The next ``n`` lines as one block, and how many were actually there (< n at EOF)."""
-        parts: list[bytes] = []
+        # One growing bytearray (realloc grows in place on Linux) instead of a list of chunks
+        # joined at the end: the frame's bytes are held once, not twice.
+        block = bytearray()
         need = n
         got = 0
         while need > 0:
@@ -124,27 +116,43 @@ class ByteReader:
             if count >= need:
                 arr = np.frombuffer(buf, np.uint8, count=window, offset=pos)
                 end = pos + int(np.flatnonzero(arr == 10)[need - 1]) + 1
-                parts.append(buf[pos:end])
+                block += memoryview(buf)[pos:end]
                 self._pos = end
                 got += need
                 need = 0
                 break
             if avail:
-                parts.append(buf[pos:])
+                block += memoryview(buf)[pos:]
             got += count
             need -= count
             self._buf, self._pos = b"", 0
             if self._eof:
                 break
             self._buf = self._read_chunk()
-        block = b"".join(parts)
         if need > 0 and block and not block.endswith(b"\n"):
             got += 1  # a last line without a newline at end of file still counts
         self.line += got
         return block, got
 
 
-def parse_block(block: bytes, ncols: int, *, file: str, first_line: int,
+class _MemReader(io.RawIOBase):
+    """A read-only file over a bytes-like object, so pandas reads it without a copy."""
+
+    def __init__(self, data: bytes | bytearray):
+        self._mv = memoryview(data)
+        self._pos = 0
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, b) -> int:
+        n = min(len(b), len(self._mv) - self._pos)
+        b[:n] = self._mv[self._pos:self._pos + n]
+        self._pos += n
+        return n
+
+
+def parse_block(block: bytes | bytearray, ncols: int, *, file: str, first_line: int,
                 frame: int | None = None, timestep: int | None = None,
                 comment: str | None = None) -> np.ndarray:
     """Parse whitespace-separated numeric rows into a float64 array of shape (rows, ncols).
@@ -152,18 +160,18 @@ def parse_block(block: bytes, ncols: int, *, file: str, first_line: int,
     ``first_line`` is the file line number of the block's first row, for error messages.
     """
     where = dict(file=file, frame=frame, timestep=timestep)
-    if not block.strip():
-        return np.zeros((0, ncols))
     # Leading blank lines (data-file sections) would shift the reported line numbers;
     # find them without copying a large block.
     lead = _LEADING_WS.match(block).end()
+    if lead == len(block):
+        return np.zeros((0, ncols))
     if lead:
         first_line += block.count(b"\n", 0, lead)
         block = block[lead:]
     _check_row_width(block, ncols, first_line, where, comment)
     try:
-        df = pd.read_csv(io.BytesIO(block), sep=r"\s+", header=None, dtype=np.float64,
-                         comment=comment, engine="c")
+        df = pd.read_csv(io.BufferedReader(_MemReader(block), 1 << 20), sep=r"\s+",
+                         header=None, dtype=np.float64, comment=comment, engine="c")
     except pd.errors.ParserError as exc:
         msg = str(exc)
         # "Expected 3 fields in line 5, saw 4": translate the block line to a file line

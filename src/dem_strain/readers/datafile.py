@@ -33,8 +33,8 @@ _INFERRED = {7: "sphere", 10: "sphere", 8: "bpm/sphere", 11: "bpm/sphere"}
 _SECTION_COUNT = {"Atoms": "atoms", "Velocities": "atoms", "Bonds": "bonds",
                   "Masses": "atom types"}
 
-_SECTION_RE = re.compile(rb"^[ \t]*([A-Za-z][A-Za-z0-9 /]*?)[ \t]*(?:#[ \t]*([^\n\r]*?))?[ \t]*\r?$",
-                         re.M)
+_SECTION_RE = re.compile(
+    rb"^[ \t]*([A-Za-z][A-Za-z0-9 /]*?)[ \t]*(?:#[ \t]*([^\n\r]*?))?[ \t]*\r?$", re.M)
 # Section keywords of read_data; a letter-first line before the first of these is a
 # malformed header line, after it an unknown section (a fix's, say) that is skipped.
 KNOWN_SECTIONS = frozenset(
