@@ -22,3 +22,6 @@ demo: venv
 
 clean:
 	rm -rf $(VENV) build src/*.egg-info
+
+bench: venv
+	$(BIN)/dem-strain bench --json docs/bench/benchmarks.json

@@ -78,14 +78,15 @@ def build_parser() -> argparse.ArgumentParser:
     _add_demo(sub)
     study = sub.add_parser("study", help="parameter studies that write figures and CSV")
     studies = study.add_subparsers(dest="study", required=True)
-    _register_moduli(sub, studies)
+    # Each layer registers its own commands: protocols (run, verify, study speed-accuracy),
+    # moduli (moduli, study moduli), plots (plot), bench (bench).
+    from .bench.cli import register as register_bench
+    from .moduli.cli import register as register_moduli
+    from .plots.cli import register as register_plots
+    from .protocols.cli import register as register_protocols
+    for register in (register_protocols, register_moduli, register_plots, register_bench):
+        register(sub, studies)
     return parser
-
-
-def _register_moduli(sub, studies) -> None:
-    """`dem-strain moduli` and `dem-strain study moduli` live with the moduli package."""
-    from .moduli.cli import register
-    register(sub, studies)
 
 
 def main(argv=None) -> int:

@@ -1,0 +1,1 @@
+"""Benchmarks: time and memory of the analysis path, against pandas, OVITO and the reference."""
