@@ -221,6 +221,22 @@ def test_streaming_across_chunk_boundaries(tmp_path, monkeypatch):
         monkeypatch.setattr(_io, "CHUNK", 1 << 22)
 
 
+def test_crlf_line_endings(tmp_path, system_files):
+    apath, cpath, _ = system_files
+    a = tmp_path / "crlf_a.dump"
+    c = tmp_path / "crlf_c.dump"
+    a.write_bytes(apath.read_bytes().replace(b"\n", b"\r\n"))
+    c.write_bytes(cpath.read_bytes().replace(b"\n", b"\r\n"))
+    ref = list(read_snapshots(apath, cpath, columns=GRANULAR_MAP))
+    got = list(read_snapshots(a, c, columns=GRANULAR_MAP))
+    for r, g in zip(ref, got):
+        np.testing.assert_array_equal(r.positions, g.positions)
+        np.testing.assert_array_equal(r.contacts.force, g.contacts.force)
+    d = tmp_path / "crlf.data"
+    d.write_bytes(SPHERE_DATA.encode().replace(b"\n", b"\r\n"))
+    np.testing.assert_array_equal(read_data(d).ids, [1, 3, 2])
+
+
 def test_timestep_selection_skips_frames(tmp_path):
     cell = Cell.from_bounds(0, 1, 0, 1)
     rows = np.array([[1, 0.5, 0.5]])

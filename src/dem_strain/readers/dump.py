@@ -158,6 +158,8 @@ def _parse_box(r: ByteReader, tokens: list[str], frame: int, timestep: int | Non
         if xz != 0.0 or yz != 0.0:
             raise InputError(f"3D data: box tilts xz={xz:g}, yz={yz:g} are nonzero", **where)
         # LAMMPS writes the bounding box of the tilted cell; undo that (Howto triclinic).
+        # Exact to ~1 ulp only: the printed bound has lost the low bits of xhi when |xy| is
+        # comparable to it (inherent in the format, no choice of formula recovers them).
         xlo = xlo_b - min(0.0, xy, xz, xy + xz)
         xhi = xhi_b - max(0.0, xy, xz, xy + xz)
         ylo = ylo_b - min(0.0, yz)
