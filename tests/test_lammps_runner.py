@@ -138,13 +138,19 @@ def test_restart_needs_pair_style_reissued(prepared):
         read_restart {prepared}
         comm_modify vel yes
         compute pp all property/local patom1 patom2 cutoff radius
-        run 0
     """)
     ids, x, r, f, index = _atoms(run)
     (xlo, ylo, _), (xhi, yhi, _), *_ = run.lmp.extract_box()
     touching = _geometric_contacts(x, r, xhi - xlo, yhi - ylo)
-    restored = len(_raw_local(run, "pp"))
-    assert restored < touching  # the restored style misses contacts
+    # The restored style's cutoff is not what was written: measured here, it is either
+    # garbage (about 1 run in 8: "Cannot use neighbor bins - box size << cutoff") or too
+    # short, and the restored style misses contacts (273 of 296 in a 200-disk packing).
+    try:
+        run.command("run 0")
+    except LammpsError as exc:
+        assert "box size << cutoff" in str(exc)
+    else:
+        assert len(_raw_local(run, "pp")) < touching
     run.commands("""
         pair_style granular
         pair_coeff * * hooke 1.0e4 50.0 tangential linear_history 0.5e4 1.0 0.5 damping mass_velocity
