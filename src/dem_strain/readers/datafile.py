@@ -74,6 +74,7 @@ class DataFile:
 
     @property
     def n_atoms(self) -> int:
+        """Number of atoms (rows of the Atoms section)."""
         return len(self.ids)
 
     def snapshot(self, contacts: Contacts | None = None) -> Snapshot:

@@ -55,6 +55,7 @@ class AtomsFrame:
 
     @property
     def n_atoms(self) -> int:
+        """Number of atoms in the frame."""
         return len(self.ids)
 
     @property
@@ -96,10 +97,12 @@ class LocalFrame:
         return iter(self.data)
 
     def keys(self):
+        """Column names, in file order."""
         return self.data.keys()
 
     @property
     def names(self) -> list[str]:
+        """Column names, in file order, as a list."""
         return list(self.data)
 
 
@@ -224,8 +227,7 @@ def _read_header(r: ByteReader, kind: str, frame: int) -> _Header | None:
                 other = "dump local" if tokens[0] == "ENTRIES" else "dump custom"
                 raise InputError(f"line {r.line}: 'ITEM: {tokens[0]}': this is a {other} "
                                  f"file", file=r.path, frame=frame, timestep=timestep)
-            missing = [n for n, v in (("TIMESTEP", timestep), (f"NUMBER OF {kind}"
-                                      if kind == "ATOMS" else "NUMBER OF ENTRIES", count),
+            missing = [n for n, v in (("TIMESTEP", timestep), (f"NUMBER OF {kind}", count),
                                       ("BOX BOUNDS", box)) if v is None]
             if missing:
                 raise InputError(f"line {r.line}: frame header lacks "
