@@ -58,8 +58,10 @@ _IMGBITS, _IMGMASK, _IMGMAX = 10, 1023, 512
 class Frame:
     """One extracted state: the snapshot and LAMMPS's own view of it.
 
-    ``pressure`` is LAMMPS's virial pressure tensor (pxx, pyy, pxy), compression positive;
-    the tension-positive stress is ``-pressure``. ``natoms`` is the global atom count.
+    ``pressure`` is LAMMPS's virial pressure tensor (pxx, pyy, pxy) of ``compute pressure
+    NULL virial``, compression positive; the tension-positive stress is ``-pressure``. It
+    holds the pair (and bond) virial; granular wall forces are not in it. ``natoms`` is the
+    global atom count.
     """
 
     snapshot: Snapshot
@@ -118,7 +120,9 @@ class LammpsRun:
         if not screen:
             args += ["-screen", "none"]
         for name, value in (variables or {}).items():
-            args += ["-var", str(name)] + str(value).split()
+            # a list gives an index variable several values; anything else is one word
+            values = value if isinstance(value, (list, tuple)) else [value]
+            args += ["-var", str(name)] + [str(v) for v in values]
         args += list(cmdargs)
         self.comm = comm if comm is not None else _world_comm()
         if pair not in PAIR_FIELDS:
@@ -357,7 +361,8 @@ class LammpsRun:
         ``callback(frame)`` is called on every rank for every extracted frame. Frames are
         returned too when ``keep`` (default: when no callback is given). ``dump_every=K``
         writes ``atoms.dump`` and ``contacts.dump`` into ``dump_dir`` (rank 0), first and
-        last frame included, floats with 17 significant digits.
+        last frame included, floats round-tripping exactly (repr); each such run starts the
+        two files afresh.
         """
         steps = int(steps)
         if steps < 0:
@@ -366,6 +371,8 @@ class LammpsRun:
             if val is not None and int(val) < 1:
                 raise LammpsError(f"{name} must be >= 1, got {val}")
         self._define()
+        if self.natoms0 is None:  # commands given by hand, no deck: count from here
+            self.natoms0 = int(self.lmp.get_natoms())
         start = self.timestep
         keep = callback is None if keep is None else keep
         plan = _RunPlan(start, start + steps, analyze_every, dump_every)

@@ -1,0 +1,307 @@
+"""Run the shipped protocols with in-situ analysis and verify micro against macro.
+
+Kruyt & Rothenburg (1996), "Verification of the micromechanical strain definition": the
+micro displacement gradient (19) is compared with the box's (29) (biaxial) and (30) (shear)
+on every increment, as in the paper, and the micro stress (8) with LAMMPS's virial.
+
+Errors are relative: the largest component difference over all increments (or frames),
+divided by the largest component of the reference quantity over all increments (frames).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError, LammpsError
+from ..network import ContactNetwork
+from ..snapshot import Snapshot
+from ..tensors import Increment, identity_residual, stress_boundary, stress_internal
+from ..trajectory import log_strain
+from .decks import deck_path
+from .runner import Frame, LammpsRun
+
+# Tolerances the verification must meet (DESIGN.md: exact identities, round-off).
+EXACT = 1e-10
+
+
+@dataclass(frozen=True)
+class ProtocolSpec:
+    """A shipped protocol: its deck, the rate variable, and the physics it turns on."""
+
+    name: str
+    rate_variable: str
+    rate: float          # default loading rate (1/time; walls: wall speed)
+    walls: bool
+    physics: dict
+
+
+PHYSICS_COMMON = {
+    "friction": "hooke + linear_history with Coulomb limit mu (the paper's contact law)",
+    "damping": "contact damping on relative velocity only (mass_velocity): it does not drag "
+               "the affine stream that remap v imposes",
+    "rotation": "integrated (nve/sphere) when mu > 0: frictional disks roll; frozen "
+                "(omega 0, fix nve) when mu = 0, where no contact exerts a torque",
+}
+
+PROTOCOLS = {
+    "biaxial": ProtocolSpec("biaxial", "erate", -1.0e-3, False, {
+        **PHYSICS_COMMON, "boundary": "periodic cell, y shortened at constant strain rate, "
+        "x held at the confining pressure (fix deform/pressure)", "walls": "none"}),
+    "shear": ProtocolSpec("shear", "gammadot", 1.0e-3, False, {
+        **PHYSICS_COMMON, "boundary": "periodic triclinic cell, xy tilt grows at constant "
+        "rate, flip no, constant volume", "walls": "none"}),
+    "biaxial-walls": ProtocolSpec("biaxial-walls", "vwall", 1.0e-2, True, {
+        **PHYSICS_COMMON, "boundary": "four granular walls (fix wall/gran/region); top and "
+        "bottom move inwards at constant speed, sides fixed",
+        "walls": "wall contacts are boundary vertices of the contact network"}),
+}
+
+
+def prepare_assembly(folder: str | Path, particles: int = 1001, seed: int = 4711,
+                     mu: float = 0.5, pressure: float = 10.0) -> Path:
+    """Run ``prepare.in`` once into ``folder`` (reused when already there); return the restart."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    prefix = folder / f"prepared-N{particles}-seed{seed}-mu{mu:g}-P{pressure:g}"
+    restart = prefix.with_suffix(".restart")
+    if restart.is_file():
+        return restart
+    tmp = folder / f".{prefix.name}.tmp"
+    with LammpsRun(deck_path("prepare"), {"N": particles, "seed": seed, "mu": mu,
+                                          "P": pressure, "out": tmp}):
+        pass
+    for suffix in (".restart", ".data"):
+        Path(str(tmp) + suffix).replace(prefix.with_suffix(suffix))
+    return restart
+
+
+@dataclass
+class ProtocolResult:
+    """What one verified protocol run measured; ``as_dict`` gives the JSON record."""
+
+    protocol: str
+    n_particles: int
+    rate: float
+    steps: int
+    analyze_every: int
+    rows: list = field(default_factory=list)
+    increment_errors: list = field(default_factory=list)   # |micro - macro| per increment
+    increment_scale: float = 0.0
+    boundary_form_errors: list = field(default_factory=list)
+    boundary_form_scale: float = 0.0
+    wall_time_s: float = 0.0
+    lammps_version: str = ""
+    physics: dict = field(default_factory=dict)
+
+    # -- the verification numbers ---------------------------------------------------------
+    @property
+    def max_increment_error(self) -> float:
+        if not self.increment_errors:
+            return math.nan
+        return max(self.increment_errors) / max(self.increment_scale, 1e-300)
+
+    @property
+    def total_strain_error(self) -> float:
+        macro = np.array([r["macro"] for r in self.rows])
+        micro = np.array([r["micro"] for r in self.rows])
+        return float(np.abs(micro - macro).max() / max(np.abs(macro).max(), 1e-300))
+
+    @property
+    def stress_vs_lammps_virial(self) -> float:
+        ours = np.array([r["pair_stress_lammps_area"] for r in self.rows])
+        theirs = np.array([r["lammps_stress"] for r in self.rows])
+        return float(np.abs(ours - theirs).max() / max(np.abs(theirs).max(), 1e-300))
+
+    @property
+    def stress_internal_vs_boundary(self) -> float:
+        s = np.array([r["stress"] for r in self.rows])
+        b = np.array([r["stress_boundary"] for r in self.rows])
+        return float(np.abs(s - b).max() / max(np.abs(s).max(), 1e-300))
+
+    @property
+    def internal_vs_boundary_form(self) -> float:
+        if not self.boundary_form_errors:
+            return math.nan
+        return max(self.boundary_form_errors) / max(self.boundary_form_scale, 1e-300)
+
+    @property
+    def inertial_number(self) -> float:
+        values = [r["inertial_number"] for r in self.rows[1:] if np.isfinite(r["inertial_number"])]
+        return float(np.median(values)) if values else math.nan
+
+    @property
+    def box_strain_difference(self) -> float:
+        """Walls: largest |micro - box| over the path, relative to the box strain."""
+        box = np.array([r["box"] for r in self.rows])
+        micro = np.array([r["micro"] for r in self.rows])
+        return float(np.abs(micro - box).max() / max(np.abs(box).max(), 1e-300))
+
+    def passed(self) -> bool:
+        if PROTOCOLS[self.protocol].walls:
+            return self.internal_vs_boundary_form <= EXACT and self.stress_vs_lammps_virial <= EXACT
+        return (self.max_increment_error <= EXACT and self.total_strain_error <= EXACT
+                and self.stress_vs_lammps_virial <= EXACT)
+
+    def as_dict(self) -> dict:
+        d = {"protocol": self.protocol, "n_particles": self.n_particles,
+             "n_increments": len(self.increment_errors), "steps": self.steps,
+             "analyze_every": self.analyze_every, "rate": self.rate,
+             "macro": [r["macro"] for r in self.rows], "micro": [r["micro"] for r in self.rows],
+             "max_increment_error": self.max_increment_error,
+             "total_strain_error": self.total_strain_error,
+             "stress_vs_lammps_virial": self.stress_vs_lammps_virial,
+             "stress_internal_vs_boundary": self.stress_internal_vs_boundary,
+             "inertial_number": self.inertial_number,
+             "internal_vs_boundary_form": self.internal_vs_boundary_form,
+             "wall_time_s": self.wall_time_s, "passed": self.passed(), "physics": self.physics}
+        if PROTOCOLS[self.protocol].walls:
+            d["box_strain_difference"] = self.box_strain_difference
+            d["box_strain_note"] = (
+                "micro (19) = boundary form (15) on the wall-contact boundary; it differs from "
+                "the box strain by the tangential slip of the wall-contact points relative to "
+                "the affine motion of the walls (diagonal: exact, the walls are straight; "
+                "off-diagonal: the slip-weighted moments along the walls)")
+        return d
+
+    def table(self):
+        """The time series as a pandas DataFrame (one row per analysed frame)."""
+        import pandas as pd
+        flat = []
+        for r in self.rows:
+            row = {k: v for k, v in r.items() if not isinstance(v, list)}
+            for key in ("stress", "stress_boundary", "lammps_stress", "micro", "macro"):
+                for name, value in zip(("xx", "xy", "yx", "yy"), r[key]):
+                    row[f"{key}_{name}"] = value
+            flat.append(row)
+        return pd.DataFrame(flat)
+
+
+def _macro_measure(protocol: str, F: np.ndarray) -> list:
+    """The paper's macro measure of a total deformation: (29) log strain or (30) F - I."""
+    if protocol == "shear":
+        return (F - np.eye(2)).ravel().tolist()
+    return np.asarray(log_strain(F)).ravel().tolist()
+
+
+class InSituAnalysis:
+    """Callback for :meth:`LammpsRun.run`: analyses every extracted frame as it comes."""
+
+    def __init__(self, result: ProtocolResult, rate: float, walls: bool, rank: int = 0):
+        self.result = result
+        self.rate = abs(rate)
+        self.walls = walls
+        self.rank = rank
+        self.previous: ContactNetwork | None = None
+        self.first: Snapshot | None = None
+        self.F_micro = np.eye(2)
+        self.F_boundary = np.eye(2)
+        self.frames: list[Snapshot] = []
+
+    def _box(self, snap: Snapshot) -> np.ndarray:
+        if snap.walls is not None:
+            w = snap.walls
+            return np.diag([w.xhi - w.xlo, w.yhi - w.ylo])
+        return snap.cell.matrix
+
+    def __call__(self, frame: Frame) -> None:
+        if self.rank != 0:
+            return
+        snap = frame.snapshot.validated()
+        net = ContactNetwork().compute(snap)
+        r = self.result
+        if self.first is None:
+            self.first = snap
+        if self.previous is not None:
+            inc = Increment(self.previous).compute(snap)
+            theta = np.asarray(inc.displacement_gradient)
+            box0, box1 = self._box(self.previous.snapshot), self._box(snap)
+            theta_box = box1 @ np.linalg.inv(box0) - np.eye(2)
+            theta_b = np.asarray(inc.boundary_displacement_gradient)
+            self.F_micro = (np.eye(2) + theta) @ self.F_micro
+            if self.walls:
+                r.boundary_form_errors.append(float(np.abs(theta - theta_b).max()))
+                r.boundary_form_scale = max(r.boundary_form_scale, float(np.abs(theta_b).max()))
+            else:
+                r.increment_errors.append(float(np.abs(theta - theta_box).max()))
+                r.increment_scale = max(r.increment_scale, float(np.abs(theta_box).max()))
+        F_box = self._box(snap) @ np.linalg.inv(self._box(self.first))
+        sigma = np.asarray(stress_internal(snap))
+        sigma_b = np.asarray(stress_boundary(snap))
+        # LAMMPS's virial holds pair forces only (not wall/gran) over the whole box area;
+        # its pxy is the one-sided sum dx f_y, i.e. -sigma_yx. Compression positive.
+        pair_sum = np.einsum("ci,cj->ij", snap.contacts.force, snap.contact_vectors())
+        xlo, xhi, ylo, yhi, _ = frame.bounds
+        box_area = (xhi - xlo) * (yhi - ylo)
+        pxx, pyy, pxy = frame.pressure
+        pressure = -0.5 * (sigma[0, 0] + sigma[1, 1])
+        mean_d = 2.0 * float(np.mean(snap.radii)) if snap.radii is not None else math.nan
+        inertial = (self.rate * mean_d / math.sqrt(pressure)) if pressure > 0 else math.nan
+        r.rows.append({
+            "timestep": int(snap.timestep), "n_contacts": snap.n_contacts,
+            "n_rattlers": net.n_rattlers, "coordination": net.coordination,
+            "identity_residual": identity_residual(net),
+            "kinetic_energy": frame.kinetic_energy, "inertial_number": inertial,
+            "stress": sigma.ravel().tolist(), "stress_boundary": sigma_b.ravel().tolist(),
+            "pair_stress_lammps_area": [pair_sum[0, 0] / box_area, pair_sum[1, 1] / box_area,
+                                        pair_sum[1, 0] / box_area],
+            "lammps_stress": [-pxx, -pyy, -pxy],
+            "micro": _macro_measure(r.protocol, self.F_micro),
+            "macro": _macro_measure(r.protocol, F_box),
+            "box": _macro_measure(r.protocol, F_box),
+        })
+        self.previous = net
+
+
+def run_protocol(protocol: str, restart: str | Path, strain: float = 0.01,
+                 analyze_every: int = 100, dump_every: int | None = None,
+                 dump_dir: str | Path | None = None, rate: float | None = None,
+                 mu: float = 0.5, variables: dict | None = None, comm=None,
+                 settle_strain: float = 0.01) -> ProtocolResult:
+    """Run one shipped protocol from ``restart`` to the given strain with in-situ analysis.
+
+    ``strain`` is the engineering strain of the loaded direction (biaxial: y, shear: the tilt
+    over the height, walls: the wall gap). Runs under MPI when ``comm`` has several ranks.
+    """
+    if protocol not in PROTOCOLS:
+        raise InputError(f"unknown protocol {protocol!r}; one of {', '.join(PROTOCOLS)}")
+    spec = PROTOCOLS[protocol]
+    _positive("strain", strain)
+    _positive("analyze-every", analyze_every)
+    rate = spec.rate if rate is None else float(rate)
+    dt = 2.0e-4
+    rotation = 1 if mu > 0 else 0
+    params = {"restart": Path(restart), "steps": 0, spec.rate_variable: rate, "mu": mu,
+              "rotation": rotation, "dt": dt, **(variables or {})}
+    t0 = time.perf_counter()
+    with LammpsRun(deck_path(protocol), params, comm=comm) as lmp:
+        if spec.walls:
+            gap = float(lmp.variable("wall_yhi")) - float(lmp.variable("wall_ylo"))
+            steps = int(round(strain * gap / (2.0 * abs(rate) * dt)))
+        else:
+            steps = int(round(strain / (abs(rate) * dt)))
+        result = ProtocolResult(protocol, int(lmp.natoms0), rate, steps, int(analyze_every),
+                                lammps_version=str(lmp.lmp.version()),
+                                physics={**spec.physics, "rotation_integrated": bool(rotation)})
+        wall_rate = abs(rate) * 2.0 / gap if spec.walls else abs(rate)
+        if spec.walls:
+            # Cutting the periodic contacts (change_box boundary f f p) leaves the assembly
+            # loose: let the walls close in by settle_strain first, unanalysed, until the
+            # wall-to-wall network carries load again.
+            lmp.run(int(round(settle_strain * gap / (2.0 * abs(rate) * dt))))
+        analysis = InSituAnalysis(result, wall_rate, spec.walls, rank=lmp.rank)
+        lmp.run(steps, analyze_every=analyze_every, callback=analysis, dump_every=dump_every,
+                dump_dir=dump_dir or ".", keep=False)
+    result.wall_time_s = time.perf_counter() - t0
+    if not result.rows:
+        raise LammpsError(f"{protocol}: no frame was analysed")
+    return result
+
+
+def _positive(name: str, value) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise InputError(f"--{name} must be a positive number, got {value!r}")
