@@ -55,15 +55,19 @@ def _cmd_analyze(args) -> int:
 
 
 def _add_demo(sub):
-    p = sub.add_parser("demo", help="run a small LAMMPS scene and analyse it")
-    p.add_argument("--particles", type=int, default=400)
+    p = sub.add_parser("demo", help="the paper's verification on the default 1001-disk scene",
+                       description="Prepare 1001 disks, run biaxial, shear and walled biaxial "
+                       "tests with in-situ analysis, print tensors and micro vs macro.")
+    p.add_argument("--particles", type=int, default=1001)
+    p.add_argument("--strain", type=float, default=0.02)
     p.add_argument("--out", default="out/demo")
     p.set_defaults(func=_cmd_demo)
 
 
 def _cmd_demo(args) -> int:
     from .demo import run_demo
-    return run_demo(particles=args.particles, out=args.out, quiet=args.quiet)
+    return run_demo(particles=args.particles, out=args.out, quiet=args.quiet,
+                    strain=args.strain)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,8 +1,142 @@
-"""CLI commands of this layer (registered by dem_strain.cli)."""
+"""CLI commands of the protocol layer: ``run``, ``verify`` and ``study speed-accuracy``."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+
+from ..errors import InputError
+
+PROTOCOL_NAMES = ("biaxial", "shear", "biaxial-walls")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text}")
+    return value
 
 
 def register(sub, studies) -> None:
-    """Add this layer's subcommands to the top-level and ``study`` subparsers.
+    """Add ``run``, ``verify`` and ``study speed-accuracy``."""
+    p = sub.add_parser("run", help="run a shipped LAMMPS protocol with in-situ analysis",
+                       description="Run prepare / biaxial / shear / biaxial-walls from the "
+                       "shipped decks (preparing an assembly first when none is given); "
+                       "writes results.json and timeseries.csv into --out.")
+    p.add_argument("protocol", choices=("prepare",) + PROTOCOL_NAMES)
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--particles", type=_positive_int, default=1001)
+    p.add_argument("--strain", type=_positive_float, default=0.01,
+                   help="engineering strain of the loaded direction")
+    p.add_argument("--analyze-every", type=_positive_int, default=100, metavar="K")
+    p.add_argument("--dump-every", type=_positive_int, default=None, metavar="K",
+                   help="also write atoms.dump and contacts.dump every K steps")
+    p.add_argument("--seed", type=_positive_int, default=4711)
+    p.add_argument("--restart", default=None, help="start from this prepared restart file")
+    p.add_argument("--mu", type=float, default=0.5, help="friction coefficient (0: frictionless, "
+                   "rotation not integrated)")
+    p.set_defaults(func=_cmd_run)
 
-    Each parser sets ``func=callable(args) -> int``; bad input raises DemStrainError.
-    """
+    v = sub.add_parser("verify", help="micro vs macro on the paper's 1001 disks",
+                       description="Run the protocols, compare micro (19) with the box (29)/"
+                       "(30) per increment and in total, and stress (8) with LAMMPS's virial; "
+                       "exit non-zero when a tolerance (1e-10) fails.")
+    v.add_argument("--protocol", choices=PROTOCOL_NAMES + ("all",), default="all")
+    v.add_argument("--particles", type=_positive_int, default=1001)
+    v.add_argument("--strain", type=_positive_float, default=0.02)
+    v.add_argument("--analyze-every", type=_positive_int, default=100, metavar="K")
+    v.add_argument("--seed", type=_positive_int, default=4711)
+    v.add_argument("--work", default="out/verify", help="folder for the prepared assembly "
+                   "and the figure")
+    v.add_argument("--json", default=None, help="write the verification record here")
+    v.set_defaults(func=_cmd_verify)
+
+
+def _write_run(out: Path, result) -> None:
+    from ..reports import atomic_write_json, atomic_write_text
+    atomic_write_json(out / "results.json", result.as_dict())
+    atomic_write_text(out / "timeseries.csv", result.table().to_csv(index=False))
+
+
+def _cmd_run(args) -> int:
+    from .verify import prepare_assembly, run_protocol
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    restart = Path(args.restart) if args.restart else None
+    if restart is not None and not restart.is_file():
+        raise InputError(f"no restart file at {restart}")
+    if args.protocol == "prepare" or restart is None:
+        restart = prepare_assembly(out, args.particles, args.seed, mu=args.mu)
+        if not args.quiet:
+            print(f"prepared {args.particles} disks: {restart}")
+        if args.protocol == "prepare":
+            return 0
+    result = run_protocol(args.protocol, restart, strain=args.strain,
+                          analyze_every=args.analyze_every, dump_every=args.dump_every,
+                          dump_dir=out, mu=args.mu)
+    _write_run(out, result)
+    if not args.quiet:
+        _print_table([result])
+        print(f"wrote {out / 'results.json'} and {out / 'timeseries.csv'}")
+    return 0
+
+
+def _cmd_verify(args) -> int:
+    from ..reports import atomic_write_json
+    from .verify import prepare_assembly, run_protocol
+    t0 = time.perf_counter()
+    work = Path(args.work)
+    restart = prepare_assembly(work, args.particles, args.seed)
+    names = PROTOCOL_NAMES if args.protocol == "all" else (args.protocol,)
+    results = []
+    for name in names:
+        results.append(run_protocol(name, restart, strain=args.strain,
+                                    analyze_every=args.analyze_every))
+    record = {"lammps_version": results[0].lammps_version,
+              "protocols": [r.as_dict() for r in results],
+              "wall_time_s": time.perf_counter() - t0}
+    try:
+        from ..plots.verification import plot_strain_paths
+        figure = plot_strain_paths(results, work / "strain-paths.png")
+        record["figure"] = str(figure)
+    except ImportError:  # pragma: no cover - matplotlib is a dependency
+        pass
+    if args.json:
+        atomic_write_json(args.json, record)
+    if not args.quiet:
+        _print_table(results)
+        if "figure" in record:
+            print(f"strain paths: {record['figure']}")
+        print(f"total wall time {record['wall_time_s']:.1f} s")
+    return 0 if all(r.passed() for r in results) else 1
+
+
+def _print_table(results) -> None:
+    head = (f"{'protocol':<14}{'N':>6}{'incr':>6}{'incr err':>11}{'total err':>11}"
+            f"{'vs virial':>11}{'int-bnd':>10}{'(19)-(15)':>11}{'I':>9}{'time s':>8}  result")
+    print(head)
+    for r in results:
+        d = r.as_dict()
+        print(f"{d['protocol']:<14}{d['n_particles']:>6}{d['n_increments']:>6}"
+              f"{d['max_increment_error']:>11.2e}{d['total_strain_error']:>11.2e}"
+              f"{d['stress_vs_lammps_virial']:>11.2e}{d['stress_internal_vs_boundary']:>10.2e}"
+              f"{d['internal_vs_boundary_form']:>11.2e}{d['inertial_number']:>9.1e}"
+              f"{d['wall_time_s']:>8.1f}  {'PASS' if d['passed'] else 'FAIL'}")
+        if "box_strain_difference" in d:
+            print(f"{'':<14}walls: micro vs box strain differs by "
+                  f"{d['box_strain_difference']:.2e} (relative): tangential slip at the walls")

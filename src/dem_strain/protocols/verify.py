@@ -67,16 +67,17 @@ def prepare_assembly(folder: str | Path, particles: int = 1001, seed: int = 4711
     """Run ``prepare.in`` once into ``folder`` (reused when already there); return the restart."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    prefix = folder / f"prepared-N{particles}-seed{seed}-mu{mu:g}-P{pressure:g}"
-    restart = prefix.with_suffix(".restart")
+    stem = f"prepared-N{particles}-seed{seed}-mu{mu:g}-P{pressure:g}"
+    restart = folder / f"{stem}.restart"
     if restart.is_file():
         return restart
-    tmp = folder / f".{prefix.name}.tmp"
+    tmp = folder / f".{stem}.tmp"
     with LammpsRun(deck_path("prepare"), {"N": particles, "seed": seed, "mu": mu,
                                           "P": pressure, "out": tmp}):
         pass
-    for suffix in (".restart", ".data"):
-        Path(str(tmp) + suffix).replace(prefix.with_suffix(suffix))
+    # renamed only when complete: an interrupted prepare leaves no usable-looking file
+    for suffix in (".data", ".restart"):
+        Path(f"{tmp}{suffix}").replace(folder / f"{stem}{suffix}")
     return restart
 
 
