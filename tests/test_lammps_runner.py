@@ -514,3 +514,27 @@ def test_walls_side_servo_moves_side_walls_towards_pressure(prepared):
     assert (w1.xlo - w0.xlo) == pytest.approx(w0.xhi - w1.xhi, rel=1e-12)  # symmetric
     assert run.variable("p_side") < 10.0
     run.close()
+
+
+# run 0 under fix deform remap v: the setup has no streaming velocity for ghost atoms --------
+def test_run0_under_remap_v_loses_ghost_streaming_velocity(prepared):
+    """Not in the fix deform docs: with a zero-length run fix deform's box rate is zero, so
+    ghost atoms across the periodic boundary get no streaming-velocity offset and the
+    DAMPING forces of boundary-crossing contacts are wrong in a `run 0` state (measured:
+    ~50% of the mean contact force in this test). The setup frame of a run of one or more
+    steps is right. Positions and branches agree; interior contacts agree."""
+    run = LammpsRun(deck_path("shear"), {"restart": prepared, "steps": 0, "gammadot": 0.05})
+    run.run(200, analyze_every=200)
+    zero = run.run(0, analyze_every=1)[0].snapshot
+    setup = run.run(1, analyze_every=1)[0].snapshot
+    assert zero.timestep == setup.timestep
+    assert np.array_equal(zero.contacts.id1, setup.contacts.id1)
+    i1, i2 = zero.contact_indices()
+    crossing = np.abs(zero.positions[i1] - zero.positions[i2]
+                      - zero.contacts.branch).max(axis=1) > 1e-9
+    diff = np.hypot(*(zero.contacts.force - setup.contacts.force).T)
+    scale = np.hypot(*setup.contacts.force.T).mean()
+    assert crossing.any() and (~crossing).any()
+    assert diff[~crossing].max() < 1e-9 * scale
+    assert diff[crossing].mean() > 0.05 * scale
+    run.close()

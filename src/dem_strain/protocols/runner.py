@@ -22,6 +22,10 @@ tests/test_lammps_runner.py):
   pressure compute makes LAMMPS tally it on every callback step.
 * LAMMPS has no local-style variables ("Unknown variable style: local"), so a ``dump local``
   cannot write normal + tangential summed: contacts.dump is written from Python instead.
+* ``run 0`` under ``fix deform ... remap v`` gives ghost atoms no streaming-velocity offset
+  (the box rate of a zero-length run is zero), so the damping forces of contacts across the
+  periodic boundary are wrong in that state; the setup frame of a run of >= 1 step is right.
+  Positions, branches and springs are unaffected. Not in the fix deform docs.
 * An exception raised inside a ctypes callback is printed and swallowed; the callback stores
   it and trips an internal variable watched by ``fix halt``, and :meth:`run` re-raises it.
 """
@@ -282,7 +286,9 @@ class LammpsRun:
         """The current state as a :class:`Frame` (gathered over all ranks, on every rank).
 
         Between runs this does a ``run 0`` (the virial is only valid on a step LAMMPS
-        tallied it); inside :meth:`run` it is called in-situ.
+        tallied it); inside :meth:`run` it is called in-situ. Under ``fix deform remap v``
+        a run-0 state has wrong damping forces on boundary-crossing contacts (module doc):
+        take frames from :meth:`run` with ``steps >= 1`` there.
         """
         if self._plan is None:
             return self.run(0, analyze_every=1, keep=True)[0]
