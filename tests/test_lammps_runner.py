@@ -229,6 +229,13 @@ def test_extraction_every_step_and_box_changes_every_step(prepared):
     # after that it changes every step.
     assert xy[1] == xy[0]
     assert np.all(np.diff(xy[1:]) > 0)
+    # ... and the ghost images (hence the branch vectors) were built with that same box:
+    # every frame is self-consistent to round-off, the lag included
+    for f in frames:
+        s = f.snapshot
+        i1, i2 = s.contact_indices()
+        lvec = s.positions[i2] - s.positions[i1] + s.cell.shift(s.contact_shifts())
+        assert np.abs(lvec + s.contacts.branch).max() < 1e-12
     # and a loop of `run 1` would not have deformed it: here the tilt is the imposed one
     ly = frames[0].snapshot.cell.ly
     assert xy[-1] == pytest.approx(1e-3 * ly * 2e-4 * 11, rel=1e-9)
@@ -521,8 +528,8 @@ def test_run0_under_remap_v_loses_ghost_streaming_velocity(prepared):
     """Not in the fix deform docs: with a zero-length run fix deform's box rate is zero, so
     ghost atoms across the periodic boundary get no streaming-velocity offset and the
     DAMPING forces of boundary-crossing contacts are wrong in a `run 0` state (measured:
-    ~50% of the mean contact force in this test). The setup frame of a run of one or more
-    steps is right. Positions and branches agree; interior contacts agree."""
+    ~50% of the mean contact force in this test). The setup of a run of one or more steps
+    has the offset. Positions and branches agree; interior contacts agree."""
     run = LammpsRun(deck_path("shear"), {"restart": prepared, "steps": 0, "gammadot": 0.05})
     run.run(200, analyze_every=200)
     zero = run.run(0, analyze_every=1)[0].snapshot

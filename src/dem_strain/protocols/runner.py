@@ -24,7 +24,7 @@ tests/test_lammps_runner.py):
   cannot write normal + tangential summed: contacts.dump is written from Python instead.
 * ``run 0`` under ``fix deform ... remap v`` gives ghost atoms no streaming-velocity offset
   (the box rate of a zero-length run is zero), so the damping forces of contacts across the
-  periodic boundary are wrong in that state; the setup frame of a run of >= 1 step is right.
+  periodic boundary are wrong in that state; the setup of a run of >= 1 step has the offset.
   Positions, branches and springs are unaffected. Not in the fix deform docs.
 * An exception raised inside a ctypes callback is printed and swallowed; the callback stores
   it and trips an internal variable watched by ``fix halt``, and :meth:`run` re-raises it.

@@ -113,6 +113,13 @@ class ProtocolResult:
         return float(np.abs(micro - macro).max() / max(np.abs(macro).max(), 1e-300))
 
     @property
+    def additive_strain_error(self) -> float:
+        """Like total_strain_error, for the plain sum of the increments (first order)."""
+        macro = np.array([r["macro"] for r in self.rows])
+        additive = np.array([r["additive"] for r in self.rows])
+        return float(np.abs(additive - macro).max() / max(np.abs(macro).max(), 1e-300))
+
+    @property
     def stress_vs_lammps_virial(self) -> float:
         ours = np.array([r["pair_stress_lammps_area"] for r in self.rows])
         theirs = np.array([r["lammps_stress"] for r in self.rows])
@@ -155,6 +162,7 @@ class ProtocolResult:
              "macro": [r["macro"] for r in self.rows], "micro": [r["micro"] for r in self.rows],
              "max_increment_error": self.max_increment_error,
              "total_strain_error": self.total_strain_error,
+             "additive_strain_error": self.additive_strain_error,
              "stress_vs_lammps_virial": self.stress_vs_lammps_virial,
              "stress_internal_vs_boundary": self.stress_internal_vs_boundary,
              "inertial_number": self.inertial_number,
@@ -175,7 +183,7 @@ class ProtocolResult:
         flat = []
         for r in self.rows:
             row = {k: v for k, v in r.items() if not isinstance(v, list)}
-            for key in ("stress", "stress_boundary", "lammps_stress", "micro", "macro"):
+            for key in ("stress", "stress_boundary", "micro", "macro", "additive"):
                 for name, value in zip(("xx", "xy", "yx", "yy"), r[key]):
                     row[f"{key}_{name}"] = value
             flat.append(row)
@@ -200,7 +208,7 @@ class InSituAnalysis:
         self.previous: ContactNetwork | None = None
         self.first: Snapshot | None = None
         self.F_micro = np.eye(2)
-        self.F_boundary = np.eye(2)
+        self.additive = np.zeros((2, 2))  # first-order total: plain sum of the increments
         self.frames: list[Snapshot] = []
 
     def _box(self, snap: Snapshot) -> np.ndarray:
@@ -224,6 +232,7 @@ class InSituAnalysis:
             theta_box = box1 @ np.linalg.inv(box0) - np.eye(2)
             theta_b = np.asarray(inc.boundary_displacement_gradient)
             self.F_micro = (np.eye(2) + theta) @ self.F_micro
+            self.additive += theta
             if self.walls:
                 r.boundary_form_errors.append(float(np.abs(theta - theta_b).max()))
                 r.boundary_form_scale = max(r.boundary_form_scale, float(np.abs(theta_b).max()))
@@ -252,6 +261,7 @@ class InSituAnalysis:
                                         pair_sum[1, 0] / box_area],
             "lammps_stress": [-pxx, -pyy, -pxy],
             "micro": _macro_measure(r.protocol, self.F_micro),
+            "additive": self.additive.ravel().tolist(),
             "macro": _macro_measure(r.protocol, F_box),
             "box": _macro_measure(r.protocol, F_box),
         })
