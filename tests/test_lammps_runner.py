@@ -338,6 +338,19 @@ MPI_SCRIPT = textwrap.dedent("""
                  pressure=frames[0].pressure, size=size)
     more = run.run(20, analyze_every=10)  # in-situ gathering under MPI too
     assert [f.timestep for f in more][-1] == frames[0].timestep + 20
+    # an analysis failing on ONE rank stops every rank (no rank left waiting in a gather)
+    from dem_strain.errors import LammpsError
+    start = run.timestep
+    def fail_on_last_rank(frame):
+        if run.rank == size - 1 and frame.timestep >= start + 2:
+            raise ValueError("one rank failed")
+    try:
+        run.run(200, analyze_every=1, callback=fail_on_last_rank)
+    except (ValueError, LammpsError):
+        pass
+    else:
+        raise SystemExit("the failing callback did not stop the run")
+    assert run.timestep < start + 10
     run.close()
 """)
 

@@ -445,6 +445,14 @@ class LammpsRun:
                     self._callback(frame)
         except BaseException as exc:  # noqa: BLE001  (re-raised by run())
             self._pending = exc if isinstance(exc, Exception) else LammpsError(repr(exc))
+        if self.comm is not None and self.comm.Get_size() > 1:
+            # a user callback may fail on one rank only: all ranks must stop together, or
+            # the others would wait forever in the next gather
+            failed = self.comm.allreduce(int(self._pending is not None))
+            if failed and self._pending is None:
+                self._pending = LammpsError(f"the analysis failed on {failed} other MPI "
+                                            "rank(s)", timestep=int(step))
+        if self._pending is not None:
             self.lmp.set_internal_variable(f"{_P}abort", 1.0)
 
     # -- dumps -----------------------------------------------------------------------------
