@@ -66,6 +66,16 @@ def register(sub, studies) -> None:
     v.add_argument("--json", default=None, help="write the verification record here")
     v.set_defaults(func=_cmd_verify)
 
+    s = studies.add_parser("speed-accuracy", help="error vs analysis interval and strain rate, "
+                           "against wall time", description="(a) accumulated strain error vs "
+                           "analysis interval, exact vs additive composition; (b) stress-form "
+                           "mismatch and inertial number vs strain rate; with wall times.")
+    s.add_argument("--out", default="docs/speed-accuracy")
+    s.add_argument("--particles", type=_positive_int, default=400)
+    s.add_argument("--seed", type=_positive_int, default=4711)
+    s.add_argument("--quick", action="store_true", help="a small version (for tests)")
+    s.set_defaults(func=_cmd_speed_accuracy)
+
 
 def _write_run(out: Path, result) -> None:
     from ..reports import atomic_write_json, atomic_write_text
@@ -124,6 +134,20 @@ def _cmd_verify(args) -> int:
             print(f"strain paths: {record['figure']}")
         print(f"total wall time {record['wall_time_s']:.1f} s")
     return 0 if all(r.passed() for r in results) else 1
+
+
+def _cmd_speed_accuracy(args) -> int:
+    from .study import speed_accuracy
+    data = speed_accuracy(args.out, particles=args.particles, seed=args.seed, quick=args.quick)
+    if not args.quiet:
+        for row in data["composition"]:
+            print(f"k={row['analyze_every']:>6}  exact {row['multiplicative_error']:.2e}  "
+                  f"additive {row['additive_error']:.2e}  {row['wall_time_s']:.1f} s")
+        for row in data["quasistatic"]:
+            print(f"rate={row['rate']:.0e}  mismatch {row['median_stress_mismatch']:.2e}  "
+                  f"I {row['inertial_number']:.2e}  {row['wall_time_s']:.1f} s")
+        print(f"wrote {args.out}/composition.{{csv,png}} and quasistatic.{{csv,png}}")
+    return 0
 
 
 def _print_table(results) -> None:

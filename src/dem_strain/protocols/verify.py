@@ -186,6 +186,9 @@ class ProtocolResult:
             for key in ("stress", "stress_boundary", "micro", "macro", "additive"):
                 for name, value in zip(("xx", "xy", "yx", "yy"), r[key]):
                     row[f"{key}_{name}"] = value
+            # LAMMPS's virial stress (tension positive), the components it has
+            for name, value in zip(("xx", "yy", "yx"), r["lammps_stress"]):
+                row[f"lammps_stress_{name}"] = value
             flat.append(row)
         return pd.DataFrame(flat)
 
