@@ -106,30 +106,31 @@ class ProtocolResult:
             return math.nan
         return max(self.increment_errors) / max(self.increment_scale, 1e-300)
 
+    def _path_error(self, key: str, reference: str) -> float:
+        """max |rows[key] - rows[reference]| / max |rows[reference]| over all frames."""
+        a = np.array([r[key] for r in self.rows])
+        b = np.array([r[reference] for r in self.rows])
+        return float(np.abs(a - b).max() / max(np.abs(b).max(), 1e-300))
+
     @property
     def total_strain_error(self) -> float:
-        macro = np.array([r["macro"] for r in self.rows])
-        micro = np.array([r["micro"] for r in self.rows])
-        return float(np.abs(micro - macro).max() / max(np.abs(macro).max(), 1e-300))
+        """Composed micro total strain against the box's (29)/(30)."""
+        return self._path_error("micro", "macro")
 
     @property
     def additive_strain_error(self) -> float:
         """Like total_strain_error, for the plain sum of the increments (first order)."""
-        macro = np.array([r["macro"] for r in self.rows])
-        additive = np.array([r["additive"] for r in self.rows])
-        return float(np.abs(additive - macro).max() / max(np.abs(macro).max(), 1e-300))
+        return self._path_error("additive", "macro")
 
     @property
     def stress_vs_lammps_virial(self) -> float:
-        ours = np.array([r["pair_stress_lammps_area"] for r in self.rows])
-        theirs = np.array([r["lammps_stress"] for r in self.rows])
-        return float(np.abs(ours - theirs).max() / max(np.abs(theirs).max(), 1e-300))
+        """Pair part of (8) over the LAMMPS box area against LAMMPS's virial."""
+        return self._path_error("pair_stress_lammps_area", "lammps_stress")
 
     @property
     def stress_internal_vs_boundary(self) -> float:
-        s = np.array([r["stress"] for r in self.rows])
-        b = np.array([r["stress_boundary"] for r in self.rows])
-        return float(np.abs(s - b).max() / max(np.abs(s).max(), 1e-300))
+        """(4) against (8): zero only in static equilibrium (a quasi-static measure)."""
+        return self._path_error("stress_boundary", "stress")
 
     @property
     def internal_vs_boundary_form(self) -> float:
@@ -145,9 +146,7 @@ class ProtocolResult:
     @property
     def box_strain_difference(self) -> float:
         """Walls: largest |micro - box| over the path, relative to the box strain."""
-        box = np.array([r["box"] for r in self.rows])
-        micro = np.array([r["micro"] for r in self.rows])
-        return float(np.abs(micro - box).max() / max(np.abs(box).max(), 1e-300))
+        return self.total_strain_error
 
     def passed(self) -> bool:
         if PROTOCOLS[self.protocol].walls:
@@ -266,7 +265,6 @@ class InSituAnalysis:
             "micro": _macro_measure(r.protocol, self.F_micro),
             "additive": self.additive.ravel().tolist(),
             "macro": _macro_measure(r.protocol, F_box),
-            "box": _macro_measure(r.protocol, F_box),
         })
         self.previous = net
 
