@@ -7,10 +7,12 @@ LAMMPS's pressure tensor is compression positive: sigma = -P.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from .network import CONTACT, CORNER, PARTICLE, WALL, WALL_POINT, ContactNetwork
-from .snapshot import Snapshot
+from .snapshot import Cell, Snapshot
 from .tensor import Tensor2
 
 
@@ -107,6 +109,50 @@ def _unwrapped_pair(ref: Snapshot, cur: Snapshot, rows_ref: np.ndarray):
     return x0, cur.cell.cartesian(s0 + ds), np.zeros((len(x0), 2), np.int64)
 
 
+def continue_cell(reference: Snapshot, current: Snapshot) -> Snapshot:
+    """``current`` with its cell re-expressed to continue the reference cell across box flips.
+
+    LAMMPS flips a tilted box (xy -> xy -+ lx) once the tilt passes half a cell, and rewrites
+    image flags so that unwrapped positions stay continuous (measured: tests/test_bad_input.py).
+    The lattice of images is unchanged, only its description jumps, so we handle it: xy is
+    shifted by the whole cell lengths k lx that make it continuous and image flags are
+    re-expressed (ix -> ix - k iy), leaving every unwrapped position as it was. k comes from
+    the affine fit of the unwrapped positions when both snapshots have image flags (right for
+    any number of flips, and 0 with ``flip no``); without them, a jump of xy by more than lx/2
+    between two tilts that are both within half a cell is taken as one flip.
+    """
+    c0, c1 = reference.cell, current.cell
+    if not (c0.periodic and c1.periodic) or (c0.xy == 0.0 and c1.xy == 0.0):
+        return current
+    lx = c1.lx
+    if reference.image is not None and current.image is not None:
+        common, r0, r1 = np.intersect1d(reference.ids, current.ids, return_indices=True)
+        if len(common) < 3:
+            return current
+        a = reference.unwrapped[r0]
+        b = current.unwrapped[r1]
+        a = a - a.mean(axis=0)
+        b = b - b.mean(axis=0)
+        fit, *_ = np.linalg.lstsq(a, b, rcond=None)     # b = a @ F^T
+        xy_expected = (fit.T @ c0.matrix)[0, 1]
+    else:
+        half = 0.5 * lx * (1 + 1e-9)
+        if abs(c1.xy - c0.xy) <= 0.5 * lx or abs(c0.xy) > half or abs(c1.xy) > half:
+            return current
+        xy_expected = c0.xy
+    k = int(np.rint((xy_expected - c1.xy) / lx))
+    if k == 0:
+        return current
+    matrix = c1.matrix.copy()
+    matrix[0, 1] += k * lx
+    image = None
+    if current.image is not None:
+        image = current.image.copy()
+        image[:, 0] -= k * image[:, 1]
+    return replace(current, cell=Cell(c1.origin, matrix, periodic=True), image=image,
+                   _cache={})
+
+
 class Increment:
     """Displacement gradient between a reference snapshot (its network) and a current one.
 
@@ -138,6 +184,7 @@ class Increment:
         g = net.graph
         if ref.cell.periodic != current.cell.periodic or (ref.walls is None) != (current.walls is None):
             raise current.error("reference and current snapshots have different boundaries")
+        current = continue_cell(ref, current)  # a LAMMPS box flip is a change of description
         is_particle = g.vertex_kind == PARTICLE
         rows_ref = g.particle[is_particle]
         X0, X1, img0 = _unwrapped_pair(ref, current, rows_ref)
@@ -284,7 +331,7 @@ def non_uniform_forces(network: ContactNetwork) -> np.ndarray:
 
 __all__ = [
     "stress_internal", "stress_boundary", "stress_equilibrium_gap", "identity_tensor",
-    "identity_residual", "Increment", "boundary_displacement_gradient",
+    "identity_residual", "Increment", "boundary_displacement_gradient", "continue_cell",
     "uniform_strain_displacements", "uniform_stress_forces", "network_contact_forces",
     "non_uniform_forces",
 ]

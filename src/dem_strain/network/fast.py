@@ -115,6 +115,11 @@ def tessellate(graph: NetworkGraph) -> Tessellation:
     negative = np.flatnonzero(area <= 0)
     outer = -1
     if graph.periodic:
+        # a planar patch on the torus: one face (its outside) has negative area, chi = 2
+        if len(negative) == 1 and graph.n_vertices - graph.n_edges + n_faces == 2:
+            raise NetworkError("the contact network does not percolate: it is an isolated "
+                               "patch that spans no period of the cell (V - E + F = 2 on "
+                               "the torus)")
         if len(negative):
             raise NetworkError("the contact graph is not planar on the torus: a face has "
                                "non-positive area: contacts cross")

@@ -96,6 +96,11 @@ def tessellate(graph: NetworkGraph) -> Tessellation:
     chi = graph.n_vertices - graph.n_edges + n_faces
     outer = -1
     if graph.periodic:
+        # a planar patch on the torus: one face (its outside) has negative area, chi = 2
+        if len(negative) == 1 and chi == 2:
+            raise NetworkError("the contact network does not percolate: it is an isolated "
+                               "patch that spans no period of the cell (V - E + F = 2 on "
+                               "the torus)")
         if negative or chi != 0:
             raise NetworkError(f"the contact graph is not a cellular embedding on the torus "
                                f"(V - E + F = {chi}): contacts cross")
