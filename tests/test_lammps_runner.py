@@ -558,3 +558,30 @@ def test_run0_under_remap_v_loses_ghost_streaming_velocity(prepared):
     assert diff[~crossing].max() < 1e-9 * scale
     assert diff[crossing].mean() > 0.05 * scale
     run.close()
+
+
+# the virial is tallied only on steps some output asked for ---------------------------------
+def test_virial_needs_a_request_on_callback_steps(prepared):
+    """Why the runner adds `fix ave/time` on its pressure compute: without it, reading the
+    pressure in a fix external callback fails ("Virial was not tallied on needed timestep")."""
+    from lammps import LMP_STYLE_GLOBAL, LMP_TYPE_VECTOR
+    run = LammpsRun(deck_path("shear"), {"restart": prepared, "steps": 0,
+                                         "thermo_every": 1000})
+    run.commands(["compute pz all pressure NULL virial", "fix e all external pf/callback 7 1"])
+    seen = []
+
+    def raw(_caller, step, _n, _tag, _x, fext):
+        fext[:] = 0.0
+        try:
+            run.lmp.numpy.extract_compute("pz", LMP_STYLE_GLOBAL, LMP_TYPE_VECTOR)
+            seen.append("ok")
+        except Exception as exc:  # noqa: BLE001
+            seen.append(str(exc))
+
+    run.lmp.set_fix_external_callback("e", raw, None)
+    run.command("run 20")
+    assert seen and all("Virial was not tallied" in s for s in seen)
+    run.command("unfix e")
+    frames = run.run(20, analyze_every=7)  # the runner's own request makes it work
+    assert all(np.all(np.isfinite(f.pressure)) for f in frames) and len(frames) == 4
+    run.close()
