@@ -25,6 +25,20 @@ from .errors import InputError
 BRANCH_TOLERANCE = 1e-2
 
 
+def _times(matrix: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rows ``matrix @ v[k]`` of an (M, 2) array, column by column: for 10^6 rows several
+    times faster than ``v @ matrix.T``."""
+    (a, b), (c, d) = matrix
+    out = np.empty((len(v), 2))
+    x, y = v[:, 0], v[:, 1]
+    np.multiply(x, a, out=out[:, 0])
+    out[:, 0] += b * y
+    np.multiply(y, d, out=out[:, 1])
+    if c != 0.0:
+        out[:, 1] += c * x
+    return out
+
+
 @dataclass(frozen=True)
 class Cell:
     """A 2D simulation cell: origin and the matrix whose columns are the cell vectors.
@@ -80,15 +94,20 @@ class Cell:
 
     def fractional(self, x: np.ndarray) -> np.ndarray:
         """Fractional (scaled) coordinates of points ``x`` (N, 2)."""
-        return (np.asarray(x, dtype=float) - self.origin) @ self.inverse.T
+        x = np.asarray(x, dtype=float)
+        return _times(self.inverse, x.reshape(-1, 2) - self.origin).reshape(x.shape)
 
     def cartesian(self, s: np.ndarray) -> np.ndarray:
         """Cartesian coordinates of fractional coordinates ``s`` (N, 2)."""
-        return np.asarray(s, dtype=float) @ self.matrix.T + self.origin
+        s = np.asarray(s, dtype=float)
+        out = _times(self.matrix, s.reshape(-1, 2))
+        out += self.origin
+        return out.reshape(s.shape)
 
     def shift(self, n: np.ndarray) -> np.ndarray:
         """Cartesian vectors ``H n`` of integer image shifts ``n`` (M, 2)."""
-        return np.asarray(n, dtype=float) @ self.matrix.T
+        n = np.asarray(n)
+        return _times(self.matrix, n.reshape(-1, 2)).reshape(n.shape)
 
 
 @dataclass(frozen=True)
@@ -248,11 +267,24 @@ class Snapshot:
 
     def index_of(self, ids: np.ndarray, what: str = "particle") -> np.ndarray:
         """Row index of each particle id; error naming the first unknown id."""
+        ids = np.asarray(ids, dtype=np.int64)
+        table = self._id_table()
+        if table is not None:
+            # Dense ids (LAMMPS numbers atoms 1..N): one gather, no search.
+            lo, tab = table
+            k = ids - lo
+            inside = (k >= 0) & (k < len(tab))
+            rows = tab[np.where(inside, k, 0)]
+            bad = ~inside | (rows < 0)
+            if np.any(bad):
+                first = int(ids[np.flatnonzero(bad)[0]])
+                raise self.error(f"{what} names unknown particle id {first} "
+                                 f"({int(bad.sum())} such rows)")
+            return rows
         order = self._cache.get("id_order")
         if order is None:
             order = np.argsort(self.ids, kind="stable")
             self._cache["id_order"] = order
-        ids = np.asarray(ids, dtype=np.int64)
         sorted_ids = self.ids[order]
         pos = np.searchsorted(sorted_ids, ids)
         pos_clipped = np.minimum(pos, len(sorted_ids) - 1) if len(sorted_ids) else pos
@@ -263,6 +295,24 @@ class Snapshot:
             raise self.error(f"{what} names unknown particle id {first} "
                              f"({int(bad.sum())} such rows)")
         return order[pos]
+
+    def _id_table(self):
+        """(min id, row of each id - min id or -1) when the ids are unique and dense (range
+        at most 4N + 1024); None otherwise (index_of then searches the sorted ids)."""
+        if "id_table" in self._cache:
+            return self._cache["id_table"]
+        table = None
+        n = len(self.ids)
+        if n:
+            lo, hi = int(self.ids.min()), int(self.ids.max())
+            if hi - lo < 4 * n + 1024:
+                tab = np.full(hi - lo + 1, -1, np.int64)
+                rows = np.arange(n, dtype=np.int64)
+                tab[self.ids - lo] = rows
+                if np.array_equal(tab[self.ids - lo], rows):  # else duplicate ids
+                    table = (lo, tab)
+        self._cache["id_table"] = table
+        return table
 
     def contact_indices(self) -> tuple[np.ndarray, np.ndarray]:
         """Row indices (i1, i2) of each contact's particles."""
@@ -285,22 +335,24 @@ class Snapshot:
         i1, i2 = self.contact_indices()
         sep = self.positions[i2] - self.positions[i1]
         m = len(i1)
+        branch = self.contacts.branch
         if not self.cell.periodic:
             shifts = np.zeros((m, 2), np.int64)
-            target = sep
         else:
-            hinv = self.cell.inverse
-            if self.contacts.branch is not None:
-                target = -self.contacts.branch
-                shifts = np.rint((target - sep) @ hinv.T).astype(np.int64)
-            else:
-                shifts = -np.rint(sep @ hinv.T).astype(np.int64)
-                target = None
-        if self.contacts.branch is not None and m:
-            lvec = sep + self.cell.shift(shifts)
+            # Column by column (the cell matrices are upper triangular): an (M, 2) @ (2, 2)
+            # product is several times slower than these few passes over 10^6 rows.
+            rel = sep if branch is None else sep + branch  # sep - target, target = -branch
+            shifts = np.rint(-_times(self.cell.inverse, rel)).astype(np.int64)
+        lvec = sep
+        if self.cell.periodic and m:
+            lvec += _times(self.cell.matrix, shifts)
+        self._cache["branch_vectors"] = lvec.copy() if branch is not None else lvec
+        if branch is not None and m:
             scale = max(self.cell.lx, self.cell.ly)
-            err = np.abs(lvec + self.contacts.branch).max(axis=1)
-            bad = err > BRANCH_TOLERANCE * np.abs(self.contacts.branch).max(axis=1) + 1e-9 * scale
+            lvec += branch
+            err = np.maximum(np.abs(lvec[:, 0]), np.abs(lvec[:, 1]))
+            size = np.maximum(np.abs(branch[:, 0]), np.abs(branch[:, 1]))
+            bad = err > BRANCH_TOLERANCE * size + 1e-9 * scale
             if np.any(bad):
                 c = int(np.flatnonzero(bad)[0])
                 raise self.error(
@@ -317,7 +369,7 @@ class Snapshot:
         if cached is None:
             i1, i2 = self.contact_indices()
             cached = (self.positions[i2] - self.positions[i1]
-                      + self.cell.shift(self.contact_shifts()))
+                      + _times(self.cell.matrix, self.contact_shifts()))
             self._cache["branch_vectors"] = cached
         return cached
 
@@ -360,7 +412,7 @@ class Snapshot:
                 raise self.error("radii contain NaN or infinite values")
         if self.image is not None and len(self.image) != self.n_particles:
             raise self.error("image flags and positions have different lengths")
-        if len(np.unique(self.ids)) != self.n_particles:
+        if self._id_table() is None and len(np.unique(self.ids)) != self.n_particles:
             vals, counts = np.unique(self.ids, return_counts=True)
             raise self.error(f"duplicate particle id {int(vals[counts > 1][0])} "
                              f"({int((counts > 1).sum())} ids repeated)")
@@ -394,7 +446,18 @@ class Snapshot:
         lo = np.minimum(i1, i2)
         hi = np.maximum(i1, i2)
         sign = np.where(i1 <= i2, 1, -1)[:, None]
-        key = np.column_stack([lo, hi, sign * n])
+        sn = sign * n
+        # Fast check: one int64 key per contact (pair and oriented shift), sorted.
+        nmin = sn.min(axis=0)
+        span = sn.max(axis=0) - nmin + 1
+        npart = self.n_particles
+        if float(npart) ** 2 * float(span[0]) * float(span[1]) < 2.0 ** 62:
+            key1 = ((lo * npart + hi) * span[0] + (sn[:, 0] - nmin[0])) * span[1] \
+                + (sn[:, 1] - nmin[1])
+            key1.sort()
+            if not np.any(key1[1:] == key1[:-1]):
+                return
+        key = np.column_stack([lo, hi, sn])
         uniq, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
         if len(uniq) != len(key):
             dup = np.flatnonzero(counts[inverse.reshape(-1)] > 1)

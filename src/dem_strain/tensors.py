@@ -18,7 +18,7 @@ from .tensor import Tensor2
 
 def _outer_sum(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """sum_c a_i b_j over rows."""
-    return np.einsum("ci,cj->ij", a, b) if len(a) else np.zeros((2, 2))
+    return a.T @ b if len(a) else np.zeros((2, 2))  # BLAS: 10x einsum at 10^6 rows
 
 
 # ---------------------------------------------------------------------------------------------

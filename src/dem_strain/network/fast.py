@@ -35,29 +35,65 @@ def half_edges(graph: NetworkGraph):
 def next_half_edge(graph: NetworkGraph, tail: np.ndarray, vec: np.ndarray) -> np.ndarray:
     """The rotation system from branch-vector angles, as the next-half-edge permutation."""
     n_he = len(tail)
-    angle = np.arctan2(vec[:, 1], vec[:, 0])
-    order = np.lexsort((angle, tail))  # by vertex, then counter-clockwise
-    rank = np.empty(n_he, np.int64)
-    rank[order] = np.arange(n_he)
-    degree = np.bincount(tail, minlength=graph.n_vertices)
-    start = np.concatenate([[0], np.cumsum(degree)[:-1]])
-    sorted_tail = tail[order]
-    same = (sorted_tail[1:] == sorted_tail[:-1]) & (np.diff(angle[order]) == 0.0)
+    if n_he == 0:
+        return np.zeros(0, np.int64)
+    angle = pseudo_angle(vec)
+    order, sorted_tail, sorted_angle = _order_by_vertex_and_angle(tail, angle)
+    new_vertex = sorted_tail[1:] != sorted_tail[:-1]
+    same = ~new_vertex & (sorted_angle[1:] == sorted_angle[:-1])
     if np.any(same):
         k = int(np.flatnonzero(same)[0])
         raise NetworkError(f"two contacts leave vertex {int(sorted_tail[k])} in exactly the "
                            "same direction: the rotation system is undefined")
-    twin = np.arange(n_he) ^ 1
-    r = rank[twin]
-    v = tail[twin]
-    r_prev = np.where(r > start[v], r - 1, start[v] + degree[v] - 1)
-    return order[r_prev]
+    # In sorted order the half-edge before position k (clockwise neighbour at its vertex) is
+    # at k - 1, or at the end of the vertex's run for the run's first one.
+    starts = np.r_[0, np.flatnonzero(new_vertex) + 1]
+    ends = np.r_[starts[1:] - 1, n_he - 1]
+    prev_pos = np.arange(-1, n_he - 1, dtype=np.int64)
+    prev_pos[starts] = ends
+    prev = np.empty(n_he, np.int64)
+    prev[order] = order[prev_pos]
+    # next(u -> v) = the half-edge before the twin v -> u at v; twins are 2e, 2e + 1.
+    return prev.reshape(-1, 2)[:, ::-1].reshape(-1)
+
+
+def pseudo_angle(vec: np.ndarray) -> np.ndarray:
+    """A strictly increasing function of the angle atan2(y, x) in (-2, 2]: orders directions
+    counter-clockwise from -x like atan2, at a fraction of its cost."""
+    x, y = vec[:, 0], vec[:, 1]
+    r = np.abs(x)
+    r += np.abs(y)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        p = x / r
+    np.subtract(1.0, p, out=p)
+    np.copysign(p, y, out=p)
+    p[r == 0.0] = 0.0  # a zero vector: atan2(0, 0) = 0 too
+    return p
+
+
+def _order_by_vertex_and_angle(tail: np.ndarray, angle: np.ndarray):
+    """``np.lexsort((angle, tail))`` and the sorted tails and angles, faster: one argsort of
+    the float key tail*8 + angle (|angle| <= 2), checked exactly against the angles; lexsort
+    only if two angles at one vertex are closer than the key's resolution (~1e-9)."""
+    if float(tail.max()) * 8.0 < 2.0 ** 40:
+        key = tail * 8.0
+        key += angle
+        order = np.argsort(key, kind="stable")
+        t = tail[order]
+        a = angle[order]
+        if not (np.any(t[1:] < t[:-1]) or np.any((t[1:] == t[:-1]) & (a[1:] < a[:-1]))):
+            return order, t, a
+    order = np.lexsort((angle, tail))
+    return order, tail[order], angle[order]
 
 
 def label_cycles(nxt: np.ndarray) -> tuple[int, np.ndarray]:
     """Label the cycles of a permutation (each cycle is one face)."""
     n = len(nxt)
-    adj = csr_matrix((np.ones(n, np.int8), (np.arange(n), nxt)), shape=(n, n))
+    # A permutation is already a CSR matrix: one entry per row, column nxt[row].
+    itype = np.int32 if n < 2 ** 31 - 1 else np.int64
+    adj = csr_matrix((np.ones(n), nxt.astype(itype), np.arange(n + 1, dtype=itype)),
+                     shape=(n, n))
     return connected_components(adj, directed=True, connection="weak")
 
 
@@ -69,17 +105,44 @@ def prefix_shifts(nxt: np.ndarray, face: np.ndarray, root: np.ndarray,
     shifts, then prefix = total - suffix, where total = 0 for a closed (contractible) face.
     """
     n = len(nxt)
-    succ = nxt.copy()
-    succ[root[face[nxt]] == nxt] = -1   # the half-edge that returns to the root ends the list
-    suffix = shift.copy()
-    active = succ >= 0
-    while active.any():
-        idx = np.flatnonzero(active)
-        s = succ[idx]
-        suffix[idx] += suffix[s]
-        succ[idx] = succ[s]
-        active = succ >= 0
-    return -suffix  # prefix(he) = -suffix(he) on a closed face (see above)
+    out = np.zeros((n, 2), np.int64)
+    # Only faces with a half-edge crossing the cell boundary have non-zero prefixes: work on
+    # their half-edges alone (a few per cent of a large network).
+    crossing = np.flatnonzero((shift[:, 0] != 0) | (shift[:, 1] != 0))
+    if len(crossing) == 0:
+        return out
+    hot = np.zeros(len(root), bool)
+    hot[face[crossing]] = True
+    sub = np.flatnonzero(hot[face])
+    local = np.full(n, -1, np.int64)
+    local[sub] = np.arange(len(sub))
+    nxt_sub = nxt[sub]
+    succ = local[nxt_sub]
+    succ[root[face[nxt_sub]] == nxt_sub] = -1   # the half-edge back to the root ends the list
+    suffix = shift[sub].copy()
+    active = np.flatnonzero(succ >= 0)
+    while len(active):
+        s = succ[active]
+        suffix[active] += suffix[s]
+        succ[active] = succ[s]
+        active = active[succ[active] >= 0]
+    out[sub] = -suffix  # prefix(he) = -suffix(he) on a closed face (see above)
+    return out
+
+
+def face_roots(face: np.ndarray, n_faces: int) -> np.ndarray:
+    """Root of every face: its smallest half-edge index."""
+    n = len(face)
+    if n and n_faces:
+        # Cycle labels numbered in order of their smallest member (how scipy labels them):
+        # the roots are where the running maximum of the labels steps up. Checked.
+        cummax = np.maximum.accumulate(face)
+        first = np.flatnonzero(np.r_[True, cummax[1:] > cummax[:-1]])
+        if len(first) == n_faces and np.array_equal(face[first], np.arange(n_faces)):
+            return first
+    root = np.full(n_faces, n, np.int64)
+    np.minimum.at(root, face, np.arange(n))
+    return root
 
 
 def tessellate(graph: NetworkGraph) -> Tessellation:
@@ -88,14 +151,11 @@ def tessellate(graph: NetworkGraph) -> Tessellation:
     nxt = next_half_edge(graph, tail, vec)
     n_faces, face = label_cycles(nxt)
     n_he = len(tail)
-    # Face root: its smallest half-edge index.
-    root = np.full(n_faces, n_he, np.int64)
-    np.minimum.at(root, face, np.arange(n_he))
+    root = face_roots(face, n_faces)
 
     # A face closes on the torus only if its image shifts sum to zero; otherwise it wraps.
-    total = np.zeros((n_faces, 2), np.int64)
-    np.add.at(total, face, shift)
-    wraps = np.any(total != 0, axis=1)
+    wraps = (np.bincount(face, weights=shift[:, 0], minlength=n_faces) != 0) | \
+        (np.bincount(face, weights=shift[:, 1], minlength=n_faces) != 0)
     if np.any(wraps):
         raise NetworkError(f"{int(wraps.sum())} face(s) of the contact network wrap around the "
                            "periodic cell: the network does not percolate")
@@ -103,7 +163,9 @@ def tessellate(graph: NetworkGraph) -> Tessellation:
     # Tail of every half-edge in its face's frame, relative to the root vertex (small numbers).
     m = prefix_shifts(nxt, face, root, shift)
     pos = graph.positions
-    rel = pos[tail] - pos[tail[root[face]]] + m @ graph.cell_matrix.T
+    rel = pos[tail] - pos[tail[root]][face]
+    moved = np.flatnonzero((m[:, 0] != 0) | (m[:, 1] != 0))
+    rel[moved] += m[moved] @ graph.cell_matrix.T
     cross = rel[:, 0] * vec[:, 1] - rel[:, 1] * vec[:, 0]
     twice_area = np.bincount(face, weights=cross, minlength=n_faces)
     area = 0.5 * twice_area
