@@ -1,0 +1,191 @@
+"""The ``lammps`` solver: the same bonded network as LAMMPS bonds, rotations frozen, loaded
+quasi-statically with the shipped deck ``lammps_inputs/moduli.in``.
+
+Per load (bulk: eps = e I, eq. (33); shear: eps = diag(e, -e), eq. (34)) one LAMMPS
+instance runs the deck: read the data file, store the bond reference state (``run 0``),
+map cell and particles by I + E (``change_box ... remap``), relax with ``fix viscous`` until
+max_i |F_i| < ftol (``fix halt``) or the step budget is spent, ``write_data``. The relaxed
+data file is read back with :func:`dem_strain.readers.datafile.read_data` (so what LAMMPS
+writes is what we analyse, and a plain ``lmp -in moduli.in`` run is analysed the same way),
+then with the package's own tensors:
+
+* strain: :class:`~dem_strain.tensors.Increment` (19) between the input and the relaxed
+  positions on the input's tessellated network (equals the cell's F1 F0^-1 - I);
+* bond forces **in numpy from the positions** (``compute bond/local`` b5-b7 are wrong for
+  bpm/rotational, DESIGN.md): f^c = K^c Delta l^c with Delta l^c from the same Increment, the
+  linearised (31), (32) that the linear solver uses; stress (8) of those forces.
+
+Facts about ``bond_style bpm/rotational`` of the 22 Jul 2025 wheel that this relies on (each
+is a test in tests/test_moduli_lammps.py): with quaternions frozen the bond force is
+Kr (r - r0) along the bond plus Ks r acos(r0 . r / (|r0| |r|)) across it, i.e. Kr = k_n and
+Ks = k_t to first order; its energy is not tallied (0), so ``minimize`` cannot use it; and
+because the shear angle comes from acos of a dot product it is resolved only to about
+sqrt(2 eps_mach) = 1.5e-8 rad: tangential forces below ~ Ks r 1.5e-8 are noise, so the
+strain must be large enough (default e = 1e-3; the error from geometric nonlinearity is
+O(e)) and ftol above that floor.
+
+Status: ``ok``; ``not-converged`` when a load's relaxation hits its step budget with
+max |F| >= ftol (the numbers are still reported, flagged); ``mechanism`` when a modulus
+vanishes (below 1e-8 of the affine normal modulus), as in the linear solver.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError, LammpsError
+from ..lammps_env import import_lammps
+from ..protocols.decks import deck_path
+from ..readers.datafile import read_data
+from ..snapshot import Snapshot
+from ..tensors import Increment
+from .linear import (BondNetwork, LoadResult, ModuliResult, affine_scale, count_floppy_modes,
+                     micro_tensors, modulus_from, MECHANISM_MODULUS)
+
+DECK = "moduli"
+LAMMPS_LOADS = {"bulk": np.eye(2), "shear": np.diag([1.0, -1.0])}
+
+
+def default_dynamics(bn: BondNetwork, radii: np.ndarray, kn: float, kt: float):
+    """Time step and drag for the relaxation, from the network (mass = pi r^2, density 1).
+
+    dt = 0.3 / omega_max with omega_max^2 = 2 z_max k_n / m_min (z_max the largest bond
+    count); drag = 2 m_mean omega_min (critical for the slowest mode), omega_min estimated as
+    the lowest acoustic mode of the cell, (2 pi / L) sqrt(G_affine / rho).
+    """
+    from .theory import affine_moduli
+    r = radii[bn.rows]
+    m = np.pi * r ** 2
+    deg = np.bincount(np.concatenate([bn.tail, bn.head]), minlength=len(bn.rows))
+    omega_max = np.sqrt(2.0 * max(int(deg.max()), 1) * max(kn, kt) / m.min())
+    g_aff = float(affine_moduli(bn.network, kn, kt)["G"])
+    rho = float(m.sum()) / bn.area
+    length = float(np.sqrt(bn.area))
+    omega_min = 2 * np.pi / length * np.sqrt(max(g_aff, 1e-300) / rho)
+    return 0.3 / omega_max, 2.0 * float(m.mean()) * omega_min
+
+
+def run_deck(data: str | os.PathLike, kn: float, kt: float, load: str, eps: float,
+             ftol: float, steps: int, dt: float, damp: float, out_prefix: str,
+             check: int = 50) -> dict:
+    """Run ``moduli.in`` once through the lammps module; returns steps taken, LAMMPS's own
+    max |F| at the end and the path of the relaxed data file."""
+    lammps = import_lammps()
+    args = ["-log", "none", "-screen", "none"]
+    variables = {"data": os.fspath(data), "kn": repr(float(kn)), "kt": repr(float(kt)),
+                 "load": load, "eps": repr(float(eps)), "ftol": repr(float(ftol)),
+                 "steps": str(int(steps)), "dt": repr(float(dt)), "damp": repr(float(damp)),
+                 "out": out_prefix, "check": str(int(check)),
+                 "thermo_every": str(max(int(steps), 1))}
+    for k, v in variables.items():
+        args += ["-var", k, v]
+    try:
+        lmp = lammps.lammps(cmdargs=args)
+    except Exception as exc:  # the wrapper raises a bare Exception
+        raise LammpsError(f"cannot start LAMMPS: {exc}") from None
+    try:
+        try:
+            lmp.file(os.fspath(deck_path(DECK)))
+        except Exception as exc:
+            raise LammpsError(f"moduli deck failed ({load}): {exc}", file=os.fspath(data)) \
+                from None
+        step = int(lmp.extract_global("ntimestep"))
+        n = int(lmp.extract_global("nlocal"))
+        f = np.array(lmp.numpy.extract_atom("f")[:n, :2], dtype=float)
+        fmax = float(np.sqrt((f ** 2).sum(axis=1)).max()) if n else 0.0
+    finally:
+        lmp.close()
+    return {"steps": step, "fmax_lammps": fmax, "data": out_prefix + ".data"}
+
+
+def solve_lammps(source: str | os.PathLike | Snapshot, kn: float, kt: float, *,
+                 eps: float = 1e-3, rtol: float = 1e-4, steps: int = 200000,
+                 dt: float | None = None, damp: float | None = None,
+                 workdir: str | os.PathLike | None = None, count_floppy: bool = True,
+                 keep_files: bool = False) -> ModuliResult:
+    """K and G of a bonded network by LAMMPS (module docstring).
+
+    ``source``: a LAMMPS data file (atom_style bpm/sphere with Bonds) or a Snapshot whose
+    contacts are the bonds (written to a data file first). ``ftol = rtol k_n e l0`` (l0 the
+    mean bond length): the residual force relative to a typical bond force.
+    """
+    from .assemblies import write_snapshot_data
+    from .theory import _check_stiffness
+    kn, kt = _check_stiffness(kn, kt)
+    if not (0 < eps < 0.05):
+        raise InputError(f"strain amplitude must be in (0, 0.05) (got {eps:g})")
+    t0 = time.perf_counter()
+    tmp = None
+    if workdir is None:
+        tmp = tempfile.TemporaryDirectory(prefix="dem_strain_moduli_")
+        workdir = tmp.name
+    work = Path(workdir)
+    work.mkdir(parents=True, exist_ok=True)
+    try:
+        if isinstance(source, Snapshot):
+            data_path = work / "network.data"
+            write_snapshot_data(data_path, source)
+        else:
+            data_path = Path(source)
+        ref = read_data(data_path).snapshot()
+        if ref.radii is None:
+            raise InputError("data file has no diameters (atom style bpm/sphere needed)",
+                             file=os.fspath(data_path))
+        bn = BondNetwork.from_snapshot(ref)
+        dt0, damp0 = default_dynamics(bn, ref.radii, kn, kt)
+        dt = dt0 if dt is None else float(dt)
+        damp = damp0 if damp is None else float(damp)
+        l0 = float(np.linalg.norm(bn.l, axis=1).mean())
+        ftol = rtol * kn * eps * l0
+        Kc = bn.contact_stiffness(kn, kt)
+        loads, runs = {}, {}
+        for name, grad in LAMMPS_LOADS.items():
+            prefix = os.fspath(work / f"relaxed_{name}")
+            run = run_deck(data_path, kn, kt, name, eps, ftol, steps, dt, damp, prefix)
+            cur = read_data(run["data"]).snapshot()
+            inc = Increment(bn.network).compute(cur)
+            dl = inc.relative_displacements
+            f = np.einsum("cij,cj->ci", Kc, dl)
+            net = np.zeros((len(bn.rows), 2))
+            np.add.at(net, bn.tail, f)
+            np.add.at(net, bn.head, -f)
+            sigma, _ = micro_tensors(bn, None, None, f, relative_displacements=dl)
+            eps_t = np.asarray(inc.strain)
+            key = "bulk" if name == "bulk" else "pure_shear"
+            mod = modulus_from(key, sigma, eps_t)
+            run["fmax_numpy"] = float(np.sqrt((net ** 2).sum(axis=1)).max())
+            run["converged"] = run["fmax_lammps"] < ftol
+            run["ftol"] = ftol
+            loads[key] = LoadResult(name=key, gradient=eps * grad, stress=sigma, strain=eps_t,
+                                    modulus=mod, residual=run["fmax_lammps"] / (kn * eps * l0),
+                                    forces=f)
+            runs[name] = run
+            if not keep_files:
+                Path(run["data"]).unlink(missing_ok=True)
+        scale = affine_scale(bn, kn)
+        moduli = [loads["bulk"].modulus, loads["pure_shear"].modulus]
+        if not all(r["converged"] for r in runs.values()):
+            status = "not-converged"
+        elif any(not np.isfinite(m) or m < MECHANISM_MODULUS * scale for m in moduli):
+            status = "mechanism"
+        else:
+            status = "ok"
+        floppy = count_floppy_modes(bn.stiffness_matrix(kn, kt)) if count_floppy else None
+        extra = {"steps": {k: r["steps"] for k, r in runs.items()},
+                 "fmax_lammps": {k: r["fmax_lammps"] for k, r in runs.items()},
+                 "fmax_numpy": {k: r["fmax_numpy"] for k, r in runs.items()},
+                 "ftol": ftol, "eps": eps, "dt": dt, "damp": damp, "step_budget": steps}
+        return ModuliResult(solver="lammps", K=loads["bulk"].modulus,
+                            G=loads["pure_shear"].modulus, status=status,
+                            gamma=bn.network.coordination, n_particles=ref.n_particles,
+                            n_bonds=ref.n_contacts, n_rattlers=bn.network.n_rattlers,
+                            floppy_modes=floppy, wall_time_s=time.perf_counter() - t0,
+                            loads=loads, extra=extra)
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
