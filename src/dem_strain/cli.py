@@ -10,7 +10,7 @@ import argparse
 import sys
 import time
 
-from .errors import DemStrainError
+from .errors import DemStrainError, InputError
 
 EXIT_INPUT = 2
 
@@ -29,19 +29,52 @@ def _add_analyze(sub):
     p.add_argument("--walls", default=None, choices=["box"],
                    help="'box': the assembly is bounded by walls on the dump's box")
     p.add_argument("--method", default="fast", choices=["fast", "reference"])
-    p.add_argument("--json", required=True, help="output JSON file (written atomically)")
+    p.add_argument("--json", default=None, help="output JSON file (written atomically)")
+    p.add_argument("--csv", default=None, metavar="DIR",
+                   help="also write DIR/frames.csv, DIR/increments.csv and DIR/contacts.csv "
+                   "(per contact and increment: ids, l, h, f, dl, non-affine dl), atomically")
     p.set_defaults(func=_cmd_analyze)
 
 
 def _cmd_analyze(args) -> int:
+    from contextlib import ExitStack
+    from pathlib import Path
+
     from .api import analyze
-    from .reports import atomic_write_json, format_tensor
+    from .reports import atomic_open, atomic_write_json, format_tensor
+    if args.json is None and args.csv is None:
+        raise InputError("analyze writes its results to --json FILE and/or --csv DIR; "
+                         "give at least one")
     t0 = time.perf_counter()
-    result = analyze(args.atoms, args.contacts, columns=args.columns, method=args.method,
-                     walls=args.walls)
-    data = result.as_dict()
-    data["wall_time_s"] = time.perf_counter() - t0
-    atomic_write_json(args.json, data)
+    with ExitStack() as stack:
+        on_increment = None
+        if args.csv is not None:
+            from .local import contacts_table
+            csv_dir = Path(args.csv)
+            # streamed increment by increment: one network in memory, renamed at the end
+            fh = stack.enter_context(atomic_open(csv_dir / "contacts.csv"))
+            first = [True]
+
+            def on_increment(increment, inc):
+                table = contacts_table(increment.network, increment)
+                table.insert(0, "to", inc.end)
+                table.insert(0, "from", inc.start)
+                table.to_csv(fh, header=first[0], index=False, float_format="%.17g")
+                first[0] = False
+        result = analyze(args.atoms, args.contacts, columns=args.columns, method=args.method,
+                         walls=args.walls, on_increment=on_increment,
+                         progress=False if args.quiet else None)
+        data = result.as_dict()
+        data["wall_time_s"] = time.perf_counter() - t0
+        if args.json is not None:
+            atomic_write_json(args.json, data)
+        if args.csv is not None:
+            if first[0]:  # no increment: header only, so the file's columns are still known
+                fh.write("from,to,kind,id1,id2,lx,ly,hx,hy,fx,fy,dlx,dly,nax,nay\n")
+            for name, table in (("frames.csv", result.frames_table()),
+                                ("increments.csv", result.increments_table())):
+                with atomic_open(csv_dir / name) as out:
+                    table.to_csv(out, index=False, float_format="%.17g")
     if not args.quiet:
         last = result.frames[-1]
         print(f"{len(result.frames)} frame(s), {len(result.increments)} increment(s); "
@@ -50,7 +83,9 @@ def _cmd_analyze(args) -> int:
         print(format_tensor("stress (8)  ", last.stress))
         if result.increments:
             print(format_tensor("total F     ", result.deformation_gradient))
-        print(f"wrote {args.json}")
+        for out in (args.json, args.csv):
+            if out is not None:
+                print(f"wrote {out}")
     return 0
 
 

@@ -90,6 +90,7 @@ class TrajectoryResult:
 
     frames: list = field(default_factory=list)
     increments: list = field(default_factory=list)
+    contact_tables: list = field(default_factory=list)  # with keep_contacts=True
 
     @property
     def deformation_gradient(self) -> np.ndarray:
@@ -134,6 +135,20 @@ class TrajectoryResult:
                          "identity_residual": f.identity_residual})
         return pd.DataFrame(rows)
 
+    def contacts_table(self):
+        """Per-contact results of every increment as one pandas DataFrame.
+
+        Columns ``from to`` (timesteps) then those of :func:`dem_strain.local.contacts_table`
+        (ids, l, h, f on the increment's first frame; dl and its non-affine part). Needs
+        ``Trajectory(keep_contacts=True)`` (or ``analyze(..., keep_contacts=True)``).
+        """
+        import pandas as pd
+        if not self.contact_tables:
+            if self.increments:
+                raise ValueError("per-contact results were not kept: use keep_contacts=True")
+            return pd.DataFrame()
+        return pd.concat(self.contact_tables, ignore_index=True)
+
     def increments_table(self):
         """Per-increment displacement gradients as a pandas DataFrame."""
         import pandas as pd
@@ -161,18 +176,27 @@ class Trajectory:
     """Analyse a sequence of snapshots: ``Trajectory().compute(snapshots)`` returns self.
 
     ``on_frame(frame_result, increment_result_or_None)`` is called as each frame finishes,
-    so callers can stream results to disk.
+    so callers can stream results to disk; ``on_increment(increment, increment_result)`` gets
+    each computed :class:`Increment` (its network, Delta l, local fields). ``keep_contacts`` stores the
+    per-contact table of each increment (``result.contacts_table()``). ``progress``: a bar
+    on stderr (None: only when stderr is a terminal).
     """
 
     def __init__(self, method: str = "fast",
-                 on_frame: Callable[[FrameResult, IncrementResult | None], None] | None = None):
+                 on_frame: Callable[[FrameResult, IncrementResult | None], None] | None = None,
+                 *, on_increment: Callable[[Increment, IncrementResult], None] | None = None,
+                 keep_contacts: bool = False, progress: bool | None = None):
         self.method = method
         self.on_frame = on_frame
+        self.on_increment = on_increment
+        self.keep_contacts = keep_contacts
+        self.progress = progress
         self.result = TrajectoryResult()
 
     def compute(self, snapshots: Iterable[Snapshot]) -> "Trajectory":
+        from .progress import progress
         previous: ContactNetwork | None = None
-        for k, snap in enumerate(snapshots):
+        for k, snap in enumerate(progress(snapshots, self.progress)):
             net = ContactNetwork(self.method).compute(snap)
             frame = analyze_frame(snap, net, k)
             inc = None
@@ -184,6 +208,14 @@ class Trajectory:
                     boundary_displacement_gradient=increment.boundary_displacement_gradient,
                     identity_residual=self.result.frames[-1].identity_residual)
                 self.result.increments.append(inc)
+                if self.keep_contacts:
+                    from .local import contacts_table
+                    table = contacts_table(previous, increment)
+                    table.insert(0, "to", inc.end)
+                    table.insert(0, "from", inc.start)
+                    self.result.contact_tables.append(table)
+                if self.on_increment is not None:
+                    self.on_increment(increment, inc)
             self.result.frames.append(frame)
             if self.on_frame is not None:
                 self.on_frame(frame, inc)
