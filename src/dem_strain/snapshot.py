@@ -445,19 +445,24 @@ class Snapshot:
         n = self.contact_shifts()
         lo = np.minimum(i1, i2)
         hi = np.maximum(i1, i2)
-        sign = np.where(i1 <= i2, 1, -1)[:, None]
-        sn = sign * n
+        forward = i1 <= i2
         # Fast check: one int64 key per contact (pair and oriented shift), sorted.
-        nmin = sn.min(axis=0)
-        span = sn.max(axis=0) - nmin + 1
+        nx = np.where(forward, n[:, 0], -n[:, 0])
+        ny = np.where(forward, n[:, 1], -n[:, 1])
+        xmin, ymin = int(nx.min()), int(ny.min())
+        spanx, spany = int(nx.max()) - xmin + 1, int(ny.max()) - ymin + 1
         npart = self.n_particles
-        if float(npart) ** 2 * float(span[0]) * float(span[1]) < 2.0 ** 62:
-            key1 = ((lo * npart + hi) * span[0] + (sn[:, 0] - nmin[0])) * span[1] \
-                + (sn[:, 1] - nmin[1])
+        if float(npart) ** 2 * spanx * spany < 2.0 ** 62:
+            key1 = lo * npart
+            key1 += hi
+            key1 *= spanx
+            key1 += nx - xmin
+            key1 *= spany
+            key1 += ny - ymin
             key1.sort()
             if not np.any(key1[1:] == key1[:-1]):
                 return
-        key = np.column_stack([lo, hi, sn])
+        key = np.column_stack([lo, hi, nx, ny])
         uniq, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
         if len(uniq) != len(key):
             dup = np.flatnonzero(counts[inverse.reshape(-1)] > 1)

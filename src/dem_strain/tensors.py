@@ -195,9 +195,15 @@ class Increment:
         if ref.walls is not None:
             self._wall_kinematics(u, X1, current)
         # Shift relative to the unwrapped reference positions, carried unchanged (DESIGN.md).
-        shift_unwrapped = g.shift + vertex_image[g.tail] - vertex_image[g.head]
+        if img0.any():
+            shift_unwrapped = g.shift + vertex_image[g.tail] - vertex_image[g.head]
+        else:
+            shift_unwrapped = g.shift
         dH = current.cell.matrix - ref.cell.matrix
-        dl = u[g.head] - u[g.tail] + shift_unwrapped @ dH.T
+        dl = u[g.head] - u[g.tail]
+        if dH.any():
+            crossing = np.flatnonzero((shift_unwrapped[:, 0] != 0) | (shift_unwrapped[:, 1] != 0))
+            dl[crossing] += shift_unwrapped[crossing] @ dH.T
         self._dl = dl
         self._u = u
         self._theta = Tensor2(_outer_sum(dl, net.polygon_vectors) / net.area)

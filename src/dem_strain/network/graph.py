@@ -99,29 +99,32 @@ def prune(snapshot: Snapshot) -> Pruning:
     alive = ~rattler
     edge_alive = np.ones(len(i1), bool)
     wall_alive = np.ones(len(wall_rows), bool)
-    # Each pass removes the current leaves; a chain of length L needs L passes.
+    # Each pass removes the current leaves; a chain of length L needs L passes. Degrees are
+    # updated from the edges that die (few), not recounted.
     while True:
-        leaves = alive & (degree < 2)
-        if not leaves.any():
+        leaves = np.flatnonzero(alive & (degree < 2))
+        if not len(leaves):
             break
-        alive &= ~leaves
-        dead_edges = edge_alive & (~alive[i1] | ~alive[i2])
-        edge_alive &= ~dead_edges
-        dead_walls = wall_alive & ~alive[wall_rows]
-        wall_alive &= ~dead_walls
-        degree = (np.bincount(i1[edge_alive], minlength=n)
-                  + np.bincount(i2[edge_alive], minlength=n)
-                  + np.bincount(wall_rows[wall_alive], minlength=n))
+        alive[leaves] = False
+        dead = np.flatnonzero(edge_alive & ~(alive[i1] & alive[i2]))
+        edge_alive[dead] = False
+        np.subtract.at(degree, i1[dead], 1)
+        np.subtract.at(degree, i2[dead], 1)
+        if len(wall_rows):
+            dead_w = np.flatnonzero(wall_alive & ~alive[wall_rows])
+            wall_alive[dead_w] = False
+            np.subtract.at(degree, wall_rows[dead_w], 1)
     dangling = ~rattler & ~alive
 
     # Floating clusters: connected components other than the main one.
     floating = np.zeros(n, bool)
     if alive.any():
         wall_node = n  # all walls as one extra node, so walled networks stay one component
-        rows = np.concatenate([i1[edge_alive], wall_rows[wall_alive]])
-        cols = np.concatenate([i2[edge_alive], np.full(wall_alive.sum(), wall_node)])
-        adj = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n + 1, n + 1))
-        _, label = connected_components(adj, directed=False)
+        all_edges = edge_alive.all()
+        rows = np.concatenate([i1 if all_edges else i1[edge_alive], wall_rows[wall_alive]])
+        cols = np.concatenate([i2 if all_edges else i2[edge_alive],
+                               np.full(wall_alive.sum(), wall_node)])
+        _, label = connected_components(_adjacency(rows, cols, n + 1), directed=False)
         if wall_alive.any():
             main = label[wall_node]
         else:
@@ -131,6 +134,25 @@ def prune(snapshot: Snapshot) -> Pruning:
         alive &= ~floating
     return Pruning(kept=alive, n_rattlers=int(rattler.sum()), n_dangling=int(dangling.sum()),
                    n_floating=int(floating.sum()))
+
+
+def _adjacency(rows: np.ndarray, cols: np.ndarray, n: int):
+    """Sparse adjacency for scipy's csgraph: CSR, int32 indices, float64 data (what
+    csgraph converts to anyway), built by one counting sort."""
+    if n < 2 ** 31 - 1 and len(rows) < 2 ** 31 - 1:
+        try:
+            from scipy.sparse import csr_matrix
+            from scipy.sparse._sparsetools import coo_tocsr
+            m = len(rows)
+            indptr = np.empty(n + 1, np.int32)
+            indices = np.empty(m, np.int32)
+            data = np.empty(m)
+            coo_tocsr(n, n, m, rows.astype(np.int32), cols.astype(np.int32), np.ones(m),
+                      indptr, indices, data)
+            return csr_matrix((data, indices, indptr), shape=(n, n))
+        except (ImportError, TypeError, ValueError):  # pragma: no cover - scipy internals
+            pass
+    return coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
 
 
 def build_graph(snapshot: Snapshot) -> NetworkGraph:
