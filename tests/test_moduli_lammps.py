@@ -1,0 +1,151 @@
+"""The LAMMPS moduli solver: facts about bond_style bpm/rotational in the 22 Jul 2025 wheel,
+the deck, and agreement with the exact linear solver."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dem_strain.lattices import lattice
+from dem_strain.moduli.assemblies import jammed_packing, make_assembly, write_data
+from dem_strain.moduli.lammps_solver import solve_lammps
+from dem_strain.moduli.linear import BondNetwork, solve_linear
+from dem_strain.moduli import theory
+from dem_strain.protocols.decks import deck_path
+from dem_strain.readers.datafile import read_data
+
+lammps_env = pytest.importorskip("dem_strain.lammps_env")
+try:
+    lammps = lammps_env.import_lammps()
+except Exception as exc:  # pragma: no cover - environment without the wheel
+    pytest.skip(f"lammps not importable: {exc}", allow_module_level=True)
+
+SQ3 = np.sqrt(3.0)
+
+
+def _two_disks(displacement, kn=2.0, kt=0.7):
+    """Two bonded disks 1.0 apart along x; move disk 2 by ``displacement``; forces on 2 and
+    the tallied bond energy."""
+    lmp = lammps.lammps(cmdargs=["-log", "none", "-screen", "none"])
+    try:
+        for c in ["units lj", "dimension 2", "boundary p p p", "atom_style bpm/sphere",
+                  "special_bonds lj/coul 0 1 1", "comm_modify vel yes cutoff 3.0",
+                  "region box block -5 5 -5 5 -0.5 0.5",
+                  "create_box 1 box bond/types 1 extra/bond/per/atom 2 "
+                  "extra/special/per/atom 2",
+                  "create_atoms 1 single 0 0 0", "create_atoms 1 single 1.0 0 0",
+                  "set group all diameter 1.0", "set group all density/disc 1.0",
+                  "pair_style zero 1.0", "pair_coeff * *",
+                  "bond_style bpm/rotational break no smooth no",
+                  f"bond_coeff * {kn} {kt} 0 0 1e30 1e30 1e30 1e30 0 0 0 0",
+                  "create_bonds single/bond 1 1 2", "fix 1 all nve", "fix 2 all enforce2d",
+                  "thermo_style custom step ebond", "run 0", "group two id 2",
+                  f"displace_atoms two move {displacement[0]!r} {displacement[1]!r} 0 "
+                  "units box", "run 0"]:
+            lmp.command(c)
+        ids = np.array(lmp.numpy.extract_atom("id")[:2])
+        f = np.array(lmp.numpy.extract_atom("f")[:2, :2])[np.argsort(ids)]
+        return f[1], float(lmp.get_thermo("ebond"))
+    finally:
+        lmp.close()
+
+
+def test_fact_bpm_rotational_kr_is_kn_and_ks_is_kt():
+    f, e = _two_disks((1e-4, 0.0))
+    np.testing.assert_allclose(f, [-2.0 * 1e-4, 0.0], atol=1e-15)   # Kr (r - r0)
+    f, e = _two_disks((0.0, 1e-4))
+    # Ks r gamma across the bond: = k_t * dl_t to first order; the normal part is second order
+    assert f[1] == pytest.approx(-0.7 * 1e-4, rel=1e-6)
+    assert abs(f[0]) < 1e-7
+    # its energy is not tallied at all: minimize has nothing to minimise
+    assert e == 0.0
+
+
+def test_fact_bpm_rotational_shear_angle_is_quantised():
+    # gamma = acos(r0 . r / |r0||r|): below ~sqrt(2 eps_mach) = 1.5e-8 rad the cosine rounds
+    # to 1 and the tangential force is exactly zero; hence moduli strains of ~1e-3, not 1e-8
+    f, _ = _two_disks((0.0, 3e-9))
+    assert f[1] == 0.0
+    # above it the angle carries a relative error ~ eps_mach / gamma^2: 4e-5 at 1e-6 rad
+    f, _ = _two_disks((0.0, 1e-6))
+    assert f[1] == pytest.approx(-0.7e-6, rel=1e-3)
+    assert abs(f[1] / -0.7e-6 - 1) > 1e-6
+    f, _ = _two_disks((0.0, 1e-3))
+    # y force = Ks r gamma cos(gamma) + Kr (r - r0) sin(gamma), gamma = atan(1e-3)
+    g, r = np.arctan(1e-3), np.sqrt(1 + 1e-6)
+    assert f[1] == pytest.approx(-(0.7 * r * g * np.cos(g) + 2.0 * (r - 1) * np.sin(g)),
+                                 rel=1e-9)
+
+
+@pytest.fixture(scope="module")
+def packing():
+    return jammed_packing(120, phi=0.86, seed=21)
+
+
+def test_remap_moves_bonds_affinely_zero_steps_gives_uniform_strain(packing, tmp_path):
+    # with 0 relaxation steps the state is the affinely mapped one: history-free bonds see
+    # exactly the uniform strain (27), so the moduli are the discrete affine ones (44)
+    a = make_assembly(0, 5.0, packing=packing)
+    path = write_data(tmp_path / "a.data", a, origin=(-2.0, 1.5))
+    r = solve_lammps(path, 1.0, 0.5, steps=0, workdir=tmp_path, keep_files=True)
+    assert r.status == "not-converged"
+    aff = theory.affine_moduli(BondNetwork.from_snapshot(read_data(path).snapshot()).network,
+                               1.0, 0.5)
+    assert r.K == pytest.approx(aff["K"], rel=1e-9)
+    assert r.G == pytest.approx(aff["G"], rel=1e-9)
+    # and LAMMPS's write_data output is read back by our reader: the cell grew by 1 + e
+    ref = read_data(path)
+    out = read_data(tmp_path / "relaxed_bulk.data")
+    np.testing.assert_allclose(out.cell.matrix, ref.cell.matrix * (1 + 1e-3), rtol=1e-12)
+    assert len(out.bonds) == len(ref.bonds) and out.atom_style == "bpm/sphere"
+
+
+@pytest.mark.parametrize("gamma,lam,seed", [(5.0, 0.5, 1), (4.4, 0.2, 2)])
+def test_lammps_agrees_with_linear_on_disordered_networks(gamma, lam, seed, tmp_path):
+    a = make_assembly(150, gamma, seed=seed)
+    path = write_data(tmp_path / "a.data", a, tilt=1.5, origin=(3.0, -4.0))  # triclinic
+    lin = solve_linear(read_data(path).snapshot(), 1.0, lam)
+    lmp = solve_lammps(path, 1.0, lam)
+    assert lin.status == "ok" and lmp.status == "ok"
+    assert lmp.K == pytest.approx(lin.K, rel=1e-2)
+    assert lmp.G == pytest.approx(lin.G, rel=1e-2)
+    # measured here: ~1e-4 (the O(e) geometric nonlinearity of bpm/rotational at e = 1e-3)
+    assert abs(lmp.K / lin.K - 1) < 2e-3 and abs(lmp.G / lin.G - 1) < 2e-3
+    assert max(lmp.extra["fmax_lammps"].values()) < lmp.extra["ftol"]
+    assert all(s > 0 for s in lmp.extra["steps"].values())
+
+
+def test_lammps_triangular_lattice(tmp_path):
+    s = lattice("triangular", 8, 8, spacing=1.0, origin=(1.0, 2.0))
+    r = solve_lammps(s, 1.0, 0.4, workdir=tmp_path)
+    assert r.status == "ok"
+    assert r.K == pytest.approx(SQ3 / 2, rel=2e-3)
+    assert r.G == pytest.approx(SQ3 / 4 * 1.4, rel=2e-3)
+
+
+def test_budget_exhausted_is_not_converged(packing, tmp_path):
+    a = make_assembly(0, 4.6, packing=packing)
+    path = write_data(tmp_path / "a.data", a)
+    r = solve_lammps(path, 1.0, 0.3, steps=20)
+    assert r.status == "not-converged"
+    assert np.isfinite(r.K)
+
+
+def test_deck_runs_with_plain_lmp(packing, tmp_path):
+    a = make_assembly(0, 5.0, packing=packing)
+    path = write_data(tmp_path / "a.data", a)
+    lmp = Path(sys.executable).with_name("lmp")
+    if not lmp.exists():
+        pytest.skip("no lmp executable next to the interpreter")
+    out = subprocess.run([str(lmp), "-in", str(deck_path("moduli")), "-var", "data", str(path),
+                          "-var", "eps", "1e-3", "-var", "ftol", "1e-7", "-var", "load", "shear",
+                          "-var", "out", str(tmp_path / "plain"), "-log", "none"],
+                         capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
+    assert "RELAXED load=shear" in out.stdout
+    d = read_data(tmp_path / "plain.data")
+    assert d.n_atoms == a.n_particles
