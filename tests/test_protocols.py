@@ -180,3 +180,16 @@ def _independent_total_gradient(atoms_path, contacts_path):
             theta += np.outer(dl, h) / S
         F = (np.eye(2) + theta) @ F
     return F
+
+
+def test_walls_protocol_internal_equals_boundary_and_slip_explains_the_box(restart):
+    r = run_protocol("biaxial-walls", restart, strain=0.002, analyze_every=100)
+    d = r.as_dict()
+    assert d["n_increments"] >= 30
+    assert d["internal_vs_boundary_form"] <= 1e-10
+    assert d["stress_vs_lammps_virial"] <= 1e-10
+    # per increment, the diagonal of (19) is the box strain (straight walls, corners with
+    # the box); the off-diagonal part is the wall slip, reported
+    assert d["box_strain_difference_diagonal"] <= 1e-10
+    assert d["box_strain_difference"] > 1e-6
+    assert d["passed"]

@@ -94,6 +94,7 @@ class ProtocolResult:
     increment_errors: list = field(default_factory=list)   # |micro - macro| per increment
     increment_scale: float = 0.0
     boundary_form_errors: list = field(default_factory=list)
+    diagonal_errors: list = field(default_factory=list)     # walls: diagonal of micro - box
     boundary_form_scale: float = 0.0
     wall_time_s: float = 0.0
     lammps_version: str = ""
@@ -169,11 +170,17 @@ class ProtocolResult:
              "wall_time_s": self.wall_time_s, "passed": self.passed(), "physics": self.physics}
         if PROTOCOLS[self.protocol].walls:
             d["box_strain_difference"] = self.box_strain_difference
+            # per increment (composing mixes the off-diagonal slip into the diagonal)
+            d["box_strain_difference_diagonal"] = (
+                max(self.diagonal_errors) / max(self.increment_scale, 1e-300))
             d["box_strain_note"] = (
                 "micro (19) = boundary form (15) on the wall-contact boundary; it differs from "
                 "the box strain by the tangential slip of the wall-contact points relative to "
-                "the affine motion of the walls (diagonal: exact, the walls are straight; "
-                "off-diagonal: the slip-weighted moments along the walls)")
+                "the affine motion of the walls. On the diagonal the slips along a straight "
+                "wall telescope to the corners, which move with the box: per increment, "
+                "box_strain_difference_diagonal is round-off. Off the diagonal remain the "
+                "slip-weighted moments along the walls, (1/S) sum slip_x x (top, bottom) and "
+                "-(1/S) sum slip_y y (sides): box_strain_difference")
         return d
 
     def table(self):
@@ -235,12 +242,12 @@ class InSituAnalysis:
             theta_b = np.asarray(inc.boundary_displacement_gradient)
             self.F_micro = (np.eye(2) + theta) @ self.F_micro
             self.additive += theta
-            if self.walls:
-                r.boundary_form_errors.append(float(np.abs(theta - theta_b).max()))
-                r.boundary_form_scale = max(r.boundary_form_scale, float(np.abs(theta_b).max()))
-            else:
-                r.increment_errors.append(float(np.abs(theta - theta_box).max()))
-                r.increment_scale = max(r.increment_scale, float(np.abs(theta_box).max()))
+            # walls: micro vs box is the slip at the walls, reported (not a tolerance)
+            r.increment_errors.append(float(np.abs(theta - theta_box).max()))
+            r.diagonal_errors.append(float(np.abs(np.diag(theta - theta_box)).max()))
+            r.increment_scale = max(r.increment_scale, float(np.abs(theta_box).max()))
+            r.boundary_form_errors.append(float(np.abs(theta - theta_b).max()))
+            r.boundary_form_scale = max(r.boundary_form_scale, float(np.abs(theta_b).max()))
         F_box = self._box(snap) @ np.linalg.inv(self._box(self.first))
         sigma = np.asarray(stress_internal(snap))
         sigma_b = np.asarray(stress_boundary(snap))
@@ -272,8 +279,7 @@ class InSituAnalysis:
 def run_protocol(protocol: str, restart: str | Path, strain: float = 0.01,
                  analyze_every: int = 100, dump_every: int | None = None,
                  dump_dir: str | Path | None = None, rate: float | None = None,
-                 mu: float = 0.5, variables: dict | None = None, comm=None,
-                 settle_strain: float = 0.01) -> ProtocolResult:
+                 mu: float = 0.5, variables: dict | None = None, comm=None) -> ProtocolResult:
     """Run one shipped protocol from ``restart`` to the given strain with in-situ analysis.
 
     ``strain`` is the engineering strain of the loaded direction (biaxial: y, shear: the tilt
@@ -300,11 +306,6 @@ def run_protocol(protocol: str, restart: str | Path, strain: float = 0.01,
                                 lammps_version=str(lmp.lmp.version()),
                                 physics={**spec.physics, "rotation_integrated": bool(rotation)})
         wall_rate = abs(rate) * 2.0 / gap if spec.walls else abs(rate)
-        if spec.walls:
-            # Cutting the periodic contacts (change_box boundary f f p) leaves the assembly
-            # loose: let the walls close in by settle_strain first, unanalysed, until the
-            # wall-to-wall network carries load again.
-            lmp.run(int(round(settle_strain * gap / (2.0 * abs(rate) * dt))))
         analysis = InSituAnalysis(result, wall_rate, spec.walls, rank=lmp.rank)
         lmp.run(steps, analyze_every=analyze_every, callback=analysis, dump_every=dump_every,
                 dump_dir=dump_dir or ".", keep=False)
