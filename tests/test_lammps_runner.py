@@ -525,9 +525,11 @@ def test_decks_run_in_plain_lmp(tmp_path):
 
 
 def test_walls_side_servo_moves_side_walls_towards_pressure(prepared):
-    # the loose walled assembly is below P at first: the servo squeezes the side walls in
+    # without the settling stage the walled assembly is loose, below P: the servo squeezes
+    # the side walls in
     run = LammpsRun(deck_path("biaxial-walls"), {"restart": prepared, "steps": 0,
-                                                 "xfix": 0, "P": 10.0, "vwall": 0.0})
+                                                 "xfix": 0, "P": 10.0, "vwall": 0.0,
+                                                 "settle_steps": 0})
     frames = run.run(500, analyze_every=500)
     w0, w1 = frames[0].snapshot.walls, frames[-1].snapshot.walls
     assert w1.xlo > w0.xlo and w1.xhi < w0.xhi
