@@ -103,6 +103,19 @@ def _images(snap: Snapshot) -> np.ndarray:
     return snap.cell.shift(n)
 
 
+def _near(snap: Snapshot, points: np.ndarray, margin: float) -> np.ndarray:
+    """Which items (rows of (k, 2) points or (k, m, 2) point sets) come within ``margin`` of
+    the cell's bounding box: images far outside are left out, which keeps SVGs small."""
+    h, o = snap.cell.matrix, snap.cell.origin
+    corners = np.array([o, o + h[:, 0], o + h[:, 0] + h[:, 1], o + h[:, 1]])
+    lo, hi = corners.min(axis=0) - margin, corners.max(axis=0) + margin
+    p = points if points.ndim == 3 else points[:, None, :]
+    inside = np.all((p >= lo) & (p <= hi), axis=2)
+    # a long item can span the box with both ends outside: keep those too
+    spans = np.any(p < lo, axis=1) & np.any(p > hi, axis=1)
+    return inside.any(axis=1) | spans.any(axis=1)
+
+
 def _wrapped(snap: Snapshot, x: np.ndarray) -> np.ndarray:
     """Points moved into the cell (periodic) or left as they are."""
     if not snap.cell.periodic:
@@ -156,6 +169,8 @@ def _disks(ax, snap: Snapshot, rows: np.ndarray, colour: str, clip, alpha: float
     offs = _images(snap)
     xy = (x[None, :, :] + offs[:, None, :]).reshape(-1, 2)
     d = np.tile(2.0 * snap.radii[rows], len(offs))
+    keep = _near(snap, xy, float(d.max()) if len(d) else 0.0)
+    xy, d = xy[keep], d[keep]
     coll = EllipseCollection(d, d, np.zeros_like(d), units="xy", offsets=xy,
                              offset_transform=ax.transData, facecolors=colour,
                              edgecolors=edge, linewidths=0.4, alpha=alpha, zorder=z)
@@ -168,6 +183,25 @@ def _segments(snap: Snapshot, start: np.ndarray, vec: np.ndarray) -> np.ndarray:
     segs = np.stack([a, a + vec], axis=1)
     offs = _images(snap)
     return (segs[None] + offs[:, None, None, :]).reshape(-1, 2, 2)
+
+
+def _visible(snap: Snapshot, segs: np.ndarray, *per_item: np.ndarray):
+    """Segments (and per-segment arrays tiled over the images) that reach the cell."""
+    keep = _near(snap, segs, 0.0)
+    return (segs[keep],) + tuple(np.asarray(a)[keep] for a in per_item)
+
+
+def _visible_polys(snap: Snapshot, loops: list, values: np.ndarray | None = None):
+    """The images of the polygon loops that reach the cell (and their tiled values)."""
+    polys, vals = [], []
+    for o in _images(snap):
+        for k, loop in enumerate(loops):
+            moved = loop + o
+            if _near(snap, moved[None], 0.0)[0]:
+                polys.append(moved)
+                if values is not None:
+                    vals.append(values[k])
+    return polys, np.array(vals)
 
 
 def _network_segments(network: ContactNetwork, kinds=(CONTACT, WALL, SIDE)):
@@ -198,10 +232,10 @@ def plot_tessellation(network: ContactNetwork, *, arrows: bool = False,
 
     loops, _ = face_polygons(network)
     offs = _images(snap)
-    polys = [loop + o for o in offs for loop in loops]
+    polys, _ = _visible_polys(snap, loops)
     ax.add_collection(_clipped(PolyCollection(polys, facecolors=_POLY, alpha=0.22,
                                               edgecolors="none", zorder=2), clip))
-    segs, _ = _network_segments(network)
+    segs = _visible(snap, _network_segments(network)[0])[0]
     ax.add_collection(_clipped(LineCollection(segs, colors=_EDGE, linewidths=1.0,
                                               zorder=3), clip))
     # contacts the pruning dropped (rattler chains, floating clusters)
@@ -210,12 +244,14 @@ def plot_tessellation(network: ContactNetwork, *, arrows: bool = False,
     in_net[g.contact[g.edge_kind == CONTACT]] = True
     if (~in_net).any():
         i1, _ = snap.contact_indices()
-        dropped = _segments(snap, snap.positions[i1[~in_net]], snap.branch_vectors()[~in_net])
+        dropped = _visible(snap, _segments(snap, snap.positions[i1[~in_net]],
+                                           snap.branch_vectors()[~in_net]))[0]
         ax.add_collection(_clipped(LineCollection(dropped, colors="#8a8a8a", linewidths=0.8,
                                                   linestyles="--", zorder=3), clip))
     if centroids and loops:
         c = np.array([_centroid(loop) for loop in loops])
         cc = (c[None] + offs[:, None]).reshape(-1, 2)
+        cc = cc[_near(snap, cc, 0.0)]
         ax.add_collection(_clipped(EllipseCollection(
             np.full(len(cc), 4.0), np.full(len(cc), 4.0), np.zeros(len(cc)), units="points",
             offsets=cc, offset_transform=ax.transData, facecolors=_POLY, zorder=4), clip))
@@ -224,8 +260,11 @@ def plot_tessellation(network: ContactNetwork, *, arrows: bool = False,
         mid = _wrapped(snap, g.positions[g.tail] + 0.5 * l)
         pts = (mid[None] + offs[:, None]).reshape(-1, 2)
         hh = np.tile(0.5 * h, (len(offs), 1))
+        keep = _near(snap, pts, 0.0)
+        pts, hh = pts[keep], hh[keep]
         q = ax.quiver(pts[:, 0], pts[:, 1], hh[:, 0], hh[:, 1], angles="xy",
-                      scale_units="xy", scale=1.0, color="#b3342c", width=0.0025, zorder=5)
+                      scale_units="xy", scale=1.0, color="#b3342c", width=0.0025, zorder=5,
+                      pivot="middle")
         _clipped(q, clip)
     _legend(ax, [(_DISK, "load-bearing disk"), (_RATTLER, "rattler / dangling"),
                  (_POLY, "polygon")] + ([("#b3342c", "polygon vector h/2")] if arrows else []))
@@ -257,6 +296,7 @@ def plot_force_chains(snapshot: Snapshot, *, title: str | None = None,
         segs = _segments(snapshot, snapshot.positions[i1], l)
         width = np.tile(np.maximum(np.abs(fn) / top * max_width, 0.15), reps)
         colour = np.where(np.tile(fn, reps) >= 0, "#222222", "#3b6fb6")
+        segs, width, colour = _visible(snapshot, segs, width, colour)
         ax.add_collection(_clipped(LineCollection(segs, linewidths=width, colors=colour,
                                                   capstyle="round", zorder=3), clip))
         ax.text(0.0, -0.01, f"line width: normal force, max {top:.3g} (compression "
@@ -351,11 +391,11 @@ def plot_local_strain(local: LocalStrain, field: str = "shear", *,
         norm = Normalize(0.0, float(finite.max()) if len(finite) and finite.max() > 0 else 1.0)
         cmap = "viridis"
     offs = _images(snap)
-    polys = [loop + o for o in offs for loop in loops]
-    coll = PolyCollection(polys, array=np.tile(values, len(offs)), cmap=cmap, norm=norm,
+    polys, tiled = _visible_polys(snap, loops, values)
+    coll = PolyCollection(polys, array=tiled, cmap=cmap, norm=norm,
                           edgecolors="white", linewidths=0.3, zorder=2)
     ax.add_collection(_clipped(coll, clip))
-    segs, _ = _network_segments(net)
+    segs = _visible(snap, _network_segments(net)[0])[0]
     ax.add_collection(_clipped(LineCollection(segs, colors="#333333", linewidths=0.4,
                                               alpha=0.5, zorder=3), clip))
     if particles:
@@ -363,7 +403,9 @@ def plot_local_strain(local: LocalStrain, field: str = "shear", *,
         pv = fn(local.particle_gradient[rows])
         x = _wrapped(snap, snap.positions[rows])
         xy = (x[None] + offs[:, None]).reshape(-1, 2)
-        sc = ax.scatter(xy[:, 0], xy[:, 1], c=np.tile(pv, len(offs)), cmap=cmap, norm=norm,
+        keep = _near(snap, xy, 0.0)
+        sc = ax.scatter(xy[keep, 0], xy[keep, 1], c=np.tile(pv, len(offs))[keep], cmap=cmap,
+                        norm=norm,
                         s=12, edgecolors="k", linewidths=0.3, zorder=4)
         _clipped(sc, clip)
     if arrows:
@@ -375,6 +417,8 @@ def plot_local_strain(local: LocalStrain, field: str = "shear", *,
         scale = 0.5 * size / big  # the largest arrow is half a contact long
         pts = (mid[None] + offs[:, None]).reshape(-1, 2)
         vv = np.tile(na * scale, (len(offs), 1))
+        keep = _near(snap, pts, 0.0)
+        pts, vv = pts[keep], vv[keep]
         q = ax.quiver(pts[:, 0], pts[:, 1], vv[:, 0], vv[:, 1], angles="xy",
                       scale_units="xy", scale=1.0, color="k", width=0.002, zorder=5)
         _clipped(q, clip)
