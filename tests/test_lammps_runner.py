@@ -333,9 +333,14 @@ MPI_SCRIPT = textwrap.dedent("""
     assert total == s.n_contacts, (total, s.n_contacts)
     assert size == 1 or local < s.n_contacts
     if run.rank == 0:
+        from dem_strain.network import ContactNetwork
+        from dem_strain.tensors import identity_tensor, stress_internal
+        net = ContactNetwork().compute(s.validated())
         np.savez(sys.argv[2], id1=s.contacts.id1, id2=s.contacts.id2, force=s.contacts.force,
                  branch=s.contacts.branch, ids=s.ids, x=s.positions,
-                 pressure=frames[0].pressure, size=size)
+                 pressure=frames[0].pressure, size=size,
+                 stress=np.asarray(stress_internal(s)), h=net.polygon_vectors,
+                 identity=np.asarray(identity_tensor(net)))
     more = run.run(20, analyze_every=10)  # in-situ gathering under MPI too
     assert [f.timestep for f in more][-1] == frames[0].timestep + 20
     # an analysis failing on ONE rank stops every rank (no rank left waiting in a gather)
@@ -383,6 +388,10 @@ def test_mpi_two_ranks_match_serial(prepared, tmp_path):
     assert np.abs(a["force"] - b["force"]).max() <= 1e-12 * scale
     assert np.abs(a["branch"] - b["branch"]).max() <= 1e-12
     assert np.abs(a["pressure"] - b["pressure"]).max() <= 1e-12 * np.abs(a["pressure"]).max()
+    # our tensors on the same state: serial = 2 ranks
+    assert np.abs(a["stress"] - b["stress"]).max() <= 1e-12 * np.abs(a["stress"]).max()
+    assert np.abs(a["h"] - b["h"]).max() <= 1e-12
+    assert np.abs(b["identity"] - np.eye(2)).max() <= 1e-12
 
 
 # (i) LAMMPS errors, lost atoms and blow-ups come back as LammpsError -----------------------
