@@ -169,6 +169,10 @@ def parse_block(block: bytes | bytearray, ncols: int, *, file: str, first_line: 
         first_line += block.count(b"\n", 0, lead)
         block = block[lead:]
     _check_row_width(block, ncols, first_line, where, comment)
+    if comment is None:
+        arr = _parse_single_spaced(block, ncols)
+        if arr is not None:
+            return arr
     try:
         df = pd.read_csv(io.BufferedReader(_MemReader(block), 1 << 20), sep=r"\s+",
                          header=None, dtype=np.float64, comment=comment, engine="c")
@@ -193,6 +197,34 @@ def parse_block(block: bytes | bytearray, ncols: int, *, file: str, first_line: 
     if np.isnan(arr).any():
         # pandas pads a short row with NaN: tell that apart from a NaN in the file
         _check_all_rows(block, ncols, first_line, where, comment)
+    return arr
+
+
+def _parse_single_spaced(block: bytes | bytearray, ncols: int) -> np.ndarray | None:
+    """Fast path for what LAMMPS writes: values separated by exactly one space, every line
+    with or without one trailing space. pandas' tokenizer on a one-character separator is
+    about twice as fast as on ``\\s+``. None (use the general path, which also words the
+    errors) unless the block parses into NaN-free rows of the right width.
+
+    No pre-scan is needed: any other spacing (two spaces, a leading space, a tab, a
+    trailing space on some lines only) makes an empty field (NaN), a non-numeric field or a
+    row of the wrong width, and so the general path."""
+    nl = block.find(b"\n")
+    first = block[:nl] if nl >= 0 else block
+    trailing = first.endswith(b" ")
+    width = ncols + 1 if trailing else ncols
+    try:
+        df = pd.read_csv(io.BufferedReader(_MemReader(block), 1 << 20), sep=" ",
+                         header=None, names=range(width), dtype=np.float64, engine="c")
+    except (ValueError, pd.errors.ParserError, pd.errors.EmptyDataError):
+        return None
+    arr = df.to_numpy(dtype=np.float64)
+    if trailing:
+        if not np.isnan(arr[:, -1]).all():
+            return None
+        arr = np.ascontiguousarray(arr[:, :ncols])
+    if arr.shape[1] != ncols or np.isnan(arr).any():
+        return None
     return arr
 
 

@@ -1,0 +1,415 @@
+"""docs/benchmarks.md and the figures under docs/bench/ from the benchmark JSON."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+
+def _targets(r: dict) -> list[dict]:
+    """Each target: name, measured, limit, met, text."""
+    out = []
+
+    def add(name, value, limit, better, unit, note=""):
+        if value is None:
+            out.append({"target": name, "measured": None, "limit": limit, "met": None,
+                        "text": f"not measured{': ' + note if note else ''}"})
+            return
+        met = value <= limit if better == "<=" else value >= limit
+        gap = value / limit if better == "<=" else limit / value
+        text = f"{value:.3g}{unit} (limit {better} {limit:g}{unit})"
+        if not met:
+            text += f", missed by {gap:.2f}x"
+        out.append({"target": name, "measured": value, "limit": limit, "met": bool(met),
+                    "text": text + (f"; {note}" if note else "")})
+
+    f = r.get("files", {})
+    add("analyze of the 200k snapshot / pandas parse (whole processes)",
+        f.get("ratio_process"), 2.0, "<=", "x",
+        f"in-process {f['ratio_in_process']:.2f}x" if "ratio_in_process" in f else "")
+    o = r.get("ovito", {})
+    if o.get("available"):
+        add("ours / OVITO per frame (read + atomic strain), 200k, OVITO default threads",
+            o.get("ratio"), 2.0, "<=", "x",
+            f"vs OVITO on one thread {o['ratio_1thread']:.2f}x")
+    else:
+        add("ours / OVITO per frame", None, 2.0, "<=", "x", o.get("why", "OVITO not run"))
+    big = None
+    for row in r.get("scale", {}).get("lattice", []):
+        if row["n_particles"] >= 900000:
+            big = row
+    if big:
+        add("10^6 disks from memory, one core: CPU time", big["cpu_s"], 3.0, "<=", " s",
+            f"wall {big['wall_s']:.2f} s on the shared machine")
+        add("10^6 disks from memory: peak memory of the process", big["process_peak_mb"] / 1024,
+            2.0, "<=", " GB")
+    else:
+        add("10^6 disks from memory", None, 3.0, "<=", " s", "size not in this run")
+    ref = [x for x in r.get("reference", []) if x.get("n_particles", 0) >= 90000]
+    add("fast / reference speed-up at 10^5", ref[0]["speedup"] if ref else None, 50.0, ">=",
+        "x")
+    lam = r.get("lammps", {})
+    ins = lam.get("insitu", {})
+    add("in-situ analysis every 10 steps, 10^4 disks: added wall time",
+        100 * ins["10"]["overhead"] if "10" in ins else None, 30.0, "<=", " %")
+    mpi = lam.get("mpi", {})
+    add("2 MPI ranks vs 1, 10^4 disks, bare LAMMPS run", mpi.get("speedup_bare"), 1.6, ">=",
+        "x")
+    add(f"2 MPI ranks vs 1, 10^4 disks, with analysis every {mpi.get('every', 10)} steps",
+        mpi.get("speedup_insitu"), 1.6, ">=", "x")
+    return out
+
+
+def plots(r: dict, outdir: Path) -> list[str]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    outdir.mkdir(parents=True, exist_ok=True)
+    made = []
+    sc = r.get("scale", {})
+    if sc.get("lattice"):
+        fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
+        for kind, mark in (("lattice", "o"), ("delaunay", "s")):
+            rows = sc.get(kind, [])
+            if not rows:
+                continue
+            n = np.array([x["n_particles"] for x in rows])
+            ax1.loglog(n, [x["cpu_s"] for x in rows], mark + "-", label=f"{kind}: CPU")
+            ax1.loglog(n, [x["wall_s"] for x in rows], mark + ":", alpha=0.6,
+                       label=f"{kind}: wall")
+            ax2.loglog(n, [x["process_peak_mb"] for x in rows], mark + "-", label=kind)
+            fit = sc.get(f"{kind}_fit")
+            if fit:
+                nn = np.geomspace(fit["from_n"], n.max(), 20)
+                ax1.loglog(nn, fit["prefactor"] * nn ** fit["exponent"], "k--", lw=0.8,
+                           label=f"fit {kind}: N^{fit['exponent']:.2f}")
+        ax1.axhline(3.0, color="r", lw=0.8, ls="--", label="target 3 s at 10^6")
+        ax1.set_xlabel("disks N")
+        ax1.set_ylabel("one snapshot (s)")
+        ax1.legend(fontsize=7)
+        ax1.set_title("time per snapshot, from memory")
+        ax2.axhline(2048, color="r", lw=0.8, ls="--", label="target 2 GB")
+        ax2.set_xlabel("disks N")
+        ax2.set_ylabel("peak RSS of the process (MB)")
+        ax2.legend(fontsize=7)
+        ax2.set_title("peak memory")
+        fig.tight_layout()
+        fig.savefig(outdir / "scale.png", dpi=110)
+        plt.close(fig)
+        made.append("scale.png")
+    f, o = r.get("files", {}), r.get("ovito", {})
+    if "analyze_process" in f:
+        fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.8))
+        labels = ["pandas parse\n(process)", "dem-strain analyze\n(process)",
+                  "pandas parse\n(in process)", "read + analyse\n(in process)"]
+        vals = [f["pandas_process"]["process_wall_s"], f["analyze_process"]["process_wall_s"],
+                f["pandas_process"]["wall_s"], f["analyze_in_process"]["wall_s"]]
+        ax1.bar(labels, vals, color=["C0", "C1", "C0", "C1"])
+        ax1.set_ylabel("wall time (s), median")
+        ax1.set_title(f"{f['n_particles']} disks from dump files")
+        ax1.tick_params(axis="x", labelsize=7)
+        if o.get("available"):
+            labels = ["ours\n(read+network+\nstress+increment)", "OVITO\n(read+atomic strain)",
+                      "OVITO, 1 thread"]
+            vals = [o["ours_frame_s"], o["ovito_frame_s"], o["ovito_1thread_frame_s"]]
+            ax2.bar(labels, vals, color=["C1", "C2", "C2"])
+            ax2.set_ylabel("per frame (s), median")
+            ax2.set_title("per frame vs OVITO " + str(o.get("version")))
+            ax2.tick_params(axis="x", labelsize=7)
+        fig.tight_layout()
+        fig.savefig(outdir / "files.png", dpi=110)
+        plt.close(fig)
+        made.append("files.png")
+    lam = r.get("lammps", {})
+    if lam.get("insitu"):
+        fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.8))
+        ks = [k for k in lam["insitu"] if k != "0"]
+        ax1.bar([f"every {k}" for k in ks], [100 * lam["insitu"][k]["overhead"] for k in ks])
+        ax1.axhline(30, color="r", ls="--", lw=0.8, label="target at every 10")
+        ax1.set_yscale("log")
+        ax1.set_ylabel("added wall time vs bare run (%)")
+        ax1.set_title(f"in-situ analysis, {lam['n']} disks, {lam['steps']} steps")
+        ax1.legend(fontsize=7)
+        mpi = lam.get("mpi", {})
+        if "1-0" in mpi:
+            e = mpi["every"]
+            labels = ["bare 1", "bare 2", f"every {e}: 1", f"every {e}: 2"]
+            vals = [mpi["1-0"]["wall_s"], mpi["2-0"]["wall_s"], mpi[f"1-{e}"]["wall_s"],
+                    mpi[f"2-{e}"]["wall_s"]]
+            ax2.bar(labels, vals, color=["C0", "C1", "C0", "C1"])
+            ax2.set_ylabel("wall time (s), median")
+            ax2.set_title("MPI ranks")
+        fig.tight_layout()
+        fig.savefig(outdir / "lammps.png", dpi=110)
+        plt.close(fig)
+        made.append("lammps.png")
+    st = r.get("streaming")
+    if st and isinstance(st, list):
+        fig, ax = plt.subplots(figsize=(5, 3.5))
+        ax.plot([x["frames"] for x in st], [x["peak_mb"] for x in st], "o-", label="peak RSS")
+        ax.plot([x["frames"] for x in st], [x["file_mb"] for x in st], "s--", label="dump files")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("frames analysed")
+        ax.set_ylabel("MB")
+        ax.legend()
+        ax.set_title("multi-frame analysis streams")
+        fig.tight_layout()
+        fig.savefig(outdir / "streaming.png", dpi=110)
+        plt.close(fig)
+        made.append("streaming.png")
+    return made
+
+
+def _fmt(x, nd=3):
+    return "n/a" if x is None else f"{x:.{nd}g}"
+
+
+def markdown(r: dict, figs: list[str], json_name: str) -> str:
+    m = r["machine"]
+    v = m["versions"]
+    L = []
+    L.append("# Benchmarks\n")
+    L.append("Written by `make bench` (`dem-strain bench --json docs/bench/benchmarks.json`); "
+             "every number below comes from that one run"
+             + (" (**quick mode: small sizes, not the targets' sizes**)" if r.get("quick") else "")
+             + f". Raw numbers: [`{json_name}`](bench/{json_name}).\n")
+    L.append("## Machine\n")
+    L.append(f"- CPU: {m['cpu']}, {m['cores']} cores; RAM {_fmt(m['ram_gb'])} GB; "
+             f"{m['platform']}")
+    L.append(f"- Python {v['python']}, numpy {v['numpy']}, scipy {v['scipy']}, pandas "
+             f"{v['pandas']}, lammps {v['lammps']}, mpi4py {v['mpi4py']}, OVITO {v['ovito']}, "
+             f"networkx {v['networkx']}, shapely {v['shapely']}")
+    la, lb = m.get("load_at_start"), m.get("load_at_end")
+    L.append(f"- Run {m['date_utc']}, {r.get('bench_wall_s', 0) / 60:.1f} min. The machine "
+             f"was shared (load average {_fmt(la[0] if la else None, 2)} at the start, "
+             f"{_fmt(lb[0] if lb else None, 2)} at the end on {m['cores']} cores), so wall "
+             "times are inflated and noisy; each figure is the **median of "
+             f"{r['params']['repeat']} runs** unless it says otherwise, and process CPU "
+             "time is given beside wall time.")
+    L.append("- Each measurement runs in a fresh child process; peak memory is that "
+             "process's peak RSS (`os.wait4`, the number `/usr/bin/time -v` prints as "
+             "\"Maximum resident set size\"). Children run with `OMP_NUM_THREADS=1 "
+             "OPENBLAS_NUM_THREADS=1`: one core.\n")
+    L.append("## Targets\n")
+    L.append("| target | measured | met |")
+    L.append("| --- | --- | --- |")
+    for t in _targets(r):
+        met = "n/a" if t["met"] is None else ("yes" if t["met"] else "**no**")
+        L.append(f"| {t['target']} | {t['text']} | {met} |")
+    L.append("")
+    L.append("Why the missed ones are missed and what would close them: see "
+             "[Notes](#notes-on-the-targets).\n")
+
+    sc = r.get("scale", {})
+    if sc.get("lattice"):
+        L.append("## Time and memory versus N (one snapshot from memory)\n")
+        L.append("One snapshot = what a trajectory does per frame: `validated()`, the contact "
+                 "network (pruning, rotation system, face labelling, areas, centroids, "
+                 "polygon vectors), stress (8) and (4), identity (25), and the increment (19) "
+                 "from the previous frame's network. Scenes: `lattice` is a periodic "
+                 "triangular lattice of polydisperse disks, jittered, with 30 % of the "
+                 "contacts removed at random (mean coordination ~4.2 before pruning, with "
+                 "rattlers and dangling chains), made by `dem_strain.bench.scenes`; "
+                 "`delaunay` is the periodic Delaunay network of random points "
+                 "(`dem_strain.lattices.random_periodic_network`, slow to make, so smaller N). "
+                 "Rows are in spatial order, ids shuffled (as in a dump of a spatially "
+                 "sorted LAMMPS run).\n")
+        L.append("| scene | N | contacts | CPU (s) | wall (s) | validate | network | "
+                 "stress+identity | increment | peak RSS (MB) | identity residual | "
+                 "(19) vs cell |")
+        L.append("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: "
+                 "| ---: |")
+        for kind in ("lattice", "delaunay"):
+            for x in sc.get(kind, []):
+                p = x["parts_s"]
+                L.append(f"| {kind} | {x['n_particles']} | {x['n_contacts']} | "
+                         f"{x['cpu_s']:.3g} | {x['wall_s']:.3g} | {p['validate']:.3g} | "
+                         f"{p['network']:.3g} | {p['stress+identity']:.3g} | "
+                         f"{p['increment']:.3g} | {x['process_peak_mb']:.0f} | "
+                         f"{x['identity_residual']:.1e} | {x['increment_vs_cell']:.1e} |")
+        L.append("")
+        for kind in ("lattice", "delaunay"):
+            fit = sc.get(f"{kind}_fit")
+            if fit:
+                L.append(f"- Growth law ({kind}, CPU time, N >= {fit['from_n']}): t = "
+                         f"{fit['prefactor']:.3g} N^{fit['exponent']:.2f} s.")
+        L.append("- The process peak includes the interpreter and imports (~90 MB), both "
+                 "snapshots and the previous frame's network, as in a trajectory.\n")
+        if "scale.png" in figs:
+            L.append("![time and memory vs N](bench/scale.png)\n")
+
+    f = r.get("files", {})
+    if "analyze_process" in f:
+        L.append(f"## {f['n_particles']} disks from LAMMPS dump files vs pandas\n")
+        L.append(f"Files written by `dem_strain.writers` (`dump custom` id type x y radius ix "
+                 f"iy: {f['files']['atoms_mb']:.1f} MB; `dump local` id1 id2 fx fy dx dy: "
+                 f"{f['files']['contacts_mb']:.1f} MB; {f['n_contacts']} contacts, 17 "
+                 "significant digits).\n")
+        a, p = f["analyze_process"], f["pandas_process"]
+        L.append("| what | wall (s) | CPU (s) | peak RSS (MB) |")
+        L.append("| --- | ---: | ---: | ---: |")
+        L.append(f"| `dem-strain analyze --atoms A --contacts C --json out.json` (whole process) "
+                 f"| {a['process_wall_s']:.3g} | {a['process_cpu_s']:.3g} | "
+                 f"{a['process_peak_mb']:.0f} |")
+        L.append(f"| `pd.read_csv(f, sep=r\"\\s+\", skiprows=9, header=None)` of both files "
+                 f"(whole process: python + import pandas + parse) | {p['process_wall_s']:.3g} "
+                 f"| {p['process_cpu_s']:.3g} | {p['process_peak_mb']:.0f} |")
+        L.append(f"| the same pandas parse, timed inside the process | {p['wall_s']:.3g} | | |")
+        L.append(f"| `dem_strain.analyze(A, C)` timed inside the process | "
+                 f"{f['analyze_in_process']['wall_s']:.3g} | | |")
+        L.append("")
+        L.append(f"Ratio analyze / pandas: **{f['ratio_process']:.2f}x** as whole processes, "
+                 f"{f['ratio_in_process']:.2f}x timed inside the processes (without the "
+                 "interpreter start and imports common to both).\n")
+        L.append("Reproduce: `python -m dem_strain.bench.tasks pandas --atoms A --contacts C`, "
+                 "`/usr/bin/time -v dem-strain analyze --atoms A --contacts C --json o.json`.\n")
+    o = r.get("ovito", {})
+    if o:
+        L.append("## Against OVITO\n")
+        if not o.get("available"):
+            L.append(f"OVITO could not be run here: {o.get('why')}\n")
+        else:
+            L.append(f"OVITO {o['version']} (`pip install ovito`, headless): "
+                     "`import_file(atoms.dump)` (its LAMMPS dump reader), a 2D cell, and "
+                     f"`AtomicStrainModifier(cutoff={o['cutoff']})` with reference frame 0 and "
+                     "deformation gradients output; `pipeline.compute(k)` timed per frame. "
+                     "Ours: `dem_strain.analyze` on the dump custom + dump local pair of the "
+                     "same frames (read, validate, network, stress, identity, increment). "
+                     f"Scene: the {f.get('n_particles', '')}-disk lattice, 3 frames (reference "
+                     "+ two sheared and compressed frames with non-affine noise). Per frame = "
+                     "the last frame (reader warm, OVITO's reference frame cached).\n")
+            L.append("| | per frame (s) | all frames (s) |")
+            L.append("| --- | ---: | ---: |")
+            L.append(f"| ours | {o['ours_frame_s']:.3g} | "
+                     f"{', '.join(f'{x:.3g}' for x in o['ours']['frame_s'])} |")
+            L.append(f"| OVITO, default threads ({o['ovito']['threads']}) | "
+                     f"{o['ovito_frame_s']:.3g} | "
+                     f"{', '.join(f'{x:.3g}' for x in o['ovito']['frame_s'])} |")
+            L.append(f"| OVITO, 1 thread | {o['ovito_1thread_frame_s']:.3g} | "
+                     f"{', '.join(f'{x:.3g}' for x in o['ovito_1thread']['frame_s'])} |")
+            L.append("")
+            L.append(f"Ratio ours / OVITO: **{o['ratio']:.2f}x** (OVITO on its default threads), "
+                     f"{o['ratio_1thread']:.2f}x (OVITO on one thread). Note OVITO's reader "
+                     "reads only the particles file; we also read and check the contact file.\n")
+        if "files.png" in figs:
+            L.append("![files](bench/files.png)\n")
+    acc = r.get("lammps", {}).get("accuracy")
+    if acc:
+        L.append("### Error in the cell-average deformation gradient over a deforming LAMMPS "
+                 "run\n")
+        L.append(f"A LAMMPS simple-shear run (`shear.in`, {r['lammps']['n']} disks, "
+                 f"{acc['steps']} steps, dumps every {acc['dump_every']} steps: "
+                 f"{acc['frames']} frames, written by the runner). Cell F = H(t) H(0)^-1.\n")
+        L.append("| method | F_xx | F_xy | F_yx | F_yy | max abs error vs cell |")
+        L.append("| --- | ---: | ---: | ---: | ---: | ---: |")
+        for name, F, err in (("cell", acc["F_cell"], 0.0),
+                             ("ours: prod (I + theta_k), eq. (19)", acc["ours_F"],
+                              acc["ours_error"]),
+                             ("OVITO: mean of atomic F (cutoff 1.5, frame 0 ref)",
+                              acc.get("ovito_F"), acc.get("ovito_error"))):
+            if F is None:
+                L.append(f"| {name} | | | | | {acc.get('ovito_why', 'n/a')} |")
+                continue
+            L.append(f"| {name} | {F[0][0]:.12f} | {F[0][1]:.12f} | {F[1][0]:.3e} | "
+                     f"{F[1][1]:.12f} | {err:.2e} |")
+        L.append("")
+    ref = r.get("reference")
+    if ref and isinstance(ref, list):
+        L.append("## Fast path vs the networkx / shapely reference\n")
+        L.append("| N | contacts | fast (s) | reference (s) | speed-up | runs | max abs "
+                 "difference of polygon vectors |")
+        L.append("| ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+        for x in ref:
+            L.append(f"| {x['n_particles']} | {x['n_contacts']} | {x['fast_s']:.3g} | "
+                     f"{x['reference_s']:.3g} | {x['speedup']:.0f}x | {x['runs']} | "
+                     f"{x['max_polygon_vector_difference']:.1e} |")
+        L.append("\nThe reference at 10^5 takes minutes: it is run once. Both include the "
+                 "same pruning and layout (`build_graph`); the network is the `lattice` "
+                 "scene.\n")
+    st = r.get("streaming")
+    if st and isinstance(st, list):
+        L.append("## Memory of a many-frame analysis\n")
+        L.append("`dem-strain analyze` of dump pairs with more and more frames of the same "
+                 f"{r['params']['stream_n']}-disk scene: the readers hold one frame, the "
+                 "trajectory the previous frame's network, so the peak stays flat while the "
+                 "files grow.\n")
+        L.append("| frames | dump files (MB) | peak RSS (MB) | wall (s) |")
+        L.append("| ---: | ---: | ---: | ---: |")
+        for x in st:
+            L.append(f"| {x['frames']} | {x['file_mb']:.1f} | {x['peak_mb']:.0f} | "
+                     f"{x['wall_s']:.3g} |")
+        L.append("")
+        if "streaming.png" in figs:
+            L.append("![streaming](bench/streaming.png)\n")
+    lam = r.get("lammps", {})
+    if lam.get("insitu"):
+        L.append("## In-situ cost in a LAMMPS run\n")
+        L.append(f"{lam['n']} disks prepared with `lammps_inputs/prepare.in` through "
+                 f"`LammpsRun` (cached), then `shear.in` and one `run {lam['steps']}` with "
+                 "`LammpsRun.run(steps, analyze_every=k, callback=...)`; the callback does "
+                 "the full per-frame analysis (network, stress, identity, increment from the "
+                 "previous frame). Bare = the same run without extraction.\n")
+        L.append("| k | wall (s) | CPU (s) | frames | added wall time | analysis per frame (s) |")
+        L.append("| --- | ---: | ---: | ---: | ---: | ---: |")
+        for k, x in lam["insitu"].items():
+            add = "" if k == "0" else f"{100 * x['overhead']:.0f} %"
+            per = "" if k == "0" else f"{x['analysis_per_frame_s']:.3g}"
+            L.append(f"| {'bare' if k == '0' else k} | {x['wall_s']:.3g} | {x['cpu_s']:.3g} | "
+                     f"{x['frames']} | {add} | {per} |")
+        L.append("")
+        mpi = lam.get("mpi", {})
+        L.append("### MPI\n")
+        if "1-0" in mpi:
+            e = mpi["every"]
+            L.append(f"`mpiexec -n R python -m dem_strain.bench.insitu --restart R.restart "
+                     f"--steps {lam['steps']} --every k` (mpiexec from the `mpich` wheel, "
+                     "mpi4py in the venv).\n")
+            L.append("| ranks | bare (s) | analysis every %d (s) |" % e)
+            L.append("| ---: | ---: | ---: |")
+            for ranks in (1, 2):
+                L.append(f"| {ranks} | {mpi[f'{ranks}-0']['wall_s']:.3g} | "
+                         f"{mpi[f'{ranks}-{e}']['wall_s']:.3g} |")
+            L.append("")
+            L.append(f"Speed-up with 2 ranks: **{mpi['speedup_bare']:.2f}x** bare, "
+                     f"**{mpi['speedup_insitu']:.2f}x** with analysis every {e} steps.\n")
+            L.append(f"Same state on 1 and 2 ranks (the first frame, before any step): stress "
+                     f"(8) differs by {mpi['same_state_stress_diff']:.1e} (scale "
+                     f"{mpi['same_state_stress_scale']:.3g}); the first increment (19) by "
+                     f"{mpi['first_increment_diff']:.1e} (scale "
+                     f"{mpi['first_increment_scale']:.2e}); the composed F after the run by "
+                     f"{mpi['F_diff']:.1e} (the trajectories themselves drift apart at round-off, "
+                     "LAMMPS sums forces in a different order on 2 ranks).\n")
+        else:
+            L.append(f"Not run: {mpi}\n")
+        if "lammps.png" in figs:
+            L.append("![lammps](bench/lammps.png)\n")
+    L.append("## Notes on the targets\n")
+    L.append(r.get("notes", "(none)") + "\n")
+    L.append("## How to measure\n")
+    L.append("```\nmake bench                                   # everything, ~1 h on 2 cores\n"
+             ".venv/bin/dem-strain bench --quick --json /tmp/b.json --doc /tmp/b.md  # small\n"
+             ".venv/bin/python -m dem_strain.bench.tasks snapshot --n 1000000     # one size\n"
+             ".venv/bin/python -m dem_strain.bench.tasks reference --n 10000\n"
+             "/usr/bin/time -v .venv/bin/dem-strain analyze --atoms A --contacts C --json o.json\n"
+             "py-spy record -o prof.svg -- .venv/bin/python -m dem_strain.bench.tasks "
+             "snapshot --n 1000000\n```\n")
+    L.append("Scenes and dump files are cached under `$DEM_STRAIN_BENCH_CACHE` (default "
+             "`$TMPDIR/dem_strain_bench`). Extras: `pip install -e \".[bench]\"`.\n")
+    return "\n".join(L)
+
+
+def write(results: dict, json_path: Path, doc_path: Path) -> None:
+    figs = plots(results, json_path.parent)
+    notes = json_path.parent / "notes.md"  # hand-written: why targets are missed, profiles
+    if notes.exists():
+        results = dict(results, notes=notes.read_text().strip())
+    rel = os.path.relpath(json_path, doc_path.parent / "bench") if json_path.parent.name == \
+        "bench" else json_path.name
+    text = markdown(results, figs, os.path.basename(rel))
+    doc_path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = doc_path.with_suffix(".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, doc_path)

@@ -1,0 +1,375 @@
+"""The benchmark suite: every figure of docs/benchmarks.md from one run.
+
+Each measurement runs in a fresh child process (``python -m dem_strain.bench.tasks ...``,
+``dem-strain analyze ...``, ``mpiexec -n R python -m dem_strain.bench.insitu ...``) so its
+peak memory is its own (``os.wait4`` gives the child's peak RSS, like ``/usr/bin/time -v``).
+Timings are medians of ``repeat`` runs (3 by default); the machine may be shared, so process
+CPU time is recorded beside wall time.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+from statistics import median
+from typing import Callable
+
+import numpy as np
+
+from .scenes import cache_dir
+
+PY = sys.executable
+BIN = Path(sys.executable).parent
+ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+class ChildError(RuntimeError):
+    pass
+
+
+def child(cmd: list[str], env: dict | None = None, timeout: float = 3600.0,
+          cwd: str | None = None) -> dict:
+    """Run ``cmd``; its last stdout line as JSON (if any), wall time and peak RSS (MB)."""
+    full_env = dict(os.environ)
+    full_env.update(ONE_THREAD)
+    if env:
+        full_env.update(env)
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=full_env,
+                            cwd=cwd, text=True)
+    # wait4 gives this child's own rusage (RUSAGE_CHILDREN would mix all children)
+    out_chunks, err_chunks = [], []
+    import threading
+
+    def pump(stream, sink):
+        for line in stream:
+            sink.append(line)
+    threads = [threading.Thread(target=pump, args=(proc.stdout, out_chunks), daemon=True),
+               threading.Thread(target=pump, args=(proc.stderr, err_chunks), daemon=True)]
+    for t in threads:
+        t.start()
+    _, status, ru = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - t0
+    for t in threads:
+        t.join(timeout=10)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    if proc.returncode != 0:
+        raise ChildError(f"{' '.join(cmd)} failed ({proc.returncode}): "
+                         f"{''.join(err_chunks)[-2000:]}")
+    lines = [ln for ln in "".join(out_chunks).splitlines() if ln.strip()]
+    data = {}
+    if lines:
+        try:
+            data = json.loads(lines[-1])
+        except json.JSONDecodeError:
+            data = {"stdout": lines[-1]}
+    data["process_wall_s"] = wall
+    data["process_cpu_s"] = ru.ru_utime + ru.ru_stime
+    data["process_peak_mb"] = ru.ru_maxrss / 1024.0
+    return data
+
+
+def task(*args: str, env: dict | None = None) -> dict:
+    return child([PY, "-m", "dem_strain.bench.tasks", *args], env=env)
+
+
+def repeated(fn: Callable[[], dict], repeat: int) -> dict:
+    """Run ``fn`` ``repeat`` times; medians of every numeric field, and all the runs."""
+    runs = [fn() for _ in range(repeat)]
+    med = {}
+    for key, val in runs[0].items():
+        if isinstance(val, (int, float)) and not isinstance(val, bool):
+            med[key] = median(r[key] for r in runs)
+        elif isinstance(val, dict) and all(isinstance(v, (int, float)) for v in val.values()):
+            med[key] = {k: median(r[key][k] for r in runs) for k in val}
+        else:
+            med[key] = val
+    med["runs"] = len(runs)
+    med["all_wall_s"] = [r.get("wall_s", r.get("process_wall_s")) for r in runs]
+    return med
+
+
+def log(msg: str) -> None:
+    print(f"[bench {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+
+
+# ---------------------------------------------------------------------------------------
+# Machine
+# ---------------------------------------------------------------------------------------
+
+def machine() -> dict:
+    cpu = platform.processor() or "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    mem_gb = None
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemTotal"):
+                mem_gb = int(line.split()[1]) / 1024 ** 2
+    except OSError:
+        pass
+    import pandas
+    import scipy
+    versions = {"python": platform.python_version(), "numpy": np.__version__,
+                "scipy": scipy.__version__, "pandas": pandas.__version__}
+    for mod in ("lammps", "mpi4py", "ovito", "networkx", "shapely"):
+        try:
+            from importlib.metadata import version
+            versions[mod] = version(mod)
+        except Exception:  # noqa: BLE001
+            versions[mod] = None
+    load = os.getloadavg() if hasattr(os, "getloadavg") else None
+    return {"cpu": cpu, "cores": os.cpu_count(), "ram_gb": mem_gb,
+            "platform": platform.platform(), "versions": versions, "load_at_start": load,
+            "date_utc": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
+
+
+# ---------------------------------------------------------------------------------------
+# Sections
+# ---------------------------------------------------------------------------------------
+
+def bench_scale(sizes, delaunay_sizes, repeat) -> dict:
+    out = {"lattice": [], "delaunay": []}
+    for kind, ns in (("lattice", sizes), ("delaunay", delaunay_sizes)):
+        for n in ns:
+            log(f"scale {kind} N={n}")
+            task("make-scene", "--kind", kind, "--n", str(n))
+            r = repeated(lambda: task("snapshot", "--kind", kind, "--n", str(n)), repeat)
+            out[kind].append(r)
+    for kind in list(out):
+        pts = [(r["n_particles"], r["cpu_s"]) for r in out[kind] if r["n_particles"] >= 5000]
+        if len(pts) >= 2:
+            x, y = np.log([p[0] for p in pts]), np.log([p[1] for p in pts])
+            slope, icpt = np.polyfit(x, y, 1)
+            out[f"{kind}_fit"] = {"exponent": float(slope), "prefactor": float(np.exp(icpt)),
+                                  "from_n": int(min(p[0] for p in pts))}
+    return out
+
+
+def _write_dumps(snaps, atoms: Path, contacts: Path) -> None:
+    from ..writers import write_dump_custom, write_dump_local
+    tmp_a, tmp_c = atoms.with_suffix(".tmp"), contacts.with_suffix(".tmp")
+    write_dump_custom(tmp_a, snaps)
+    write_dump_local(tmp_c, snaps)
+    os.replace(tmp_a, atoms)
+    os.replace(tmp_c, contacts)
+
+
+def dump_pair(n: int, frames: int, tag: str = "") -> tuple[Path, Path]:
+    """Dump files of the lattice scene of ``n`` disks: ``frames`` frames, each deformed a
+    little more (simple shear + compression plus non-affine noise), cached."""
+    from .scenes import deformed, scene
+    d = cache_dir()
+    atoms = d / f"atoms-{n}-{frames}{tag}.dump"
+    contacts = d / f"contacts-{n}-{frames}{tag}.dump"
+    if atoms.exists() and contacts.exists():
+        return atoms, contacts
+    ref = scene("lattice", n)
+    snaps = [ref] + [deformed(ref, [[-5e-4 * k, 1e-3 * k], [0.0, -5e-4 * k]], noise=0.01,
+                              seed=k) for k in range(1, frames)]
+    snaps = [type(s)(cell=s.cell, ids=s.ids, positions=s.positions, contacts=s.contacts,
+                     radii=s.radii, image=s.image, timestep=100 * k)
+             for k, s in enumerate(snaps)]
+    _write_dumps(snaps, atoms, contacts)
+    return atoms, contacts
+
+
+def bench_files(n, repeat) -> dict:
+    log(f"files: writing/reading the {n}-disk dump pair")
+    atoms, contacts = dump_pair(n, 1)
+    out_json = cache_dir() / "analyze-out.json"
+    sizes = {"atoms_mb": atoms.stat().st_size / 1e6, "contacts_mb": contacts.stat().st_size / 1e6}
+    analyze = repeated(lambda: child([str(BIN / "dem-strain"), "--quiet", "analyze",
+                                      "--atoms", str(atoms), "--contacts", str(contacts),
+                                      "--json", str(out_json)]), repeat)
+    internal = json.loads(out_json.read_text()).get("wall_time_s")
+    pandas_ = repeated(lambda: task("pandas", "--atoms", str(atoms), "--contacts",
+                                    str(contacts)), repeat)
+    frames = repeated(lambda: task("analyze-frames", "--atoms", str(atoms), "--contacts",
+                                   str(contacts)), repeat)
+    frame = json.loads(out_json.read_text())["frames"][0]
+    return {"n_particles": frame["n_particles"], "n_contacts": frame["n_contacts"],
+            "files": sizes, "analyze_process": analyze, "analyze_internal_s": internal,
+            "analyze_in_process": frames, "pandas_process": pandas_,
+            "ratio_process": analyze["process_wall_s"] / pandas_["process_wall_s"],
+            "ratio_in_process": frames["wall_s"] / pandas_["wall_s"]}
+
+
+def bench_ovito(n, repeat, cutoff=1.5) -> dict:
+    log(f"ovito: {n} disks, 3 frames")
+    try:
+        import ovito  # noqa: F401
+    except Exception as exc:  # noqa: BLE001
+        return {"available": False, "why": f"import ovito failed: {exc!r}"}
+    atoms, contacts = dump_pair(n, 3)
+    ours = repeated(lambda: task("analyze-frames", "--atoms", str(atoms), "--contacts",
+                                 str(contacts)), repeat)
+    try:
+        ov = repeated(lambda: task("ovito", "--atoms", str(atoms), "--cutoff", str(cutoff)),
+                      repeat)
+        ov1 = repeated(lambda: task("ovito", "--atoms", str(atoms), "--cutoff", str(cutoff),
+                                    "--threads", "1"), repeat)
+    except ChildError as exc:
+        return {"available": False, "why": str(exc)[-1500:]}
+    # steady per-frame cost: the last frame (reader warm, OVITO's reference frame cached)
+    ours_frame = median(r for r in [ours["frame_s"][-1]])
+    res = {"available": True, "version": ov.get("version"), "cutoff": cutoff,
+           "ours": ours, "ovito": ov, "ovito_1thread": ov1,
+           "ours_frame_s": ours["frame_s"][-1], "ovito_frame_s": ov["frame_s"][-1],
+           "ovito_1thread_frame_s": ov1["frame_s"][-1]}
+    res["ratio"] = ours_frame / res["ovito_frame_s"]
+    res["ratio_1thread"] = ours_frame / res["ovito_1thread_frame_s"]
+    return res
+
+
+def bench_reference(sizes, repeat_small) -> list:
+    out = []
+    for n in sizes:
+        rep = repeat_small if n <= 20000 else 1
+        log(f"reference N={n} (x{rep})")
+        task("make-scene", "--kind", "lattice", "--n", str(n))
+        r = repeated(lambda: task("reference", "--kind", "lattice", "--n", str(n)), rep)
+        r["speedup"] = r["reference_s"] / r["fast_s"]
+        out.append(r)
+    return out
+
+
+def bench_streaming(n, frame_counts) -> list:
+    out = []
+    for k in frame_counts:
+        log(f"streaming: {k} frames of {n} disks")
+        atoms, contacts = dump_pair(n, k, tag="-stream")
+        r = child([str(BIN / "dem-strain"), "--quiet", "analyze", "--atoms", str(atoms),
+                   "--contacts", str(contacts), "--json", str(cache_dir() / "stream.json")])
+        out.append({"frames": k, "peak_mb": r["process_peak_mb"],
+                    "wall_s": r["process_wall_s"],
+                    "file_mb": (atoms.stat().st_size + contacts.stat().st_size) / 1e6})
+    return out
+
+
+def _insitu(restart, steps, every, ranks=1, dump_every=None, dump_dir=None) -> dict:
+    cmd = [PY, "-m", "dem_strain.bench.insitu", "--restart", str(restart), "--steps",
+           str(steps), "--every", str(every)]
+    if dump_every:
+        cmd += ["--dump-every", str(dump_every), "--dump-dir", str(dump_dir)]
+    if ranks > 1 or ranks == -1:
+        cmd = [str(BIN / "mpiexec"), "-n", str(abs(ranks))] + cmd
+    return child(cmd)
+
+
+def bench_lammps(n, steps, everies, repeat, mpi_every, strain_steps, strain_dump) -> dict:
+    log(f"lammps: preparing {n} disks (cached)")
+    r = child([PY, "-m", "dem_strain.bench.insitu", "--prepare", str(n)])
+    restart = r["restart"]
+    res = {"n": n, "steps": steps, "restart": Path(restart).name}
+    insitu = {}
+    for k in [0] + list(everies):
+        log(f"in-situ every {k or 'bare'}")
+        insitu[str(k)] = repeated(lambda: _insitu(restart, steps, k), repeat)
+    bare = insitu["0"]["wall_s"]
+    for k in everies:
+        insitu[str(k)]["overhead"] = insitu[str(k)]["wall_s"] / bare - 1.0
+        insitu[str(k)]["cpu_overhead"] = insitu[str(k)]["cpu_s"] / insitu["0"]["cpu_s"] - 1.0
+        insitu[str(k)]["analysis_per_frame_s"] = insitu[str(k)]["analysis_s"] / \
+            insitu[str(k)]["frames"]
+    res["insitu"] = insitu
+    # MPI
+    mpi = {"available": shutil.which("mpiexec", path=str(BIN)) is not None}
+    try:
+        import mpi4py  # noqa: F401
+        mpi["mpi4py"] = True
+    except ImportError:
+        mpi["mpi4py"] = False
+    if mpi["available"] and mpi["mpi4py"]:
+        for ranks in (1, 2):
+            for k in (0, mpi_every):
+                log(f"mpi ranks={ranks} every={k or 'bare'}")
+                mpi[f"{ranks}-{k}"] = repeated(
+                    lambda: _insitu(restart, steps, k, ranks=-ranks), repeat)
+        mpi["speedup_bare"] = mpi["1-0"]["wall_s"] / mpi["2-0"]["wall_s"]
+        mpi["speedup_insitu"] = mpi[f"1-{mpi_every}"]["wall_s"] / mpi[f"2-{mpi_every}"]["wall_s"]
+        a, b = mpi[f"1-{mpi_every}"], mpi[f"2-{mpi_every}"]
+        mpi["same_state_stress_diff"] = float(np.abs(np.subtract(a["first"]["stress"],
+                                                                 b["first"]["stress"])).max())
+        mpi["same_state_stress_scale"] = float(np.abs(a["first"]["stress"]).max())
+        mpi["first_increment_diff"] = float(np.abs(np.subtract(a["first_increment"],
+                                                               b["first_increment"])).max())
+        mpi["first_increment_scale"] = float(np.abs(a["first_increment"]).max())
+        mpi["F_diff"] = float(np.abs(np.subtract(a["F"], b["F"])).max())
+        mpi["every"] = mpi_every
+    res["mpi"] = mpi
+    # A deforming LAMMPS run with dumps: the error of each method's average F
+    log("deforming run with dumps (ours vs OVITO accuracy)")
+    ddir = cache_dir() / f"shear-{n}-{strain_steps}-{strain_dump}"
+    if not (ddir / "atoms.dump").exists():
+        _insitu(restart, strain_steps, 0, dump_every=strain_dump, dump_dir=ddir)
+    ours = task("analyze-frames", "--atoms", str(ddir / "atoms.dump"), "--contacts",
+                str(ddir / "contacts.dump"))
+    F_cell = np.array(ours["F_cell"])
+    acc = {"frames": ours["frames"], "steps": strain_steps, "dump_every": strain_dump,
+           "F_cell": F_cell.tolist(), "ours_F": ours["F"],
+           "ours_error": float(np.abs(np.array(ours["F"]) - F_cell).max())}
+    try:
+        ov = task("ovito-strain", "--atoms", str(ddir / "atoms.dump"), "--cutoff", "1.5")
+        acc.update(ovito_F=ov["F"], ovito_invalid=ov["invalid"],
+                   ovito_error=float(np.abs(np.array(ov["F"]) - F_cell).max()))
+    except (ChildError, KeyError) as exc:
+        acc["ovito_error"] = None
+        acc["ovito_why"] = str(exc)[-800:]
+    res["accuracy"] = acc
+    return res
+
+
+# ---------------------------------------------------------------------------------------
+# Everything
+# ---------------------------------------------------------------------------------------
+
+FULL = dict(sizes=[1000, 3000, 10000, 30000, 100000, 300000, 1000000],
+            delaunay_sizes=[1000, 10000, 100000], repeat=3, files_n=200000,
+            reference_sizes=[10000, 100000], stream_n=20000, stream_frames=[2, 8, 32],
+            lammps_n=10000, lammps_steps=1000, everies=[100, 10, 1], mpi_every=10,
+            strain_steps=2000, strain_dump=200)
+QUICK = dict(sizes=[1000, 10000, 100000], delaunay_sizes=[1000, 10000], repeat=3,
+             files_n=20000, reference_sizes=[3000], stream_n=5000, stream_frames=[2, 8],
+             lammps_n=1000, lammps_steps=200, everies=[100, 10, 1], mpi_every=10,
+             strain_steps=400, strain_dump=100)
+SECTIONS = ("scale", "files", "ovito", "reference", "streaming", "lammps")
+
+
+def run_all(quick: bool = False, sections=SECTIONS, previous: dict | None = None) -> dict:
+    p = QUICK if quick else FULL
+    results = dict(previous or {})
+    results["machine"] = machine()
+    results["quick"] = quick
+    results["params"] = p
+    t0 = time.perf_counter()
+    steps = {
+        "scale": lambda: bench_scale(p["sizes"], p["delaunay_sizes"], p["repeat"]),
+        "files": lambda: bench_files(p["files_n"], p["repeat"]),
+        "ovito": lambda: bench_ovito(p["files_n"], p["repeat"]),
+        "reference": lambda: bench_reference(p["reference_sizes"], p["repeat"]),
+        "streaming": lambda: bench_streaming(p["stream_n"], p["stream_frames"]),
+        "lammps": lambda: bench_lammps(p["lammps_n"], p["lammps_steps"], p["everies"],
+                                       p["repeat"], p["mpi_every"], p["strain_steps"],
+                                       p["strain_dump"]),
+    }
+    for name in sections:
+        try:
+            results[name] = steps[name]()
+        except ChildError as exc:
+            log(f"{name} failed: {exc}")
+            results[name] = {"error": str(exc)[-2000:]}
+    results["machine"]["load_at_end"] = os.getloadavg()
+    results["bench_wall_s"] = time.perf_counter() - t0
+    return results

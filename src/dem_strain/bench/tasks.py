@@ -1,0 +1,176 @@
+"""Benchmark tasks, each run in a fresh child process so its peak memory is its own.
+
+``python -m dem_strain.bench.tasks TASK [options]`` prints one JSON line. Tasks:
+
+* ``make-scene --kind K --n N``: build (and cache) a scene; no timing.
+* ``snapshot --kind K --n N``: one snapshot from memory: validate, network, stress (8) and (4),
+  identity (25), and the increment (19) from a deformed copy: the steady per-frame work of a
+  trajectory. Times are wall and process CPU seconds of that work alone.
+* ``reference --kind K --n N``: the fast and the networkx/shapely tessellation of the same
+  snapshot, and the largest difference of their polygon vectors.
+* ``pandas --atoms A --contacts C``: plain pandas parsing of the two files (the baseline).
+* ``analyze-frames --atoms A --contacts C``: our reader + analysis, time of each frame.
+* ``ovito --atoms A [--threads T]``: OVITO's dump reader + AtomicStrainModifier, per frame.
+* ``ovito-strain --atoms A``: OVITO's atomic deformation gradient averaged, last frame vs 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import sys
+import time
+
+
+def _peak_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def task_make_scene(a) -> dict:
+    from .scenes import scene
+    s = scene(a.kind, a.n, a.seed)
+    return {"n_particles": s.n_particles, "n_contacts": s.n_contacts}
+
+
+def task_snapshot(a) -> dict:
+    from ..network import ContactNetwork
+    from ..tensors import Increment
+    from ..trajectory import analyze_frame
+    from .scenes import deformed, scene
+    ref = scene(a.kind, a.n, a.seed).validated()
+    prev = ContactNetwork().compute(ref)
+    cur = deformed(ref, [[1e-3, 2e-4], [0.0, -1e-3]])  # a fresh snapshot: nothing cached
+    base_mb = _peak_mb()
+    t0, c0 = time.perf_counter(), time.process_time()
+    cur = cur.validated()
+    t1 = time.perf_counter()
+    net = ContactNetwork().compute(cur)
+    t2 = time.perf_counter()
+    frame = analyze_frame(cur, net, 1)
+    t3 = time.perf_counter()
+    inc = Increment(prev).compute(cur)
+    theta = inc.displacement_gradient
+    t4, c4 = time.perf_counter(), time.process_time()
+    import numpy as np
+    err = float(np.abs(np.asarray(theta) - np.asarray(inc.boundary_displacement_gradient)).max())
+    return {"n_particles": cur.n_particles, "n_contacts": cur.n_contacts,
+            "wall_s": t4 - t0, "cpu_s": c4 - c0,
+            "parts_s": {"validate": t1 - t0, "network": t2 - t1, "stress+identity": t3 - t2,
+                        "increment": t4 - t3},
+            "n_rattlers": frame.n_rattlers, "identity_residual": frame.identity_residual,
+            "increment_vs_cell": err, "peak_before_mb": base_mb, "peak_mb": _peak_mb()}
+
+
+def task_reference(a) -> dict:
+    import numpy as np
+    from ..network import ContactNetwork
+    from .scenes import scene
+    s = scene(a.kind, a.n, a.seed).validated()
+    t0 = time.perf_counter()
+    fast = ContactNetwork("fast").compute(s)
+    t1 = time.perf_counter()
+    ref = ContactNetwork("reference").compute(s)
+    t2 = time.perf_counter()
+    diff = float(np.abs(fast.polygon_vectors - ref.polygon_vectors).max())
+    return {"n_particles": s.n_particles, "n_contacts": s.n_contacts, "fast_s": t1 - t0,
+            "reference_s": t2 - t1, "max_polygon_vector_difference": diff,
+            "peak_mb": _peak_mb()}
+
+
+def task_pandas(a) -> dict:
+    import pandas as pd
+    t0 = time.perf_counter()
+    rows = 0
+    for path in (a.atoms, a.contacts):
+        df = pd.read_csv(path, sep=r"\s+", skiprows=9, header=None)
+        rows += len(df)
+    return {"wall_s": time.perf_counter() - t0, "rows": rows, "peak_mb": _peak_mb()}
+
+
+def task_analyze_frames(a) -> dict:
+    from ..api import analyze
+    stamps = []
+    t0 = time.perf_counter()
+    result = analyze(a.atoms, a.contacts, on_frame=lambda f, i: stamps.append(
+        time.perf_counter()))
+    per = [stamps[0] - t0] + [b - a_ for a_, b in zip(stamps, stamps[1:])]
+    out = {"wall_s": time.perf_counter() - t0, "frame_s": per, "frames": len(per),
+           "peak_mb": _peak_mb()}
+    if result.increments:
+        import numpy as np
+        out["F"] = result.deformation_gradient.tolist()
+        f0, f1 = result.frames[0].cell, result.frames[-1].cell
+        out["F_cell"] = (f1 @ np.linalg.inv(f0)).tolist()
+    return out
+
+
+def _ovito_pipeline(atoms: str, cutoff: float):
+    from ovito.io import import_file
+    from ovito.modifiers import AtomicStrainModifier
+    pipeline = import_file(atoms)
+
+    def make_2d(frame, data):
+        data.cell_.is2D = True
+    pipeline.modifiers.append(make_2d)
+    mod = AtomicStrainModifier(cutoff=cutoff, output_deformation_gradients=True,
+                               output_strain_tensors=False)
+    pipeline.modifiers.append(mod)
+    return pipeline
+
+
+def task_ovito(a) -> dict:
+    import os
+    if a.threads:
+        os.environ["OVITO_THREAD_COUNT"] = str(a.threads)
+    t0 = time.perf_counter()
+    import ovito
+    pipeline = _ovito_pipeline(a.atoms, a.cutoff)
+    n_frames = pipeline.source.num_frames
+    t1 = time.perf_counter()
+    per = []
+    for k in range(n_frames):
+        s = time.perf_counter()
+        data = pipeline.compute(k)
+        _ = data.particles["Deformation Gradient"][...].sum()
+        per.append(time.perf_counter() - s)
+    return {"version": ovito.version_string, "frames": n_frames, "frame_s": per,
+            "setup_s": t1 - t0, "wall_s": time.perf_counter() - t0,
+            "threads": a.threads or os.cpu_count(), "peak_mb": _peak_mb()}
+
+
+def task_ovito_strain(a) -> dict:
+    import numpy as np
+    pipeline = _ovito_pipeline(a.atoms, a.cutoff)
+    last = pipeline.source.num_frames - 1
+    data = pipeline.compute(last)
+    F = np.asarray(data.particles["Deformation Gradient"][...])  # XX YX ZX XY YY ZY XZ YZ ZZ
+    F2 = np.array([[F[:, 0].mean(), F[:, 3].mean()], [F[:, 1].mean(), F[:, 4].mean()]])
+    invalid = 0
+    if "Selection" in data.particles:
+        invalid = int(np.count_nonzero(data.particles["Selection"][...]))
+    return {"F": F2.tolist(), "invalid": invalid, "frames": last + 1}
+
+
+TASKS = {"make-scene": task_make_scene, "snapshot": task_snapshot, "reference": task_reference,
+         "pandas": task_pandas, "analyze-frames": task_analyze_frames, "ovito": task_ovito,
+         "ovito-strain": task_ovito_strain}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m dem_strain.bench.tasks")
+    p.add_argument("task", choices=sorted(TASKS))
+    p.add_argument("--kind", default="lattice")
+    p.add_argument("--n", type=int, default=1000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--atoms")
+    p.add_argument("--contacts")
+    p.add_argument("--threads", type=int, default=0)
+    p.add_argument("--cutoff", type=float, default=1.5)
+    a = p.parse_args(argv)
+    print(json.dumps(TASKS[a.task](a)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
