@@ -1,0 +1,130 @@
+"""The benchmark machinery works (tiny sizes; nothing here is timed)."""
+
+from __future__ import annotations
+
+import json
+from argparse import Namespace
+
+import numpy as np
+import pytest
+
+from dem_strain.bench import report, runner, scenes, tasks
+from dem_strain.cli import main
+from dem_strain.network import ContactNetwork
+from dem_strain.tensors import Increment, identity_residual
+
+
+@pytest.fixture(autouse=True)
+def cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("DEM_STRAIN_BENCH_CACHE", str(tmp_path / "cache"))
+    return tmp_path / "cache"
+
+
+def test_disordered_lattice_is_a_valid_periodic_network():
+    s = scenes.disordered_lattice(400, seed=3).validated()
+    assert 350 < s.n_particles < 450
+    net = ContactNetwork().compute(s)
+    assert identity_residual(net) < 1e-12
+    assert net.n_rattlers > 0  # 30 % of the bonds removed leaves some
+    r = s.radii
+    assert r.min() >= 0.4 and r.max() <= 0.6
+
+
+def test_deformed_copy_gives_the_cell_increment_exactly():
+    s = scenes.disordered_lattice(300).validated()
+    grad = [[1e-3, 2e-4], [0.0, -1e-3]]
+    cur = scenes.deformed(s, grad).validated()
+    inc = Increment(ContactNetwork().compute(s)).compute(cur)
+    np.testing.assert_allclose(np.asarray(inc.displacement_gradient), grad, atol=1e-13)
+
+
+def test_scene_cache_round_trip(cache):
+    a = scenes.scene("lattice", 200)
+    assert any(cache.glob("lattice-200-0.npz"))
+    b = scenes.scene("lattice", 200)
+    np.testing.assert_array_equal(a.positions, b.positions)
+    np.testing.assert_array_equal(a.contacts.branch, b.contacts.branch)
+    assert scenes.scene("delaunay", 100).n_particles == 100
+
+
+def test_snapshot_and_reference_tasks_in_process():
+    a = Namespace(kind="lattice", n=300, seed=0)
+    out = tasks.task_snapshot(a)
+    assert out["increment_vs_cell"] < 1e-13 and out["identity_residual"] < 1e-12
+    assert set(out["parts_s"]) == {"validate", "network", "stress+identity", "increment"}
+    ref = tasks.task_reference(a)
+    assert ref["max_polygon_vector_difference"] < 1e-12
+
+
+def test_child_reports_json_time_and_peak_memory():
+    out = runner.task("make-scene", "--n", "100")
+    assert out["n_particles"] > 50
+    assert out["process_peak_mb"] > 10 and out["process_wall_s"] > 0
+    with pytest.raises(runner.ChildError):
+        runner.child([runner.PY, "-c", "raise SystemExit(3)"])
+
+
+def test_dump_pair_and_file_tasks(tmp_path):
+    a1, c1 = runner.dump_pair(200, 1)
+    p = tasks.task_pandas(Namespace(atoms=str(a1), contacts=str(c1)))
+    assert p["rows"] > 3 * 150  # particles + contacts of the one frame
+    atoms, contacts = runner.dump_pair(200, 3)
+    f = tasks.task_analyze_frames(Namespace(atoms=str(atoms), contacts=str(contacts)))
+    assert f["frames"] == 3
+    np.testing.assert_allclose(f["F"], f["F_cell"], atol=1e-12)
+
+
+def _fake_results():
+    row = {"n_particles": 1000000, "n_contacts": 2000000, "cpu_s": 2.5, "wall_s": 3.5,
+           "process_peak_mb": 1500.0, "identity_residual": 1e-15, "increment_vs_cell": 1e-17,
+           "parts_s": {"validate": 0.5, "network": 1.5, "stress+identity": 0.1,
+                       "increment": 0.4}}
+    small = dict(row, n_particles=10000, cpu_s=0.02, wall_s=0.03, process_peak_mb=110.0)
+    return {
+        "machine": {"cpu": "X", "cores": 2, "ram_gb": 1.0, "platform": "p",
+                    "versions": {k: "1" for k in ("python", "numpy", "scipy", "pandas",
+                                                  "lammps", "mpi4py", "ovito", "networkx",
+                                                  "shapely")},
+                    "load_at_start": [1, 1, 1], "load_at_end": [1, 1, 1], "date_utc": "d"},
+        "quick": False, "params": dict(runner.FULL), "bench_wall_s": 60.0,
+        "scale": {"lattice": [small, row], "delaunay": [small],
+                  "lattice_fit": {"exponent": 1.0, "prefactor": 2e-6, "from_n": 10000}},
+        "files": {"n_particles": 200000, "n_contacts": 400000,
+                  "files": {"atoms_mb": 14, "contacts_mb": 40},
+                  "analyze_process": {"process_wall_s": 2.0, "process_cpu_s": 1.8,
+                                      "process_peak_mb": 300},
+                  "pandas_process": {"process_wall_s": 1.2, "process_cpu_s": 1.0,
+                                     "process_peak_mb": 200, "wall_s": 0.4},
+                  "analyze_in_process": {"wall_s": 0.9}, "analyze_internal_s": 0.9,
+                  "ratio_process": 1.67, "ratio_in_process": 2.25},
+        "ovito": {"available": False, "why": "not installed"},
+        "reference": [{"n_particles": 100000, "n_contacts": 200000, "fast_s": 0.5,
+                       "reference_s": 100.0, "speedup": 200.0, "runs": 1,
+                       "max_polygon_vector_difference": 1e-14}],
+        "streaming": [{"frames": 2, "peak_mb": 100, "wall_s": 1, "file_mb": 10},
+                      {"frames": 8, "peak_mb": 101, "wall_s": 2, "file_mb": 40}],
+    }
+
+
+def test_report_marks_targets_and_writes_figures(tmp_path):
+    r = _fake_results()
+    targets = {t["target"]: t for t in report._targets(r)}
+    assert targets["10^6 disks from memory, one core: CPU time"]["met"] is True
+    assert targets["fast / reference speed-up at 10^5"]["met"] is True
+    assert targets["ours / OVITO per frame"]["met"] is None
+    figs = report.plots(r, tmp_path / "bench")
+    assert "scale.png" in figs and (tmp_path / "bench" / "scale.png").stat().st_size > 1000
+    text = report.markdown(r, figs, "b.json")
+    assert "| 10^6 disks from memory, one core: CPU time | 2.5 s" in text
+    assert "not installed" in text and "Growth law" in text
+
+
+def test_bench_cli_report_only(tmp_path, capsys):
+    path = tmp_path / "docs" / "bench" / "b.json"
+    path.parent.mkdir(parents=True)
+    path.write_text(json.dumps(_fake_results()))
+    (path.parent / "notes.md").write_text("hand-written notes")
+    assert main(["bench", "--report-only", "--json", str(path)]) == 0
+    doc = (tmp_path / "docs" / "benchmarks.md").read_text()
+    assert "hand-written notes" in doc and "# Benchmarks" in doc
+    assert main(["bench", "--only", "nonsense", "--json", str(path)]) == 2

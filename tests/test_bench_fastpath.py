@@ -1,0 +1,119 @@
+"""The shortcuts of the vectorised fast path give what the plain formulations give."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dem_strain.bench import scenes
+from dem_strain.errors import InputError
+from dem_strain.network import fast, graph
+from dem_strain.readers._io import parse_block
+from dem_strain.snapshot import Cell, Contacts, Snapshot
+
+
+def test_pseudo_angle_orders_like_atan2():
+    rng = np.random.default_rng(1)
+    v = rng.normal(size=(5000, 2))
+    v[:8] = [[1, 0], [-1, 0], [0, 1], [0, -1], [-1, -0.0], [2, 2], [-3, 3], [0, 0]]
+    p = fast.pseudo_angle(v)
+    a = np.arctan2(v[:, 1], v[:, 0])
+    assert np.array_equal(np.argsort(p, kind="stable"), np.argsort(a, kind="stable"))
+    assert p[7] == 0.0 and abs(p).max() <= 2.0
+
+
+def test_vertex_angle_order_matches_lexsort_and_falls_back():
+    rng = np.random.default_rng(2)
+    tail = rng.integers(0, 300, 4000)
+    angle = rng.uniform(-2, 2, 4000)
+    order, t, a = fast._order_by_vertex_and_angle(tail, angle)
+    assert np.array_equal(order, np.lexsort((angle, tail)))
+    # two angles at one vertex closer than the float key resolves: exact order still
+    tail = np.array([5, 5, 5, 1])
+    angle = np.array([0.3 + 1e-15, 0.3, -1.0, 0.0])
+    order, _, _ = fast._order_by_vertex_and_angle(tail, angle)
+    assert np.array_equal(order, np.lexsort((angle, tail)))
+
+
+def _reference_next(graph_, tail, vec):
+    """The textbook rotation system: lexsort by (vertex, atan2), previous ccw of the twin."""
+    n = len(tail)
+    angle = np.arctan2(vec[:, 1], vec[:, 0])
+    order = np.lexsort((angle, tail))
+    rank = np.empty(n, np.int64)
+    rank[order] = np.arange(n)
+    degree = np.bincount(tail, minlength=graph_.n_vertices)
+    start = np.concatenate([[0], np.cumsum(degree)[:-1]])
+    twin = np.arange(n) ^ 1
+    r, v = rank[twin], tail[twin]
+    return order[np.where(r > start[v], r - 1, start[v] + degree[v] - 1)]
+
+
+def _reference_prefix(nxt, face, root, shift):
+    succ = nxt.copy()
+    succ[root[face[nxt]] == nxt] = -1
+    suffix = shift.copy()
+    active = succ >= 0
+    while active.any():
+        idx = np.flatnonzero(active)
+        s = succ[idx]
+        suffix[idx] += suffix[s]
+        succ[idx] = succ[s]
+        active = succ >= 0
+    return -suffix
+
+
+@pytest.mark.parametrize("kind", ["lattice", "delaunay"])
+def test_rotation_system_faces_and_shifts_match_plain_versions(kind):
+    s = (scenes.disordered_lattice(500) if kind == "lattice" else scenes.delaunay(300))
+    g = graph.build_graph(s.validated())
+    tail, vec, shift = fast.half_edges(g)
+    nxt = fast.next_half_edge(g, tail, vec)
+    assert np.array_equal(nxt, _reference_next(g, tail, vec))
+    n_faces, face = fast.label_cycles(nxt)
+    root = fast.face_roots(face, n_faces)
+    slow_root = np.full(n_faces, len(face))
+    np.minimum.at(slow_root, face, np.arange(len(face)))
+    assert np.array_equal(root, slow_root)
+    assert np.array_equal(fast.prefix_shifts(nxt, face, root, shift),
+                          _reference_prefix(nxt, face, root, shift))
+
+
+def test_sparse_ids_use_the_sorted_search_and_name_unknown_ids():
+    cell = Cell((0, 0), ((10, 0), (0, 10)))
+    ids = np.array([10 ** 9, 5, 77])
+    s = Snapshot(cell, ids, np.zeros((3, 2)), Contacts.empty())
+    assert s._id_table() is None
+    assert np.array_equal(s.index_of(np.array([77, 10 ** 9])), [2, 0])
+    dense = Snapshot(cell, np.array([3, 1, 2]), np.zeros((3, 2)), Contacts.empty())
+    assert dense._id_table() is not None
+    assert np.array_equal(dense.index_of(np.array([1, 2, 3])), [1, 2, 0])
+    with pytest.raises(InputError, match="unknown particle id 9"):
+        dense.index_of(np.array([1, 9]))
+    dup = Snapshot(cell, np.array([1, 1, 2]), np.zeros((3, 2)), Contacts.empty())
+    assert dup._id_table() is None
+    with pytest.raises(InputError, match="duplicate particle id 1"):
+        dup.validated()
+
+
+@pytest.mark.parametrize("text", [
+    b"1 2 3\n4 5 6\n",            # ours: no trailing space
+    b"1 2 3 \n4 5 6 \n",          # LAMMPS: one trailing space
+    b"1  2 3\n4 5 6\n",           # two spaces: general path
+    b" 1 2 3\n\t4 5 6\n",         # leading space, tab: general path
+    b"1 2 3\r\n4 5 6\r\n",        # CRLF
+    b"1 2 3 \n4 5 6\n",           # mixed trailing spaces
+])
+def test_single_space_fast_path_equals_general_parse(text):
+    arr = parse_block(bytearray(text), 3, file="f", first_line=1)
+    np.testing.assert_array_equal(arr, [[1, 2, 3], [4, 5, 6]])
+
+
+@pytest.mark.parametrize("text, msg", [
+    (b"1 2 3 \n4 5 \n", "line 2 has 2 values"),
+    (b"1 2 3\n4 5 6 7\n", "line 2 has 4 values"),
+    (b"1 2 3\n4 x 6\n", "non-numeric"),
+])
+def test_fast_path_leaves_the_errors_to_the_general_path(text, msg):
+    with pytest.raises(InputError, match=msg):
+        parse_block(bytearray(text), 3, file="f", first_line=1)
