@@ -90,6 +90,10 @@ def test_unseen_lammps_scene_stress_is_virial_and_strain_is_the_cell(tmp_path):
         assert abs(s[1, 0] + pxy) <= 1e-10 * scale
         compared += 1
         assert f["identity_residual"] < 1e-10
+        assert np.trace(f["fabric"]) == pytest.approx(1.0, abs=1e-14)
+        assert f["anisotropy"]["f0"] > 0 and 0 <= f["anisotropy"]["a"] < 1
+        np.testing.assert_allclose(f["stress_internal_minus_boundary"],
+                                   s - np.array(f["stress_boundary"]), atol=1e-12 * scale)
     assert compared == 7
     cells = _cells_from_dump(scene / "atoms.dump")
     for inc, (a, b) in zip(data["increments"], zip(cells[:-1], cells[1:])):

@@ -34,13 +34,24 @@ class FrameResult:
     stress_boundary: Tensor2
     identity_residual: float
     cell: np.ndarray
+    fabric: Tensor2 | None = None
+    anisotropy: dict | None = None
 
     def as_dict(self) -> dict:
-        return {"frame": self.frame, "timestep": self.timestep, "area": self.area,
-                "n_particles": self.n_particles, "n_contacts": self.n_contacts,
-                "n_rattlers": self.n_rattlers, "coordination": self.coordination,
-                "stress": self.stress.tolist(), "stress_boundary": self.stress_boundary.tolist(),
-                "identity_residual": self.identity_residual}
+        gap = np.asarray(self.stress) - np.asarray(self.stress_boundary)
+        d = {"frame": self.frame, "timestep": self.timestep, "area": self.area,
+             "n_particles": self.n_particles, "n_contacts": self.n_contacts,
+             "n_rattlers": self.n_rattlers, "coordination": self.coordination,
+             "stress": self.stress.tolist(), "stress_boundary": self.stress_boundary.tolist(),
+             # (8) - (4) = -(1/S) sum_p F_p X_p: zero in static equilibrium
+             "stress_internal_minus_boundary": gap.tolist(),
+             "identity_residual": self.identity_residual}
+        if self.fabric is not None:
+            d["fabric"] = self.fabric.tolist()
+        if self.anisotropy is not None:
+            d["anisotropy"] = {k: (None if not np.isfinite(v) else v)
+                               for k, v in self.anisotropy.items()}
+        return d
 
 
 @dataclass(frozen=True)
@@ -169,7 +180,16 @@ def analyze_frame(snapshot: Snapshot, network: ContactNetwork, index: int) -> Fr
                        n_rattlers=network.n_rattlers, coordination=network.coordination,
                        stress=stress_internal(snapshot), stress_boundary=stress_boundary(snapshot),
                        identity_residual=identity_residual(network),
-                       cell=snapshot.cell.matrix.copy())
+                       cell=snapshot.cell.matrix.copy(), **_orientation_statistics(snapshot))
+
+
+def _orientation_statistics(snapshot: Snapshot) -> dict:
+    """Fabric tensor and Fourier anisotropy of all contacts (empty without contacts)."""
+    from .fabric import anisotropy, fabric_tensor
+    if snapshot.n_contacts < 3:
+        return {}
+    return {"fabric": fabric_tensor(snapshot.contact_vectors()),
+            "anisotropy": anisotropy(snapshot).as_dict()}
 
 
 class Trajectory:
