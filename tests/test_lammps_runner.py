@@ -429,7 +429,16 @@ def test_blowup_and_lost_atoms_raise(prepared):
         set atom 1 vx 1.0e4
     """)
     with pytest.raises(LammpsError, match="lost atoms"):
-        run.run(20, analyze_every=10)
+        run.run(20)  # no analysis: the atom count check after the run catches it
+    run.close()
+
+
+def test_exploding_kinetic_energy_stops_with_the_critical_time_step(prepared):
+    # a time step far above the contact time: the disks fly apart within a few steps
+    run = LammpsRun(deck_path("shear"), {"restart": prepared, "steps": 0, "dt": 0.05})
+    with pytest.raises(LammpsError, match=r"blew up.*critical time step 2/omega = [0-9.e-]+.*"
+                                          r"use dt <= 0\.00[0-9]+"):
+        run.run(200, analyze_every=10)
     run.close()
 
 

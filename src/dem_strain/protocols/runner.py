@@ -34,13 +34,14 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from ..errors import LammpsError
+from ..errors import InputError, LammpsError
 from ..lammps_env import import_lammps
 from ..snapshot import Cell, Contacts, Snapshot, WallBox, WallContacts
 
@@ -126,7 +127,7 @@ class LammpsRun:
         for name, value in (variables or {}).items():
             # a list gives an index variable several values; anything else is one word
             values = value if isinstance(value, (list, tuple)) else [value]
-            args += ["-var", str(name)] + [str(v) for v in values]
+            args += ["-var", _safe_name(name)] + [_safe_value(name, v) for v in values]
         args += list(cmdargs)
         self.comm = comm if comm is not None else _world_comm()
         if pair not in PAIR_FIELDS:
@@ -331,14 +332,14 @@ class LammpsRun:
         snap = Snapshot(cell, atoms["id"], atoms["x"], contacts, radii=atoms["radius"],
                         image=atoms["image"] if periodic else None, walls=walls,
                         wall_contacts=wall_contacts, timestep=step)
-        self._check_blowup(snap)
         press = np.array(lmp.numpy.extract_compute(f"{_P}press", LMP_STYLE_GLOBAL,
                                                    LMP_TYPE_VECTOR), dtype=float)
         ke = float(lmp.extract_compute(f"{_P}ke", LMP_STYLE_GLOBAL, LMP_TYPE_SCALAR))
+        self._check_blowup(snap, ke)
         return Frame(snap, np.array([press[0], press[1], press[3]]), natoms, ke, atoms["type"],
                      (float(xlo), float(xhi), float(ylo), float(yhi), float(xy)))
 
-    def _check_blowup(self, snap: Snapshot) -> None:
+    def _check_blowup(self, snap: Snapshot, kinetic_energy: float = math.nan) -> None:
         bad = None
         if not np.all(np.isfinite(snap.positions)):
             bad = "non-finite positions"
@@ -354,8 +355,45 @@ class LammpsRun:
             if ratio.max() > self.max_overlap:
                 bad = (f"overlap {ratio.max():.3g} of the smaller radius "
                        f"(limit {self.max_overlap:g})")
+        if bad is None and math.isfinite(kinetic_energy) and snap.radii is not None:
+            # kinetic energy beyond the elastic energy of every disk overlapping by the limit
+            kn = self._float_variable("kn")
+            if kn is not None:
+                limit = 0.5 * kn * (self.max_overlap * float(snap.radii.min())) ** 2
+                if kinetic_energy > limit * snap.n_particles:
+                    bad = (f"kinetic energy {kinetic_energy:.3g} exceeds the elastic energy of "
+                           f"all disks overlapping by {self.max_overlap:g} radii "
+                           f"({limit * snap.n_particles:.3g})")
         if bad:
-            raise LammpsError(f"run blew up: {bad}", timestep=snap.timestep)
+            raise LammpsError(f"run blew up: {bad}; {self._critical_time_step()}",
+                              timestep=snap.timestep)
+
+    def _float_variable(self, name: str) -> float | None:
+        value = self.variable(name)
+        try:
+            return float(value)
+        except (TypeError, ValueError):
+            return None
+
+    def _critical_time_step(self) -> str:
+        """The explicit-integration limit for the stiffest, lightest contact: 2/omega with
+        omega = sqrt(2 kn / m_min) (two disks of the smallest mass), and the usual DEM
+        choice dt <= t_c / 10, t_c = pi / omega the contact duration."""
+        dt = float(self.lmp.extract_global("dt"))
+        kn = self._float_variable("kn")
+        n = int(self.lmp.extract_global("nlocal"))
+        try:
+            rmass = np.array(self.lmp.numpy.extract_atom("rmass")[:n], dtype=float)
+        except Exception:
+            rmass = np.zeros(0)
+        m_min = float(rmass.min()) if len(rmass) else math.nan
+        if self.comm is not None and self.comm.Get_size() > 1:
+            m_min = self.comm.allreduce(m_min if len(rmass) else math.inf, op=_mpi_min())
+        if kn is None or not math.isfinite(m_min):
+            return f"time step dt = {dt:g} (critical time step unknown: no kn variable)"
+        omega = math.sqrt(2.0 * kn / m_min)
+        return (f"time step dt = {dt:g}; critical time step 2/omega = {2.0 / omega:.3g}, "
+                f"contact time t_c = {math.pi / omega:.3g}: use dt <= {0.1 * math.pi / omega:.3g}")
 
     # -- the run ---------------------------------------------------------------------------
     def run(self, steps: int, analyze_every: int | None = None,
@@ -541,3 +579,37 @@ def _world_comm():
                 "pip install mpi4py") from None
         return None
     return MPI.COMM_WORLD
+
+
+def _mpi_min():
+    from mpi4py import MPI  # noqa: PLC0415 (only under MPI)
+    return MPI.MIN
+
+
+# Every value that reaches LAMMPS is one plain word: a finite number, or a path / name made
+# of characters LAMMPS gives no meaning to. Quotes, whitespace, $ (variable substitution),
+# & (continuation), # (comment) and the like could otherwise smuggle in a command (`shell`).
+_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+_WORD = re.compile(r"[A-Za-z0-9_./+=:@%,~-]+\Z")
+
+
+def _safe_name(name) -> str:
+    if not isinstance(name, str) or not _NAME.match(name):
+        raise InputError(f"LAMMPS variable name {name!r} is not a plain identifier")
+    return name
+
+
+def _safe_value(name: str, value) -> str:
+    if isinstance(value, bool):
+        return str(int(value))
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        if not math.isfinite(value):
+            raise InputError(f"LAMMPS variable {name} must be a finite number, got {value!r}")
+        return repr(float(value))
+    text = os.fspath(value) if isinstance(value, os.PathLike) else value
+    if not isinstance(text, str) or not _WORD.match(text):
+        raise InputError(f"LAMMPS variable {name} = {value!r}: only numbers and plain paths "
+                         "(letters, digits, _ . / + - = : @ % , ~) may reach LAMMPS")
+    return text
