@@ -46,6 +46,13 @@ KNOWN_SECTIONS = frozenset(
      "AngleAngle Coeffs", "Atom Type Labels", "Bond Type Labels", "Angle Type Labels",
      "Dihedral Type Labels", "Improper Type Labels"])
 
+# Count keywords of a read_data header (LAMMPS read_data documentation).
+_HEADER_COUNTS = frozenset(
+    ["atoms", "bonds", "angles", "dihedrals", "impropers", "atom types", "bond types",
+     "angle types", "dihedral types", "improper types", "extra bond per atom",
+     "extra angle per atom", "extra dihedral per atom", "extra improper per atom",
+     "extra special per atom", "ellipsoids", "lines", "triangles", "bodies"])
+
 _HEADER_RE = re.compile(r"^((?:[-+0-9.eE]+\s+)+)([A-Za-z][A-Za-z ]*)$")
 
 
@@ -308,6 +315,10 @@ def _parse_header(header: bytes, name: str, first_line: int
                 raise InputError(f"line {no}: {key} needs {want} finite numbers", file=name)
             bounds[key] = nums
         else:
+            if key not in _HEADER_COUNTS:  # a typo would silently drop what it counts
+                raise InputError(f"line {no}: unknown header keyword {key!r} in {line!r} "
+                                 f"(read_data knows: {', '.join(sorted(_HEADER_COUNTS))})",
+                                 file=name)
             if len(nums) != 1 or nums[0] != int(nums[0]) or nums[0] < 0:
                 raise InputError(f"line {no}: header count {line!r} is not a non-negative "
                                  f"integer", file=name)
