@@ -193,3 +193,22 @@ def test_walls_protocol_internal_equals_boundary_and_slip_explains_the_box(resta
     assert d["box_strain_difference_diagonal"] <= 1e-10
     assert d["box_strain_difference"] > 1e-6
     assert d["passed"]
+
+
+def test_interrupted_run_keeps_every_finished_frame(tmp_path, restart, monkeypatch):
+    from dem_strain.protocols import verify
+    original = verify.InSituAnalysis.__call__
+
+    def interrupt_after_three(self, frame):
+        if len(self.result.rows) == 3:
+            raise KeyboardInterrupt
+        original(self, frame)
+
+    monkeypatch.setattr(verify.InSituAnalysis, "__call__", interrupt_after_three)
+    out = tmp_path / "run"
+    rc = main(["run", "shear", "--out", str(out), "--restart", str(restart),
+               "--strain", "0.002", "--analyze-every", "100"])
+    assert rc == 130
+    record = json.loads((out / "results.json").read_text())
+    assert record["complete"] is False and len(record["micro"]) == 3
+    assert len((out / "timeseries.csv").read_text().splitlines()) == 4  # header + 3 frames

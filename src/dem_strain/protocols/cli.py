@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -77,9 +78,11 @@ def register(sub, studies) -> None:
     s.set_defaults(func=_cmd_speed_accuracy)
 
 
-def _write_run(out: Path, result) -> None:
+def _write_run(out: Path, result, complete: bool = True) -> None:
     from ..reports import atomic_write_json, atomic_write_text
-    atomic_write_json(out / "results.json", result.as_dict())
+    record = result.as_dict()
+    record["complete"] = complete
+    atomic_write_json(out / "results.json", record)
     atomic_write_text(out / "timeseries.csv", result.table().to_csv(index=False))
 
 
@@ -96,9 +99,18 @@ def _cmd_run(args) -> int:
             print(f"prepared {args.particles} disks: {restart}")
         if args.protocol == "prepare":
             return 0
-    result = run_protocol(args.protocol, restart, strain=args.strain,
-                          analyze_every=args.analyze_every, dump_every=args.dump_every,
-                          dump_dir=out, mu=args.mu)
+    started = []
+    try:
+        result = run_protocol(args.protocol, restart, strain=args.strain,
+                              analyze_every=args.analyze_every, dump_every=args.dump_every,
+                              dump_dir=out, mu=args.mu, on_start=started.append)
+    except KeyboardInterrupt:
+        # keep every finished frame, marked as such
+        if started and started[0].rows:
+            _write_run(out, started[0], complete=False)
+            print(f"dem-strain: interrupted; {len(started[0].rows)} finished frame(s) kept in "
+                  f"{out}", file=sys.stderr)
+        raise
     _write_run(out, result)
     if not args.quiet:
         _print_table([result])

@@ -482,7 +482,7 @@ class LammpsRun:
                 if self._callback is not None:
                     self._callback(frame)
         except BaseException as exc:  # noqa: BLE001  (re-raised by run())
-            self._pending = exc if isinstance(exc, Exception) else LammpsError(repr(exc))
+            self._pending = exc  # KeyboardInterrupt too: run() stops LAMMPS, then re-raises
         if self.comm is not None and self.comm.Get_size() > 1:
             # a user callback may fail on one rank only: all ranks must stop together, or
             # the others would wait forever in the next gather

@@ -14,6 +14,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -279,11 +280,14 @@ class InSituAnalysis:
 def run_protocol(protocol: str, restart: str | Path, strain: float = 0.01,
                  analyze_every: int = 100, dump_every: int | None = None,
                  dump_dir: str | Path | None = None, rate: float | None = None,
-                 mu: float = 0.5, variables: dict | None = None, comm=None) -> ProtocolResult:
+                 mu: float = 0.5, variables: dict | None = None, comm=None,
+                 on_start: Callable[[ProtocolResult], None] | None = None) -> ProtocolResult:
     """Run one shipped protocol from ``restart`` to the given strain with in-situ analysis.
 
     ``strain`` is the engineering strain of the loaded direction (biaxial: y, shear: the tilt
     over the height, walls: the wall gap). Runs under MPI when ``comm`` has several ranks.
+    ``on_start(result)`` receives the result before the run fills it frame by frame, so a
+    caller still holds the finished frames if the run is interrupted.
     """
     if protocol not in PROTOCOLS:
         raise InputError(f"unknown protocol {protocol!r}; one of {', '.join(PROTOCOLS)}")
@@ -305,6 +309,8 @@ def run_protocol(protocol: str, restart: str | Path, strain: float = 0.01,
         result = ProtocolResult(protocol, int(lmp.natoms0), rate, steps, int(analyze_every),
                                 lammps_version=str(lmp.lmp.version()),
                                 physics={**spec.physics, "rotation_integrated": bool(rotation)})
+        if on_start is not None:
+            on_start(result)
         wall_rate = abs(rate) * 2.0 / gap if spec.walls else abs(rate)
         analysis = InSituAnalysis(result, wall_rate, spec.walls, rank=lmp.rank)
         lmp.run(steps, analyze_every=analyze_every, callback=analysis, dump_every=dump_every,
