@@ -136,3 +136,24 @@ def test_contacts_table_with_walls_names_boundary_vertices():
     assert (df.loc[df.kind == "side", ["id1", "id2"]] == -1).all().all()
     assert (df.loc[df.kind == "wall", "id2"] == -1).all()
     assert "dlx" not in df.columns
+
+
+@pytest.mark.lammps
+def test_lammps_scene_polygons_average_to_19_and_the_cell(tmp_path):
+    """An unseen LAMMPS run (triclinic, deforming, frictional, rotating; LAMMPS's own
+    dumps): on every increment the area-weighted polygon gradients give (19) and the cell's
+    F1 F0^-1 - I at 1e-12."""
+    from lammps_scene import COLUMNS, make_scene
+
+    from dem_strain.readers import read_snapshots
+    scene = make_scene(tmp_path / "scene", n=10, steps=300, every=100)
+    snaps = list(read_snapshots(scene / "atoms.dump", scene / "contacts.dump",
+                                columns=COLUMNS))
+    for s0, s1 in zip(snaps[:-1], snaps[1:]):
+        inc = Increment(ContactNetwork().compute(s0)).compute(s1)
+        ls = local_strain(inc)
+        cell = s1.cell.matrix @ np.linalg.inv(s0.cell.matrix) - np.eye(2)
+        assert np.abs(np.asarray(ls.average()) - np.asarray(inc.displacement_gradient)).max() \
+            < 1e-12 * max(np.abs(cell).max(), 1e-3)
+        assert np.abs(np.asarray(ls.average()) - cell).max() < 1e-12
+        assert np.isfinite(ls.particle_gradient[ls.network.particle_rows]).all()

@@ -331,14 +331,14 @@ def plot_rose(snapshot: Snapshot, n_classes: int = 36, *, title: str | None = No
     phi = np.linspace(0, 2 * np.pi, 361)
     centres, width = classes.centres, classes.width
 
-    fig = Figure(figsize=(12, 4.4), layout="constrained")
+    fig = Figure(figsize=(12, 4.8), layout="constrained")
     FigureCanvasAgg(fig)
     ax1 = fig.add_subplot(1, 3, 1, projection="polar")
     ax1.bar(centres, classes.distribution, width=width, color=_POLY, alpha=0.6,
             edgecolor="white", label="contacts")
     ax1.plot(phi, (1 + fit.a * np.cos(2 * (phi - fit.theta_a))) / (2 * np.pi), color="k",
              label=f"fit a = {fit.a:.3f}")
-    ax1.set_title("contact orientation E(phi)", fontsize=10)
+    ax1.set_title("contact orientation E(phi)", fontsize=10, y=1.08)
 
     ax2 = fig.add_subplot(1, 3, 2, projection="polar")
     mean_n = classes.averages(fn)[:, 0]
@@ -346,7 +346,7 @@ def plot_rose(snapshot: Snapshot, n_classes: int = 36, *, title: str | None = No
             edgecolor="white", label="class mean")
     ax2.plot(phi, fit.f0 * (1 + fit.a_n * np.cos(2 * (phi - fit.theta_n))), color="k",
              label=f"fit a_n = {fit.a_n:.3f}")
-    ax2.set_title("mean normal force f_n(phi)", fontsize=10)
+    ax2.set_title("mean normal force f_n(phi)", fontsize=10, y=1.08)
 
     ax3 = fig.add_subplot(1, 3, 3)
     mean_t = classes.averages(ft)[:, 0]
@@ -360,10 +360,13 @@ def plot_rose(snapshot: Snapshot, n_classes: int = 36, *, title: str | None = No
     ax3.set_xlabel("phi (degrees)")
     ax3.set_ylabel("mean tangential force")
     ax3.set_title("mean tangential force f_t(phi)", fontsize=10)
-    for ax in (ax1, ax2, ax3):
-        ax.legend(fontsize=7, loc="lower left" if ax is ax3 else "upper right")
-    fig.suptitle(title or f"{snapshot.n_contacts} contacts, {n_classes} classes",
-                 fontsize=11)
+    for ax in (ax1, ax2):
+        ax.set_rlabel_position(67.5)                  # radial labels off the bars' axis
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(-0.18, 1.1))
+    ax3.legend(fontsize=7, loc="lower left")
+    # below the panels: a suptitle collides with the polar axes' titles
+    fig.supxlabel(title or f"{snapshot.n_contacts} contacts, {n_classes} classes",
+                  fontsize=11)
     return fig
 
 
