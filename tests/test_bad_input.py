@@ -558,7 +558,11 @@ def test_csv_output(run, valid):
     out = run.dir / "csv"
     assert main(["--quiet", "analyze", "--atoms", a, "--contacts", c, "--csv", str(out)]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["contacts.csv", "frames.csv",
-                                                     "increments.csv"]
+                                                     "increments.csv", "particles.csv"]
+    particles = pd.read_csv(out / "particles.csv")
+    assert list(particles.columns) == ["from", "to", "id", "x", "y", "t_xx", "t_xy", "t_yx",
+                                       "t_yy", "volumetric", "shear"]
+    assert len(particles) == 2 * 40
     frames = pd.read_csv(out / "frames.csv")
     incs = pd.read_csv(out / "increments.csv")
     contacts = pd.read_csv(out / "contacts.csv")

@@ -31,8 +31,10 @@ def _add_analyze(sub):
     p.add_argument("--method", default="fast", choices=["fast", "reference"])
     p.add_argument("--json", default=None, help="output JSON file (written atomically)")
     p.add_argument("--csv", default=None, metavar="DIR",
-                   help="also write DIR/frames.csv, DIR/increments.csv and DIR/contacts.csv "
-                   "(per contact and increment: ids, l, h, f, dl, non-affine dl), atomically")
+                   help="also write DIR/frames.csv, DIR/increments.csv, DIR/contacts.csv "
+                   "(per contact and increment: ids, l, h, f, dl, non-affine dl) and "
+                   "DIR/particles.csv (per particle and increment: local displacement "
+                   "gradient, the area-weighted mean of its polygons), atomically")
     p.set_defaults(func=_cmd_analyze)
 
 
@@ -49,17 +51,19 @@ def _cmd_analyze(args) -> int:
     with ExitStack() as stack:
         on_increment = None
         if args.csv is not None:
-            from .local import contacts_table
+            from .local import contacts_table, local_strain
             csv_dir = Path(args.csv)
             # streamed increment by increment: one network in memory, renamed at the end
             fh = stack.enter_context(atomic_open(csv_dir / "contacts.csv"))
+            fp = stack.enter_context(atomic_open(csv_dir / "particles.csv"))
             first = [True]
 
             def on_increment(increment, inc):
-                table = contacts_table(increment.network, increment)
-                table.insert(0, "to", inc.end)
-                table.insert(0, "from", inc.start)
-                table.to_csv(fh, header=first[0], index=False, float_format="%.17g")
+                for out, table in ((fh, contacts_table(increment.network, increment)),
+                                   (fp, local_strain(increment).particles_table())):
+                    table.insert(0, "to", inc.end)
+                    table.insert(0, "from", inc.start)
+                    table.to_csv(out, header=first[0], index=False, float_format="%.17g")
                 first[0] = False
         result = analyze(args.atoms, args.contacts, columns=args.columns, method=args.method,
                          walls=args.walls, on_increment=on_increment,
@@ -71,6 +75,7 @@ def _cmd_analyze(args) -> int:
         if args.csv is not None:
             if first[0]:  # no increment: header only, so the file's columns are still known
                 fh.write("from,to,kind,id1,id2,lx,ly,hx,hy,fx,fy,dlx,dly,nax,nay\n")
+                fp.write("from,to,id,x,y,t_xx,t_xy,t_yx,t_yy,volumetric,shear\n")
             for name, table in (("frames.csv", result.frames_table()),
                                 ("increments.csv", result.increments_table())):
                 with atomic_open(csv_dir / name) as out:
