@@ -26,12 +26,13 @@ def test_vertex_angle_order_matches_lexsort_and_falls_back():
     rng = np.random.default_rng(2)
     tail = rng.integers(0, 300, 4000)
     angle = rng.uniform(-2, 2, 4000)
-    order, t, a = fast._order_by_vertex_and_angle(tail, angle)
+    order, _, _, _ = fast._order_by_vertex_and_angle(tail, angle)
     assert np.array_equal(order, np.lexsort((angle, tail)))
     # two angles at one vertex closer than the float key resolves: exact order still
     tail = np.array([5, 5, 5, 1])
     angle = np.array([0.3 + 1e-15, 0.3, -1.0, 0.0])
-    order, _, _ = fast._order_by_vertex_and_angle(tail, angle)
+    order, t, _, _ = fast._order_by_vertex_and_angle(tail, angle)
+    assert t is not None  # the tie sent it down the exact path
     assert np.array_equal(order, np.lexsort((angle, tail)))
 
 
@@ -117,3 +118,25 @@ def test_single_space_fast_path_equals_general_parse(text):
 def test_fast_path_leaves_the_errors_to_the_general_path(text, msg):
     with pytest.raises(InputError, match=msg):
         parse_block(bytearray(text), 3, file="f", first_line=1)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_orientation_statistics_equal_the_fabric_module(seed):
+    from dem_strain.fabric import anisotropy, fabric_tensor
+    from dem_strain.trajectory import _orientation_statistics
+    s = scenes.disordered_lattice(600, seed=seed).validated()
+    # anisotropic forces so the fits have something to find
+    l = s.contact_vectors()
+    n = l / np.linalg.norm(l, axis=1)[:, None]
+    phi = np.arctan2(n[:, 1], n[:, 0])
+    fn = 1.0 + 0.4 * np.cos(2 * (phi - 0.3))
+    ft = -0.2 * np.sin(2 * (phi - 0.1))
+    force = -fn[:, None] * n + ft[:, None] * np.column_stack([-n[:, 1], n[:, 0]])
+    s = Snapshot(s.cell, s.ids, s.positions, Contacts(s.contacts.id1, s.contacts.id2, force,
+                                                       s.contacts.branch)).validated()
+    fast_ = _orientation_statistics(s)
+    np.testing.assert_allclose(np.asarray(fast_["fabric"]), np.asarray(fabric_tensor(l)),
+                               atol=1e-14)
+    ref = anisotropy(s).as_dict()
+    for k, v in ref.items():
+        assert fast_["anisotropy"][k] == pytest.approx(v, rel=1e-10, abs=1e-12), k

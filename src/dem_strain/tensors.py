@@ -188,10 +188,15 @@ class Increment:
         is_particle = g.vertex_kind == PARTICLE
         rows_ref = g.particle[is_particle]
         X0, X1, img0 = _unwrapped_pair(ref, current, rows_ref)
-        u = np.zeros((g.n_vertices, 2))
-        u[is_particle] = X1 - X0
-        vertex_image = np.zeros((g.n_vertices, 2), np.int64)
-        vertex_image[is_particle] = img0
+        if len(rows_ref) == g.n_vertices:  # no boundary vertices (periodic cell)
+            u = X1
+            u -= X0
+            vertex_image = img0
+        else:
+            u = np.zeros((g.n_vertices, 2))
+            u[is_particle] = X1 - X0
+            vertex_image = np.zeros((g.n_vertices, 2), np.int64)
+            vertex_image[is_particle] = img0
         if ref.walls is not None:
             self._wall_kinematics(u, X1, current)
         # Shift relative to the unwrapped reference positions, carried unchanged (DESIGN.md).

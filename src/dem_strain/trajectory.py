@@ -184,12 +184,49 @@ def analyze_frame(snapshot: Snapshot, network: ContactNetwork, index: int) -> Fr
 
 
 def _orientation_statistics(snapshot: Snapshot) -> dict:
-    """Fabric tensor and Fourier anisotropy of all contacts (empty without contacts)."""
-    from .fabric import anisotropy, fabric_tensor
-    if snapshot.n_contacts < 3:
+    """Fabric tensor and Fourier anisotropy of all contacts (empty without contacts).
+
+    The same numbers as :func:`dem_strain.fabric.fabric_tensor` and
+    :func:`dem_strain.fabric.anisotropy` (which define them), by closed forms that cost a
+    few passes over the contacts: cos 2 phi = nx^2 - ny^2, sin 2 phi = 2 nx ny instead of
+    atan2 and cos/sin, and the least-squares fits by their 3x3 / 2x2 normal equations
+    instead of an SVD of the (M, 3) basis. Degenerate fits go to the fabric module.
+    """
+    from .fabric import Anisotropy, _second_harmonic, anisotropy, fabric_tensor
+    m = snapshot.n_contacts
+    if m < 3:
         return {}
-    return {"fabric": fabric_tensor(snapshot.contact_vectors()),
-            "anisotropy": anisotropy(snapshot).as_dict()}
+    l = snapshot.contact_vectors()
+    lx, ly = l[:, 0], l[:, 1]
+    inv = 1.0 / np.sqrt(lx * lx + ly * ly)
+    nx, ny = lx * inv, ly * inv
+    fx, fy = snapshot.contacts.force[:, 0], snapshot.contacts.force[:, 1]
+    basis = np.empty((m, 3))
+    basis[:, 0] = 1.0
+    np.subtract(nx * nx, ny * ny, out=basis[:, 1])       # cos 2 phi
+    np.multiply(2.0 * nx, ny, out=basis[:, 2])           # sin 2 phi
+    sums = basis.T @ basis                                 # M, sum c2, sum s2, ...
+    fab = np.array([[0.5 * (1.0 + sums[0, 1] / m), 0.5 * sums[0, 2] / m],
+                    [0.5 * sums[0, 2] / m, 0.5 * (1.0 - sums[0, 1] / m)]])
+    forces = np.empty((m, 2))
+    np.multiply(fx, nx, out=forces[:, 0])
+    forces[:, 0] += fy * ny
+    forces[:, 0] *= -1.0                                   # fn = -f . n
+    np.multiply(fy, nx, out=forces[:, 1])
+    forces[:, 1] -= fx * ny                                # ft = f . t, t = (-ny, nx)
+    rhs = basis.T @ forces
+    if not (np.all(np.isfinite(sums)) and np.linalg.cond(sums) < 1e8):
+        return {"fabric": fabric_tensor(l), "anisotropy": anisotropy(snapshot).as_dict()}
+    cn = np.linalg.solve(sums, rhs[:, 0])
+    ct = np.linalg.solve(sums[1:, 1:], rhs[1:, 1])
+    a, theta_a = _second_harmonic(2 * (fab[0, 0] - fab[1, 1]), 4 * fab[0, 1])
+    f0 = float(cn[0])
+    amp_n, theta_n = _second_harmonic(cn[1], cn[2])
+    amp_t, theta_t = _second_harmonic(-ct[1], ct[0])
+    scale = f0 if f0 != 0 else np.nan
+    an = Anisotropy(a=a, theta_a=theta_a, f0=f0, a_n=amp_n / scale, theta_n=theta_n,
+                    a_t=amp_t / scale, theta_t=theta_t)
+    return {"fabric": Tensor2(fab), "anisotropy": an.as_dict()}
 
 
 class Trajectory:

@@ -38,10 +38,9 @@ def next_half_edge(graph: NetworkGraph, tail: np.ndarray, vec: np.ndarray) -> np
     if n_he == 0:
         return np.zeros(0, np.int64)
     angle = pseudo_angle(vec)
-    order, sorted_tail, sorted_angle = _order_by_vertex_and_angle(tail, angle)
-    new_vertex = sorted_tail[1:] != sorted_tail[:-1]
-    same = ~new_vertex & (sorted_angle[1:] == sorted_angle[:-1])
-    if np.any(same):
+    order, sorted_tail, sorted_angle, new_vertex = _order_by_vertex_and_angle(tail, angle)
+    same = None if sorted_tail is None else ~new_vertex & (sorted_angle[1:] == sorted_angle[:-1])
+    if same is not None and np.any(same):
         k = int(np.flatnonzero(same)[0])
         raise NetworkError(f"two contacts leave vertex {int(sorted_tail[k])} in exactly the "
                            "same direction: the rotation system is undefined")
@@ -72,19 +71,24 @@ def pseudo_angle(vec: np.ndarray) -> np.ndarray:
 
 
 def _order_by_vertex_and_angle(tail: np.ndarray, angle: np.ndarray):
-    """``np.lexsort((angle, tail))`` and the sorted tails and angles, faster: one argsort of
-    the float key tail*8 + angle (|angle| <= 2), checked exactly against the angles; lexsort
-    only if two angles at one vertex are closer than the key's resolution (~1e-9)."""
-    if float(tail.max()) * 8.0 < 2.0 ** 40:
-        key = tail * 8.0
+    """``np.lexsort((angle, tail))`` and the sorted tails and angles.
+
+    Fast path: one stable argsort of the float key tail*16 + angle (|angle| <= 2). Rounding
+    is monotone, so the key never reorders two angles at a vertex, it can only tie them;
+    vertices are >= 12 apart in the key. Without ties the order is exactly lexsort's, and a
+    key step > 8 marks a new vertex. Returns (order, sorted tails or None, sorted angles or
+    None, new-vertex flags between consecutive sorted half-edges)."""
+    if float(tail.max()) * 16.0 < 2.0 ** 40:
+        key = tail * 16.0
         key += angle
         order = np.argsort(key, kind="stable")
-        t = tail[order]
-        a = angle[order]
-        if not (np.any(t[1:] < t[:-1]) or np.any((t[1:] == t[:-1]) & (a[1:] < a[:-1]))):
-            return order, t, a
+        step = np.diff(key[order])
+        if not np.any(step == 0.0):
+            return order, None, None, step > 8.0
     order = np.lexsort((angle, tail))
-    return order, tail[order], angle[order]
+    t, a = tail[order], angle[order]
+    new_vertex = t[1:] != t[:-1]
+    return order, t, a, new_vertex
 
 
 def label_cycles(nxt: np.ndarray) -> tuple[int, np.ndarray]:
@@ -104,11 +108,21 @@ def prefix_shifts(nxt: np.ndarray, face: np.ndarray, root: np.ndarray,
     List ranking by pointer jumping on the cycle cut open before its root: suffix sums of the
     shifts, then prefix = total - suffix, where total = 0 for a closed (contractible) face.
     """
+    crossing = np.flatnonzero((shift[:, 0] != 0) | (shift[:, 1] != 0))
+    return _prefix_on(nxt, face, root, crossing, lambda he: shift[he])
+
+
+def _edge_shift_of(edge_shift: np.ndarray):
+    """Image shift of half-edges from the edges' (2e: +shift, 2e + 1: -shift), on demand."""
+    return lambda he: edge_shift[he >> 1] * (1 - 2 * (he & 1))[:, None]
+
+
+def _prefix_on(nxt, face, root, crossing, shift_of) -> np.ndarray:
+    """:func:`prefix_shifts` given the half-edges with a non-zero shift and their shifts."""
     n = len(nxt)
     out = np.zeros((n, 2), np.int64)
     # Only faces with a half-edge crossing the cell boundary have non-zero prefixes: work on
     # their half-edges alone (a few per cent of a large network).
-    crossing = np.flatnonzero((shift[:, 0] != 0) | (shift[:, 1] != 0))
     if len(crossing) == 0:
         return out
     hot = np.zeros(len(root), bool)
@@ -119,7 +133,7 @@ def prefix_shifts(nxt: np.ndarray, face: np.ndarray, root: np.ndarray,
     nxt_sub = nxt[sub]
     succ = local[nxt_sub]
     succ[root[face[nxt_sub]] == nxt_sub] = -1   # the half-edge back to the root ends the list
-    suffix = shift[sub].copy()
+    suffix = shift_of(sub)
     active = np.flatnonzero(succ >= 0)
     while len(active):
         s = succ[active]
@@ -147,23 +161,36 @@ def face_roots(face: np.ndarray, n_faces: int) -> np.ndarray:
 
 def tessellate(graph: NetworkGraph) -> Tessellation:
     """Faces, areas, centroids and polygon vectors (20) of the network, vectorised."""
-    tail, vec, shift = half_edges(graph)
+    e = graph.n_edges
+    tail = np.empty(2 * e, np.int64)
+    tail[0::2] = graph.tail
+    tail[1::2] = graph.head
+    vec = np.empty((2 * e, 2))
+    vec[0::2] = graph.edge_vector
+    np.negative(graph.edge_vector, out=vec[1::2])
     nxt = next_half_edge(graph, tail, vec)
     n_faces, face = label_cycles(nxt)
     n_he = len(tail)
     root = face_roots(face, n_faces)
+    # Image shifts: only the few half-edges crossing the cell boundary have any.
+    es = graph.shift
+    ce = np.flatnonzero((es[:, 0] != 0) | (es[:, 1] != 0))
+    crossing = np.concatenate([2 * ce, 2 * ce + 1])
+    shift_of = _edge_shift_of(es)
 
     # A face closes on the torus only if its image shifts sum to zero; otherwise it wraps.
-    wraps = (np.bincount(face, weights=shift[:, 0], minlength=n_faces) != 0) | \
-        (np.bincount(face, weights=shift[:, 1], minlength=n_faces) != 0)
+    cs = shift_of(crossing)
+    wraps = (np.bincount(face[crossing], weights=cs[:, 0], minlength=n_faces) != 0) | \
+        (np.bincount(face[crossing], weights=cs[:, 1], minlength=n_faces) != 0)
     if np.any(wraps):
         raise NetworkError(f"{int(wraps.sum())} face(s) of the contact network wrap around the "
                            "periodic cell: the network does not percolate")
 
     # Tail of every half-edge in its face's frame, relative to the root vertex (small numbers).
-    m = prefix_shifts(nxt, face, root, shift)
+    m = _prefix_on(nxt, face, root, crossing, shift_of)
     pos = graph.positions
-    rel = pos[tail] - pos[tail[root]][face]
+    rel = pos[tail]
+    rel -= pos[tail[root]][face]
     moved = np.flatnonzero((m[:, 0] != 0) | (m[:, 1] != 0))
     rel[moved] += m[moved] @ graph.cell_matrix.T
     cross = rel[:, 0] * vec[:, 1] - rel[:, 1] * vec[:, 0]
@@ -208,12 +235,14 @@ def tessellate(graph: NetworkGraph) -> Tessellation:
         centroid_rel = moment / (6.0 * area[:, None])
     # Centroid relative to each half-edge's tail; the outer side of a boundary edge uses the
     # edge midpoint (the boundary point x^alpha of eq. (17)).
-    to_centroid = centroid_rel[face] - rel
+    to_centroid = centroid_rel[face]
+    to_centroid -= rel
     if outer >= 0:
         on_outer = face == outer
         to_centroid[on_outer] = 0.5 * vec[on_outer]
     # g = V_right - V_left for l along half-edge 2e: left face holds 2e, right face holds 2e+1.
-    g = (to_centroid[1::2] + vec[0::2]) - to_centroid[0::2]
+    g = to_centroid[1::2] + vec[0::2]
+    g -= to_centroid[0::2]
     h = polygon_vector_from_gap(g)
     centroid = centroid_rel + pos[tail[root]]
     if outer >= 0:

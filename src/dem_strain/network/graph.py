@@ -228,10 +228,15 @@ def build_graph(snapshot: Snapshot) -> NetworkGraph:
         kinds.append(np.full(len(side_t), SIDE))
         contacts.append(np.full(len(side_t), -1))
 
+    def cat(parts, dtype=None):
+        # one part (periodic cell): no copy; 10^6-row copies cost page faults, not just time
+        out = parts[0] if len(parts) == 1 else np.concatenate(parts)
+        return out if dtype is None else out.astype(dtype, copy=False)
+
     return NetworkGraph(
-        positions=np.concatenate(positions), vertex_kind=np.concatenate(vertex_kind),
-        particle=np.concatenate(particle), wall_of_vertex=np.concatenate(wall_of_vertex),
-        tail=np.concatenate(tails).astype(np.int64), head=np.concatenate(heads).astype(np.int64),
-        edge_vector=np.concatenate(vecs), shift=np.concatenate(shifts).astype(np.int64),
-        edge_kind=np.concatenate(kinds), contact=np.concatenate(contacts).astype(np.int64),
+        positions=cat(positions), vertex_kind=cat(vertex_kind),
+        particle=cat(particle), wall_of_vertex=cat(wall_of_vertex),
+        tail=cat(tails, np.int64), head=cat(heads, np.int64),
+        edge_vector=cat(vecs), shift=cat(shifts, np.int64),
+        edge_kind=cat(kinds), contact=cat(contacts, np.int64),
         periodic=snapshot.cell.periodic, cell_matrix=snapshot.cell.matrix, pruning=pruning)
