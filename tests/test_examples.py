@@ -51,3 +51,72 @@ def test_c_reference_checks_in_your_own_tests():
     proc = _run("-m", "pytest", "-q", "-p", "no:cacheprovider",
                 str(EXAMPLES / "test_reference_checks.py"))
     assert "4 passed" in proc.stdout
+
+
+# ---------------------------------------------------------------------------------------
+# the reference checks of example (c) themselves
+# ---------------------------------------------------------------------------------------
+
+def test_reference_checks_pass_on_exact_data_and_fail_with_a_clear_message():
+    import numpy as np
+
+    from dem_strain import ContactNetwork, Increment
+    from dem_strain.lattices import random_periodic_network, walled_lattice
+    from dem_strain.testing import (assert_identity, assert_strain_matches_cell,
+                                    assert_stress_matches_virial, assert_tensor_close,
+                                    deformed)
+    from dem_strain.trajectory import Trajectory
+    s0 = random_periodic_network(80, seed=4)
+    # small fluctuations: deformed() keeps the contacts, which must stay planar
+    s1 = deformed(s0, [[0.01, 0.03], [0.0, -0.02]], 0.01)
+    s2 = deformed(s1, [[0.01, 0.03], [0.0, -0.02]], 0.01)
+    result = Trajectory().compute([s0, s1, s2]).result
+    assert_strain_matches_cell(result)
+    assert_strain_matches_cell(result.increments[0])
+    net = ContactNetwork().compute(s0)
+    assert_identity(net)
+    inc = Increment(net).compute(s1)
+    assert_strain_matches_cell(inc)
+    # deformed() is exact: the increment is the requested gradient
+    assert_tensor_close(inc.displacement_gradient, [[0.01, 0.03], [0.0, -0.02]], atol=1e-14)
+    # walls: (19) = (15) under the documented wall kinematics
+    w = walled_lattice(5)
+    assert_strain_matches_cell(Increment(ContactNetwork().compute(w)).compute(w))
+    with pytest.raises(AssertionError, match=r"increment: displacement gradient \(19\) vs "
+                       r"boundary \(15\): differs by"):
+        bad = Increment(net).compute(s1)
+        bad._theta = bad.displacement_gradient + np.eye(2) * 1e-6
+        assert_strain_matches_cell(bad)
+    with pytest.raises(AssertionError, match="no increments"):
+        assert_strain_matches_cell(Trajectory().compute([s0]).result)
+    with pytest.raises(TypeError):
+        assert_strain_matches_cell(net)
+    with pytest.raises(AssertionError, match="NaN|differs"):
+        assert_tensor_close([[np.nan, 0], [0, 0]], np.zeros((2, 2)))
+
+
+def test_stress_check_reads_lammps_pressure_in_every_form():
+    import numpy as np
+
+    from dem_strain.lattices import random_periodic_network
+    from dem_strain.snapshot import Contacts
+    from dem_strain.tensors import stress_internal
+    from dem_strain.testing import assert_stress_matches_virial
+    from dataclasses import replace
+    s = random_periodic_network(60, seed=1)
+    rng = np.random.default_rng(0)
+    c = s.contacts
+    s = replace(s, contacts=Contacts(c.id1, c.id2, rng.normal(size=(len(c), 2)), c.branch),
+                _cache={}).validated()
+    sig = np.asarray(stress_internal(s))
+    pxx, pyy, pxy = -sig[0, 0], -sig[1, 1], -sig[1, 0]   # LAMMPS: one-sided, compression +
+    assert_stress_matches_virial(s, (pxx, pyy, pxy))
+    assert_stress_matches_virial(s, (pxx, pyy, 0.0, pxy, 0.0, 0.0))
+
+    class Frame:  # what LammpsRun hands a callback
+        snapshot, pressure = s, np.array([pxx, pyy, pxy])
+    assert_stress_matches_virial(Frame())
+    with pytest.raises(AssertionError, match="LAMMPS virial"):
+        assert_stress_matches_virial(s, (pxx, pyy, pxy + 1.0))
+    with pytest.raises(TypeError, match="lammps_pressure"):
+        assert_stress_matches_virial(s)

@@ -22,7 +22,7 @@ from dem_strain.tensors import identity_residual
 from dem_strain.testing import deformed, write_dumps
 from dem_strain.trajectory import Trajectory
 
-FUZZ = settings(max_examples=60, deadline=None, derandomize=True,
+FUZZ = settings(max_examples=150, deadline=None, derandomize=True,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 
 
@@ -223,7 +223,7 @@ def _apply(base: Snapshot, ops, rng) -> Snapshot:
     return replace(base, positions=pos, contacts=Contacts(id1, id2, force, branch), _cache={})
 
 
-@settings(max_examples=120, deadline=None, derandomize=True,
+@settings(max_examples=300, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow])
 @given(network_corruption(), st.sampled_from(["fast", "fast", "reference"]))
 def test_corrupted_planar_networks(case, method):

@@ -139,7 +139,9 @@ def deformed(snapshot: Snapshot, gradient, fluctuation: float = 0.0, seed: int =
     """A periodic ``snapshot`` mapped by ``I + gradient`` (upper triangular, as LAMMPS
     cells are) plus a random displacement of rms ``fluctuation`` per component, re-wrapped
     with image flags and with the same contacts (branch vectors recomputed). Its exact
-    displacement gradient is ``gradient``, whatever the fluctuation."""
+    displacement gradient is ``gradient``, whatever the fluctuation; keep the fluctuation
+    small (a few per cent of a contact) if the deformed state is tessellated too, since its
+    contacts must stay planar."""
     if not snapshot.cell.periodic:
         raise ValueError("deformed() maps periodic cells")
     grad = np.asarray(gradient, dtype=float)
