@@ -11,6 +11,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from .errors import InputError
 from .network import CONTACT, CORNER, PARTICLE, WALL, WALL_POINT, ContactNetwork
 from .snapshot import Cell, Snapshot
 from .tensor import Tensor2
@@ -126,11 +127,16 @@ def continue_cell(reference: Snapshot, current: Snapshot) -> Snapshot:
         return current
     lx = c1.lx
     if reference.image is not None and current.image is not None:
-        common, r0, r1 = np.intersect1d(reference.ids, current.ids, return_indices=True)
-        if len(common) < 3:
+        # k needs xy to within lx/2 only: a strided sample of a few thousand particles will do
+        r0 = np.arange(0, reference.n_particles, max(1, reference.n_particles // 4096))
+        try:
+            r1 = current.index_of(reference.ids[r0])
+        except InputError:
+            return current  # particles missing: Increment.compute names them
+        if len(r0) < 3:
             return current
-        a = reference.unwrapped[r0]
-        b = current.unwrapped[r1]
+        a = reference.positions[r0] + c0.shift(reference.image[r0])
+        b = current.positions[r1] + c1.shift(current.image[r1])
         a = a - a.mean(axis=0)
         b = b - b.mean(axis=0)
         fit, *_ = np.linalg.lstsq(a, b, rcond=None)     # b = a @ F^T
