@@ -105,7 +105,10 @@ def _images(snap: Snapshot) -> np.ndarray:
 
 def _near(snap: Snapshot, points: np.ndarray, margin: float) -> np.ndarray:
     """Which items (rows of (k, 2) points or (k, m, 2) point sets) come within ``margin`` of
-    the cell's bounding box: images far outside are left out, which keeps SVGs small."""
+    the cell's bounding box: images far outside are left out, which keeps SVGs small.
+    Off the torus everything is drawn (a free assembly may extend past its dump box)."""
+    if not snap.cell.periodic:
+        return np.ones(len(points), bool)
     h, o = snap.cell.matrix, snap.cell.origin
     corners = np.array([o, o + h[:, 0], o + h[:, 0] + h[:, 1], o + h[:, 1]])
     lo, hi = corners.min(axis=0) - margin, corners.max(axis=0) + margin
