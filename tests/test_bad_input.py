@@ -608,3 +608,18 @@ def test_network_errors_from_the_api_are_network_errors():
         ContactNetwork().compute(replace(s, contacts=Contacts(c.id1[keep], c.id2[keep],
                                                               c.force[keep], c.branch[keep]),
                                          _cache={}).validated())
+
+
+def test_unwritable_outputs_are_one_line_errors(run, valid, tmp_path):
+    a, c = run.write(*valid)
+    folder = tmp_path / "taken"
+    folder.mkdir()
+    assert main(["analyze", "--atoms", a, "--contacts", c, "--json", str(folder)]) == 2
+    err = run.capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(folder) in err[0] and "Is a directory" in err[0]
+    assert list(folder.iterdir()) == [] and not list(tmp_path.glob(".taken.*"))
+    assert main(["analyze", "--atoms", a, "--contacts", c, "--csv", a]) == 2  # a file
+    err = run.capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "Traceback" not in err[0]
+    with pytest.raises(OSError):
+        main(["--debug", "analyze", "--atoms", a, "--contacts", c, "--json", str(folder)])

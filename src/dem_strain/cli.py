@@ -143,6 +143,13 @@ def main(argv=None) -> int:
             raise
         print(f"dem-strain: error: {err}", file=sys.stderr)
         return EXIT_INPUT
+    except OSError as err:  # an output path that cannot be written (a folder, no such dir)
+        if args.debug:
+            raise
+        name = err.filename2 or err.filename  # a rename's target, not the temporary file
+        where = f"{name}: " if name else ""
+        print(f"dem-strain: error: {where}{err.strerror or err}", file=sys.stderr)
+        return EXIT_INPUT
     except KeyboardInterrupt:
         print("dem-strain: interrupted", file=sys.stderr)
         return 130
