@@ -67,7 +67,7 @@ def test_identity_39_approximately_on_random_assemblies(packing):
 # ---- assemblies -------------------------------------------------------------------------
 
 def test_assemblies_reach_gamma_stay_isotropic_and_round_trip(packing, tmp_path):
-    assert packing.residual_force < 1e-6
+    assert packing.residual_force < 1e-5
     gc, rattlers = packing.contact_coordination()
     assert 3.9 < gc < 5.5                       # jammed: about isostatic + a bit
     for g in (6.0, 5.0, 4.0, 3.5):
@@ -209,3 +209,128 @@ def test_floppy_count_of_the_honeycomb_lattice():
     # of self-stress on the torus): at least 16 - 2
     assert f >= 14
     assert count_floppy_modes(bn.stiffness_matrix(1.0, 0.1)) == 0
+
+
+# ---- an independent dense reference -----------------------------------------------------
+
+def _dense_reference(snapshot, kn, kt):
+    """K, G (34) by a plain dense implementation: periodic minimum-image bonds, 2x2 blocks
+    assembled in a loop, least-squares solve, stress as sum f l / S (no package tensors)."""
+    ids = snapshot.ids
+    index = {int(i): k for k, i in enumerate(ids)}
+    H = snapshot.cell.matrix
+    Hinv = np.linalg.inv(H)
+    x = snapshot.positions
+    n = len(ids)
+    bonds = []
+    for a, b in zip(snapshot.contacts.id1, snapshot.contacts.id2):
+        p, q = index[int(a)], index[int(b)]
+        d = x[q] - x[p]
+        d = d - H @ np.rint(Hinv @ d)
+        bonds.append((p, q, d))
+    A = np.zeros((2 * n, 2 * n))
+    for p, q, l in bonds:
+        nn = l / np.linalg.norm(l)
+        tt = np.array([-nn[1], nn[0]])
+        k = kn * np.outer(nn, nn) + kt * np.outer(tt, tt)
+        for i, si in ((p, -1), (q, 1)):
+            for j, sj in ((p, -1), (q, 1)):
+                A[2 * i:2 * i + 2, 2 * j:2 * j + 2] += si * sj * k
+    out = {}
+    for name, E in (("K", np.eye(2)), ("G", np.diag([1.0, -1.0]))):
+        b = np.zeros(2 * n)
+        for p, q, l in bonds:
+            nn = l / np.linalg.norm(l)
+            tt = np.array([-nn[1], nn[0]])
+            f = (kn * np.outer(nn, nn) + kt * np.outer(tt, tt)) @ (E @ l)
+            b[2 * p:2 * p + 2] += f      # affine force on p from q
+            b[2 * q:2 * q + 2] -= f
+        v = np.linalg.lstsq(A, b, rcond=1e-12)[0]
+        sig = np.zeros((2, 2))
+        for p, q, l in bonds:
+            nn = l / np.linalg.norm(l)
+            tt = np.array([-nn[1], nn[0]])
+            dl = E @ l + v[2 * q:2 * q + 2] - v[2 * p:2 * p + 2]
+            f = (kn * np.outer(nn, nn) + kt * np.outer(tt, tt)) @ dl
+            sig += np.outer(f, l)
+        sig /= abs(np.linalg.det(H))
+        out[name] = ((sig[0, 0] + sig[1, 1]) / 4.0 if name == "K"
+                     else (sig[0, 0] - sig[1, 1]) / 4.0)
+    return out
+
+
+@pytest.mark.parametrize("gamma,lam", [(5.3, 0.5), (4.2, 0.1), (4.6, 0.0)])
+def test_linear_matches_an_independent_dense_reference(gamma, lam, tmp_path):
+    a = make_assembly(90, gamma, seed=int(gamma * 10))
+    path = write_data(tmp_path / "a.data", a, origin=(2.0, -1.0), tilt=1.1)
+    s = read_data(path).snapshot()
+    ref = _dense_reference(s, 1.5, 1.5 * lam)
+    r = solve_linear(s, 1.5, 1.5 * lam)
+    assert r.status == "ok"
+    assert r.K == pytest.approx(ref["K"], rel=1e-9)
+    assert r.G == pytest.approx(ref["G"], rel=1e-9)
+
+
+# ---- CLI --------------------------------------------------------------------------------
+
+def test_cli_moduli_linear_and_theory(packing, tmp_path):
+    import json
+
+    from dem_strain.cli import main
+    a = make_assembly(0, 4.7, packing=packing)
+    path = write_data(tmp_path / "a.data", a, rattlers=3)
+    for solver in ("linear", "theory"):
+        out = tmp_path / f"{solver}.json"
+        assert main(["--quiet", "moduli", "--data", str(path), "--kn", "2", "--kt", "0.6",
+                     "--solver", solver, "--json", str(out)]) == 0
+        d = json.loads(out.read_text())
+        for key in ("K", "G", "gamma", "n_particles", "n_bonds", "n_rattlers",
+                    "floppy_modes", "status", "theory", "wall_time_s"):
+            assert key in d
+        assert d["n_rattlers"] == 3 and d["n_particles"] == a.n_particles + 3
+        assert d["n_bonds"] == a.n_bonds and d["status"] == "ok"
+        for model in ("uniform_strain", "uniform_stress", "heuristic"):
+            for geom in ("measured", "idealised"):
+                assert set(d["theory"][model][geom]) == {"K", "G"}
+        assert d["theory"]["geometry"]["m_s_l0_h0"] == pytest.approx(2.0, rel=0.1)
+    lin = json.loads((tmp_path / "linear.json").read_text())
+    th = json.loads((tmp_path / "theory.json").read_text())
+    assert th["K"] == lin["theory"]["heuristic"]["measured"]["K"]
+    assert lin["K"] == pytest.approx(solve_linear(read_data(path).snapshot(), 2, 0.6).K,
+                                     rel=1e-12)
+
+
+def test_cli_moduli_bad_input_is_one_line(tmp_path, capsys):
+    from dem_strain.cli import main
+    a = make_assembly(60, 5.0, seed=3)
+    path = write_data(tmp_path / "a.data", a)
+    out = str(tmp_path / "o.json")
+    assert main(["moduli", "--data", str(path), "--kn", "-1", "--kt", "0", "--json", out]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "k_n" in err
+    assert main(["moduli", "--data", str(tmp_path / "nope.data"), "--kn", "1", "--kt", "0",
+                 "--json", out]) == 2
+    no_bonds = tmp_path / "nb.data"
+    text = path.read_text() if hasattr(path, "read_text") else open(path).read()
+    head, _ = text.split("\nBonds\n")
+    no_bonds.write_text(head.replace(f"{a.n_bonds} bonds", "0 bonds"))
+    assert main(["moduli", "--data", str(no_bonds), "--kn", "1", "--kt", "0",
+                 "--json", out]) == 2
+    assert "bond" in capsys.readouterr().err
+    assert not (tmp_path / "o.json").exists()
+
+
+def test_study_smoke_without_lammps(tmp_path):
+    from dem_strain.cli import main
+    out = tmp_path / "study"
+    assert main(["--quiet", "study", "moduli", "--no-lammps", "--particles", "50", "--seeds",
+                 "1", "--gammas", "4.5", "5.12", "--lambdas", "0", "0.5", "--out",
+                 str(out)]) == 0
+    for f in ("sweep.csv", "packing_density.csv", "speed_accuracy.csv", "README.md",
+              "fig3_packing_density.png", "fig4_bulk_lambda0.5.png", "fig6_shear_vs_lambda.png",
+              "fig7_bulk_vs_gamma.png", "fig8_shear_vs_gamma.png", "fig_failure.png",
+              "fig_speed_accuracy.png"):
+        assert (out / f).is_file(), f
+    assert "Bounds" in (out / "README.md").read_text()
+    assert main(["--quiet", "study", "moduli", "--replot", "--out", str(out)]) == 0
+    assert main(["--quiet", "study", "moduli", "--gammas", "7", "--out", str(out)]) == 2

@@ -6,7 +6,8 @@ Recipe (the paper's assemblies: jammed, isotropic, narrow size distribution):
    ``[1 - spread, 1 + spread] * r`` (default spread 0.2: narrow, yet enough polydispersity
    that a 2D packing does not crystallise), placed at random in a square periodic cell at a
    packing fraction ``phi`` above jamming (about 0.84 in 2D), then relaxed to a minimum of the
-   harmonic soft-disk energy sum (overlap)^2 / 2 with L-BFGS (scipy). This is the standard
+   harmonic soft-disk energy sum (overlap)^2 / 2 with FIRE (Bitzek et al. 2006; numpy, no
+   BLAS threads: scipy's L-BFGS-B was 5x slower here with other jobs on the cores). This is the standard
    numerical jamming protocol (O'Hern et al. 2003): the result is a mechanically stable,
    statistically isotropic packing. It is cheap (no LAMMPS, about 1 s for 1000 disks) and
    its randomness comes from one seed.
@@ -30,7 +31,6 @@ import os
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import minimize
 from scipy.spatial import cKDTree
 
 from ..errors import InputError, NetworkError
@@ -104,9 +104,9 @@ def covered_fraction(cell: Cell, positions: np.ndarray, radii: np.ndarray) -> fl
 
 
 def jammed_packing(n: int, phi: float = 0.86, seed: int = 0, radius: float = 0.5,
-                   spread: float = 0.2, gtol: float = 1e-10) -> Packing:
+                   spread: float = 0.2, gtol: float = 1e-6) -> Packing:
     """A jammed periodic packing of ``n`` soft disks at packing fraction ``phi`` (sum of disk
-    areas over cell area), relaxed with L-BFGS to a force residual ``gtol`` (in units of the
+    areas over cell area), relaxed with FIRE to a force residual ``gtol`` (in units of the
     soft-disk stiffness times the mean radius). See the module docstring."""
     if n < 10:
         raise InputError(f"need at least 10 particles for a packing (got {n})")
@@ -142,14 +142,48 @@ def jammed_packing(n: int, phi: float = 0.86, seed: int = 0, radius: float = 0.5
         np.add.at(grad, j, -g)
         return e, grad.ravel()
 
-    res = minimize(energy, x0.ravel(), jac=True, method="L-BFGS-B",
-                   options={"maxiter": 20000, "maxcor": 20, "gtol": gtol * radius,
-                            "ftol": 1e-16})
-    x = np.mod(res.x.reshape(n, 2), box)
+    xmin = fire_minimize(energy, x0.ravel(), ftol=gtol * radius, dt=0.1 * radius)
+    x = np.mod(xmin.reshape(n, 2), box)
     e, g = energy(x.ravel())
     cell = Cell(origin=(0.0, 0.0), matrix=((side, 0.0), (0.0, side)), periodic=True)
     return Packing(cell=cell, positions=x, radii=radii, seed=seed, phi_target=phi,
                    residual_force=float(np.abs(g).max()), energy=float(e))
+
+
+def fire_minimize(energy, x0: np.ndarray, ftol: float, dt: float = 0.1,
+                  max_steps: int = 200000) -> np.ndarray:
+    """FIRE energy minimisation (Bitzek et al. 2006, standard parameters, unit masses):
+    ``energy(x) -> (E, grad)``; stops when max |grad| < ``ftol`` or after ``max_steps``."""
+    x = np.array(x0, dtype=float)
+    v = np.zeros_like(x)
+    alpha, a0, n_min, f_inc, f_dec, f_alpha, dt_max = 0.1, 0.1, 5, 1.1, 0.5, 0.99, 2.5 * dt
+    since = 0
+    _, g = energy(x)
+    f = -g
+    for _ in range(max_steps):
+        if np.abs(f).max() < ftol:
+            break
+        power = float(f @ v)
+        if power > 0:
+            fn = np.linalg.norm(f)
+            vn = np.linalg.norm(v)
+            v = (1 - alpha) * v + alpha * vn * f / (fn + 1e-300)
+            since += 1
+            if since > n_min:
+                dt = min(dt * f_inc, dt_max)
+                alpha *= f_alpha
+        else:
+            v[:] = 0.0
+            dt *= f_dec
+            alpha = a0
+            since = 0
+        # velocity Verlet with unit masses
+        v += 0.5 * dt * f
+        x += dt * v
+        _, g = energy(x)
+        f = -g
+        v += 0.5 * dt * f
+    return x
 
 
 def delaunay_pairs(packing: Packing):

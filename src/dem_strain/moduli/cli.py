@@ -1,4 +1,10 @@
-"""CLI commands of the moduli package (registered by dem_strain.cli)."""
+"""CLI commands of the moduli package (registered by dem_strain.cli).
+
+    dem-strain moduli --data FILE --kn KN --kt KT [--solver linear|lammps|theory] --json OUT
+    dem-strain study moduli [--gammas ...] [--lambdas ...] [--particles N] [--out docs/moduli]
+"""
+
+from __future__ import annotations
 
 
 def register(sub, studies) -> None:
@@ -7,3 +13,74 @@ def register(sub, studies) -> None:
     Each parser sets ``func=callable(args) -> int`` (exit code); raise DemStrainError
     subclasses for bad input (the CLI prints them as one line and exits non-zero).
     """
+    p = sub.add_parser(
+        "moduli", help="elastic moduli K, G of a bonded non-rotating disk network",
+        description="Bulk and shear moduli (Kruyt & Rothenburg 1996, eqs. 33-35) of the "
+        "bonded network in a LAMMPS data file (Atoms + Bonds; periodic cell; rattlers "
+        "allowed), with the contact law (31),(32), by an exact sparse linear solve, by "
+        "LAMMPS (bond_style bpm/rotational, rotations frozen) or by the heuristic theory "
+        "(52),(53); the theory (46)-(55) is always reported alongside.")
+    p.add_argument("--data", required=True, help="LAMMPS data file with Atoms and Bonds")
+    p.add_argument("--kn", type=float, required=True, help="normal bond stiffness k_n")
+    p.add_argument("--kt", type=float, required=True, help="tangential bond stiffness k_t")
+    p.add_argument("--solver", default="linear", choices=["linear", "lammps", "theory"])
+    p.add_argument("--json", required=True, help="output JSON file (written atomically)")
+    p.add_argument("--no-floppy", action="store_true",
+                   help="do not count floppy modes (dense eigenvalues; large networks)")
+    p.add_argument("--eps", type=float, default=None,
+                   help="lammps: strain amplitude (default 1e-6 for k_t = 0, else "
+                   "min(1e-3, max(1e-5, 1.5e-6 lambda / rtol)))")
+    p.add_argument("--rtol", type=float, default=None,
+                   help="lammps: stop relaxing at max |F| < rtol k_n eps l0 (default 1e-6 "
+                   "for k_t = 0, else 1e-4)")
+    p.add_argument("--steps", type=int, default=200000, help="lammps: step budget per load")
+    p.set_defaults(func=_cmd_moduli)
+
+    s = studies.add_parser(
+        "moduli", help="sweep gamma and lambda; the paper's Figs. 3-8, failure and speed charts",
+        description="Builds jammed bonded assemblies, sweeps the coordination number gamma "
+        "and lambda = k_t/k_n with the linear and LAMMPS solvers and the theory, writes CSV, "
+        "PNG figures and a README comparison under --out.")
+    s.add_argument("--gammas", type=float, nargs="+", default=None)
+    s.add_argument("--lambdas", type=float, nargs="+", default=None)
+    s.add_argument("--particles", type=int, default=400)
+    s.add_argument("--seeds", type=int, default=2, help="packings per gamma (linear)")
+    s.add_argument("--lammps-lambdas", type=float, nargs="+", default=None,
+                   help="lambdas also run with LAMMPS (default: 0 0.1 0.5 1)")
+    s.add_argument("--lammps-steps", type=int, default=40000,
+                   help="LAMMPS step budget per load in the sweep")
+    s.add_argument("--no-lammps", action="store_true", help="linear and theory only")
+    s.add_argument("--out", default="docs/moduli")
+    s.add_argument("--replot", action="store_true",
+                   help="only redraw figures and README from the CSV under --out")
+    s.set_defaults(func=_cmd_study)
+
+
+def _cmd_moduli(args) -> int:
+    from ..reports import atomic_write_json
+    from .api import compute_moduli
+    opts = {"eps": args.eps, "rtol": args.rtol, "steps": args.steps}
+    data = compute_moduli(args.data, args.kn, args.kt, solver=args.solver,
+                          count_floppy=not args.no_floppy, lammps_options=opts)
+    atomic_write_json(args.json, data)
+    if not getattr(args, "quiet", False):
+        fl = data["floppy_modes"]
+        print(f"{args.solver}: K = {data['K']:.10g}  G = {data['G']:.10g}  status "
+              f"{data['status']}  gamma {data['gamma']:.4f}  floppy modes "
+              f"{'-' if fl is None else fl}  ({data['wall_time_s']:.3g} s)")
+        h = data["theory"]["heuristic"]
+        print(f"heuristic (52),(53) measured: K = {h['measured']['K']:.6g} G = "
+              f"{h['measured']['G']:.6g};  (54),(55): K = {h['idealised']['K']:.6g} "
+              f"G = {h['idealised']['G']:.6g}")
+        print(f"wrote {args.json}")
+    return 0
+
+
+def _cmd_study(args) -> int:
+    from .study import replot, run_study
+    if args.replot:
+        return replot(args.out, quiet=getattr(args, "quiet", False))
+    return run_study(gammas=args.gammas, lambdas=args.lambdas, particles=args.particles,
+                     seeds=args.seeds, lammps_lambdas=args.lammps_lambdas,
+                     lammps_steps=args.lammps_steps, use_lammps=not args.no_lammps,
+                     out=args.out, quiet=getattr(args, "quiet", False))

@@ -25,8 +25,9 @@ strain must be large enough (default e = 1e-3; the error from geometric nonlinea
 O(e)) and ftol above that floor.
 
 Status: ``ok``; ``not-converged`` when a load's relaxation hits its step budget with
-max |F| >= ftol (the numbers are still reported, flagged); ``mechanism`` when a modulus
-vanishes (below 1e-8 of the affine normal modulus), as in the linear solver.
+max |F| >= ftol (the numbers are still reported, flagged); ``mechanism`` when a modulus is
+below what the residual can resolve, 100 rtol times the affine normal modulus
+(1/4S) sum k_n |l|^2 (the linear solver's threshold is 1e-8).
 """
 
 from __future__ import annotations
@@ -70,6 +71,18 @@ def default_dynamics(bn: BondNetwork, radii: np.ndarray, kn: float, kt: float):
     return 0.3 / omega_max, 2.0 * float(m.mean()) * omega_min
 
 
+def default_load(kn: float, kt: float, eps: float | None, rtol: float | None):
+    """Strain amplitude and residual tolerance (see :func:`solve_lammps`)."""
+    lam = kt / kn
+    if rtol is None:
+        rtol = 1e-6 if lam == 0 else 1e-4
+    if eps is None:
+        eps = 1e-6 if lam == 0 else min(1e-3, max(1e-5, 1.5e-6 * lam / rtol))
+    if not (rtol > 0):
+        raise InputError(f"residual tolerance must be positive (got {rtol:g})")
+    return float(eps), float(rtol)
+
+
 def run_deck(data: str | os.PathLike, kn: float, kt: float, load: str, eps: float,
              ftol: float, steps: int, dt: float, damp: float, out_prefix: str,
              check: int = 50) -> dict:
@@ -104,7 +117,7 @@ def run_deck(data: str | os.PathLike, kn: float, kt: float, load: str, eps: floa
 
 
 def solve_lammps(source: str | os.PathLike | Snapshot, kn: float, kt: float, *,
-                 eps: float = 1e-3, rtol: float = 1e-4, steps: int = 200000,
+                 eps: float | None = None, rtol: float | None = None, steps: int = 200000,
                  dt: float | None = None, damp: float | None = None,
                  workdir: str | os.PathLike | None = None, count_floppy: bool = True,
                  keep_files: bool = False) -> ModuliResult:
@@ -113,10 +126,17 @@ def solve_lammps(source: str | os.PathLike | Snapshot, kn: float, kt: float, *,
     ``source``: a LAMMPS data file (atom_style bpm/sphere with Bonds) or a Snapshot whose
     contacts are the bonds (written to a data file first). ``ftol = rtol k_n e l0`` (l0 the
     mean bond length): the residual force relative to a typical bond force.
+
+    Defaults (:func:`default_load`, measured in tests/test_moduli_lammps.py): lambda = 0 has
+    no shear-angle floor, so e = 1e-6 (geometric nonlinearity negligible even next to the
+    rigidity threshold, where non-affine motion is large) and rtol = 1e-6; lambda > 0 needs
+    the tangential force well above the acos floor Ks r 1.5e-8: e = min(1e-3, max(1e-5,
+    1.5e-6 lambda / rtol)) with rtol = 1e-4.
     """
     from .assemblies import write_snapshot_data
     from .theory import _check_stiffness
     kn, kt = _check_stiffness(kn, kt)
+    eps, rtol = default_load(kn, kt, eps, rtol)
     if not (0 < eps < 0.05):
         raise InputError(f"strain amplitude must be in (0, 0.05) (got {eps:g})")
     t0 = time.perf_counter()
@@ -171,7 +191,8 @@ def solve_lammps(source: str | os.PathLike | Snapshot, kn: float, kt: float, *,
         moduli = [loads["bulk"].modulus, loads["pure_shear"].modulus]
         if not all(r["converged"] for r in runs.values()):
             status = "not-converged"
-        elif any(not np.isfinite(m) or m < MECHANISM_MODULUS * scale for m in moduli):
+        elif any(not np.isfinite(m) or m < max(MECHANISM_MODULUS, 100 * rtol) * scale
+                 for m in moduli):
             status = "mechanism"
         else:
             status = "ok"

@@ -1,0 +1,636 @@
+"""``dem-strain study moduli``: sweep gamma and lambda, reproduce the paper's Figs. 3-8 from
+our own assemblies, chart where the methods fail and speed against accuracy.
+
+Everything plotted is computed here, from assemblies built by :mod:`.assemblies`:
+
+* ``packing_density.csv`` / ``fig3_packing_density.png``: contact coordination number and
+  covered area fraction of jammed packings at several packing fractions, narrow (spread 0.2)
+  and equal (spread 0) disks, against eq. (43);
+* ``sweep.csv``: one row per (packing seed, gamma, lambda, solver) with K, G, status, floppy
+  modes, relaxation steps, wall time and every theory value (measured and idealised
+  geometry; discrete uniform-strain and uniform-stress moduli of the actual contacts);
+* ``fig4_bulk_lambda0.5.png``, ``fig5_shear_lambda0.5.png``: K, G vs gamma at lambda 0.5
+  with both bounds; ``fig6_shear_vs_lambda.png``: G vs lambda at gamma = 5.12;
+  ``fig7_bulk_vs_gamma.png``, ``fig8_shear_vs_gamma.png``: K, G vs gamma for several lambda
+  against (54), (55);
+* ``fig_failure.png``: modulus, floppy modes per particle and LAMMPS relaxation length vs
+  gamma near the rigidity threshold, several lambda;
+* ``speed_accuracy.csv`` / ``fig_speed_accuracy.png``: error against the linear solve vs
+  wall time for the theory, the linear solve and LAMMPS at several relaxation lengths;
+* ``README.md``: the numbers that compare with the paper's statements.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..reports import atomic_write_text
+from . import theory
+from .assemblies import jammed_packing, make_assembly
+from .linear import BondNetwork, affine_scale, solve_linear
+
+DEFAULT_GAMMAS = (3.0, 3.25, 3.5, 3.75, 3.9, 4.0, 4.1, 4.25, 4.5, 4.75, 5.0, 5.12, 5.25,
+                  5.5, 5.75, 6.0)
+DEFAULT_LAMBDAS = (0.0, 0.05, 0.1, 0.25, 0.5, 0.75, 1.0)
+DEFAULT_LAMMPS_LAMBDAS = (0.0, 0.1, 0.5, 1.0)
+PACKING_PHIS = (0.84, 0.85, 0.86, 0.88, 0.90, 0.93, 0.96)
+PHI = 0.86          # packing fraction of the sweep's packings
+KN = 1.0
+
+
+def _say(quiet, *a):
+    if not quiet:
+        print(*a, flush=True)
+
+
+def _write_csv(path: Path, df) -> None:
+    atomic_write_text(path, df.to_csv(index=False, float_format="%.10g"))
+
+
+# ---------------------------------------------------------------------------------------------
+# data
+# ---------------------------------------------------------------------------------------------
+
+def packing_density_table(n: int, quiet: bool = False):
+    """Jammed packings at several packing fractions: contact gamma and covered fraction."""
+    import pandas as pd
+    rows = []
+    for spread in (0.2, 0.0):
+        for phi in PACKING_PHIS:
+            t0 = time.perf_counter()
+            pk = jammed_packing(n, phi=phi, seed=100 + int(phi * 1000), spread=spread)
+            g, ratt = pk.contact_coordination()
+            rows.append({"spread": spread, "phi_nominal": phi,
+                         "packing_density": pk.packing_density(), "gamma_contacts": g,
+                         "rattlers": ratt, "n": n, "residual_force": pk.residual_force,
+                         "eq43": theory.packing_density(g) if g > 2 else np.nan,
+                         "wall_time_s": time.perf_counter() - t0})
+            _say(quiet, f"packing spread {spread} phi {phi}: gamma {g:.3f}, "
+                        f"eta {rows[-1]['packing_density']:.4f}")
+    return pd.DataFrame(rows)
+
+
+def _theory_columns(bn: BondNetwork, lam: float) -> dict:
+    geo = theory.measured_geometry(bn.network)
+    pred = theory.predictions(geo, geo.gamma, KN, lam * KN)
+    aff = theory.affine_moduli(bn.network, KN, lam * KN)
+    low = theory.uniform_stress_moduli(bn.network, KN, lam * KN)
+    out = {"m_s": geo.m_s, "l0": geo.l0, "h0": geo.h0, "ms_l0_h0": geo.identity_39,
+           "h0_over_l0": geo.ratio_42, "tan_pi_over_gamma": theory.h0_over_l0(geo.gamma),
+           "affine_scale": affine_scale(bn, KN),
+           "K_aff": aff["K"], "G_aff": aff["G"], "K_ustress": low["K"], "G_ustress": low["G"]}
+    for key, short in (("uniform_strain", "eps"), ("uniform_stress", "sig"),
+                       ("heuristic", "heu")):
+        for geom, g in (("measured", "meas"), ("idealised", "ideal")):
+            out[f"K_{short}_{g}"] = pred[key][geom]["K"]
+            out[f"G_{short}_{g}"] = pred[key][geom]["G"]
+    return out
+
+
+def sweep(n: int, gammas, lambdas, seeds: int, lammps_lambdas, lammps_steps: int,
+          use_lammps: bool, workdir: Path, quiet: bool = False):
+    """The gamma x lambda sweep: linear on every packing seed, LAMMPS on seed 0."""
+    import pandas as pd
+    rows = []
+    for seed in range(seeds):
+        pk = jammed_packing(n, phi=PHI, seed=seed)
+        eta = pk.packing_density()
+        for gamma in gammas:
+            a = make_assembly(0, gamma, packing=pk)
+            snap = a.snapshot()
+            bn = BondNetwork.from_snapshot(snap)
+            base = {"seed": seed, "gamma_target": gamma, "gamma": bn.network.coordination,
+                    "n_particles": a.n_particles, "n_network": len(bn.rows),
+                    "n_bonds": a.n_bonds, "n_rattlers": bn.network.n_rattlers,
+                    "packing_density": eta, "anisotropy": a.anisotropy(),
+                    "max_gap": a.info["max_gap"]}
+            for lam in lambdas:
+                th = _theory_columns(bn, lam)
+                r = solve_linear(snap, KN, lam * KN, network=bn)
+                rows.append({**base, "lambda": lam, "solver": "linear", "K": r.K, "G": r.G,
+                             "G_35": r.G_35, "status": r.status,
+                             "floppy_modes": r.floppy_modes, "steps_bulk": np.nan,
+                             "steps_shear": np.nan, "residual": r.extra["residual"],
+                             "wall_time_s": r.wall_time_s, **th})
+                _say(quiet, f"seed {seed} gamma {gamma:5.2f} lambda {lam:4.2f} linear: "
+                            f"K {r.K:.5g} G {r.G:.5g} {r.status} floppy {r.floppy_modes} "
+                            f"({r.wall_time_s:.2f} s)")
+                if use_lammps and seed == 0 and any(abs(lam - x) < 1e-12
+                                                    for x in lammps_lambdas):
+                    from .lammps_solver import solve_lammps
+                    q = solve_lammps(snap, KN, lam * KN, steps=lammps_steps,
+                                     workdir=workdir, count_floppy=False)
+                    rows.append({**base, "lambda": lam, "solver": "lammps", "K": q.K,
+                                 "G": q.G, "G_35": np.nan, "status": q.status,
+                                 "floppy_modes": r.floppy_modes,
+                                 "steps_bulk": q.extra["steps"]["bulk"],
+                                 "steps_shear": q.extra["steps"]["shear"],
+                                 "residual": max(q.extra["fmax_lammps"].values())
+                                 / q.extra["ftol"],
+                                 "eps": q.extra["eps"], "wall_time_s": q.wall_time_s, **th})
+                    _say(quiet, f"    lammps: K {q.K:.5g} G {q.G:.5g} {q.status} steps "
+                                f"{q.extra['steps']} ({q.wall_time_s:.1f} s)")
+    return pd.DataFrame(rows)
+
+
+def speed_accuracy(n: int, workdir: Path, quiet: bool = False, use_lammps: bool = True):
+    """Error against the linear solve vs wall time, on two networks."""
+    import pandas as pd
+    rows = []
+    pk = jammed_packing(n, phi=PHI, seed=0)
+    for gamma, lam in ((5.0, 0.5), (4.25, 0.5), (4.5, 0.0)):
+        a = make_assembly(0, gamma, packing=pk)
+        snap = a.snapshot()
+        t0 = time.perf_counter()
+        ref = solve_linear(snap, KN, lam * KN, count_floppy=False)
+        t_lin = time.perf_counter() - t0
+
+        def add(method, K, G, wall, **kw):
+            err = max(abs(K / ref.K - 1), abs(G / ref.G - 1))
+            rows.append({"gamma": gamma, "lambda": lam, "method": method, "K": K, "G": G,
+                         "error": err, "wall_time_s": wall, **kw})
+            _say(quiet, f"speed/accuracy gamma {gamma} lambda {lam} {method}: error "
+                        f"{err:.3g} in {wall:.3g} s")
+
+        add("linear", ref.K, ref.G, t_lin, residual=ref.extra["residual"])
+        # theory: the tessellation (measured geometry) is part of its cost
+        t0 = time.perf_counter()
+        bn = BondNetwork.from_snapshot(snap)
+        geo = theory.measured_geometry(bn.network)
+        pred = theory.predictions(geo, geo.gamma, KN, lam * KN)
+        t_th = time.perf_counter() - t0
+        for key in ("heuristic", "uniform_strain", "uniform_stress"):
+            add(f"theory {key} (measured)", pred[key]["measured"]["K"],
+                pred[key]["measured"]["G"], t_th)
+        t0 = time.perf_counter()
+        p2 = theory.predictions(None, 2.0 * a.n_bonds / a.n_particles, KN, lam * KN)
+        add("theory (54),(55) idealised", p2["heuristic"]["idealised"]["K"],
+            p2["heuristic"]["idealised"]["G"], time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        aff = theory.affine_moduli(bn.network, KN, lam * KN)
+        add("discrete uniform strain", aff["K"], aff["G"], time.perf_counter() - t0 + t_th)
+        if use_lammps:
+            from .lammps_solver import solve_lammps
+            for steps in (0, 100, 200, 400, 800, 1600, 3200, 6400):
+                q = solve_lammps(snap, KN, lam * KN, steps=steps, rtol=1e-12 if lam == 0
+                                 else 1e-9, workdir=workdir, count_floppy=False)
+                add(f"lammps {steps} steps", q.K, q.G, q.wall_time_s, steps=steps,
+                    status=q.status)
+            q = solve_lammps(snap, KN, lam * KN, workdir=workdir, count_floppy=False)
+            add("lammps converged (default rtol)", q.K, q.G, q.wall_time_s,
+                steps=max(q.extra["steps"].values()), status=q.status)
+    return pd.DataFrame(rows)
+
+
+# ---------------------------------------------------------------------------------------------
+# figures
+# ---------------------------------------------------------------------------------------------
+
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _mean_by_gamma(df, col):
+    g = df.groupby("gamma_target")
+    return g["gamma"].mean().values, g[col].mean().values, g[col].std().fillna(0).values
+
+
+def fig3(pd_table, out: Path):
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    gg = np.linspace(3.5, 6.2, 100)
+    ax.plot(gg, [theory.packing_density(g) for g in gg], "k-", label="eq. (43)")
+    for spread, mk in ((0.2, "o"), (0.0, "s")):
+        d = pd_table[(pd_table.spread == spread) & (pd_table.gamma_contacts > 3)]
+        ax.plot(d.gamma_contacts, d.packing_density, mk, mfc="none",
+                label=f"jammed packings, radius spread {spread:g}")
+    ax.set_xlabel("coordination number gamma (contacts, rattlers excluded;\n"
+                  "packings with gamma < 3 did not jam and are left out)")
+    ax.set_ylabel("packing density eta")
+    ax.legend(fontsize=8)
+    ax.set_title("Fig. 3: packing density vs coordination number")
+    fig.tight_layout()
+    fig.savefig(out / "fig3_packing_density.png", dpi=120)
+    plt.close(fig)
+
+
+def _bounds_figure(df, lam, col, out, name, title):
+    plt = _plt()
+    lin = df[(df.solver == "linear") & np.isclose(df["lambda"], lam)]
+    lmp = df[(df.solver == "lammps") & np.isclose(df["lambda"], lam)]
+    fig, ax = plt.subplots(figsize=(6, 4.3))
+    x, y, s = _mean_by_gamma(lin, col)
+    ax.errorbar(x, y, yerr=s, fmt="o", color="C0", label="linear solve (mean, std over packings)")
+    if len(lmp):
+        ok = lmp.status == "ok"
+        ax.plot(lmp.gamma[ok], lmp[col][ok], "x", color="C3", ms=8, label="LAMMPS (ok)")
+        if (~ok).any():
+            ax.plot(lmp.gamma[~ok], lmp[col][~ok], "+", color="C7", ms=8,
+                    label="LAMMPS (not-converged / mechanism)")
+    for c, lab, sty in ((f"{col}_eps_meas", "uniform strain (46)/(47), measured", "C1-"),
+                        (f"{col}_eps_ideal", "uniform strain, idealised (39),(42)", "C1--"),
+                        (f"{col}_sig_meas", "uniform stress (50)/(51), measured", "C2-"),
+                        (f"{col}_sig_ideal", "uniform stress, idealised", "C2--"),
+                        (f"{col}_aff", "uniform strain, discrete (upper bound)", "C1:"),
+                        (f"{col}_ustress", "uniform stress, discrete (lower bound)", "C2:")):
+        x, y, _ = _mean_by_gamma(lin, c)
+        ax.plot(x, y, sty, label=lab, lw=1.2)
+    ax.set_xlabel("coordination number gamma")
+    ax.set_ylabel(f"{col} / k_n")
+    ax.set_title(title)
+    ax.set_ylim(bottom=0)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / name, dpi=120)
+    plt.close(fig)
+
+
+def fig6(df, out: Path, gamma=5.12):
+    plt = _plt()
+    lin = df[(df.solver == "linear") & np.isclose(df.gamma_target, gamma)]
+    lmp = df[(df.solver == "lammps") & np.isclose(df.gamma_target, gamma)]
+    if not len(lin):
+        return
+    fig, ax = plt.subplots(figsize=(6, 4.3))
+    g = lin.groupby("lambda")
+    lam = np.array(sorted(lin["lambda"].unique()))
+    ax.errorbar(lam, g.G.mean().values, yerr=g.G.std().fillna(0).values, fmt="o",
+                label="linear solve")
+    if len(lmp):
+        ax.plot(lmp["lambda"], lmp.G, "x", color="C3", ms=8, label="LAMMPS")
+    for c, lab, sty in (("G_eps_meas", "uniform strain (47), measured", "C1-"),
+                        ("G_sig_meas", "uniform stress (51), measured", "C2-"),
+                        ("G_aff", "uniform strain, discrete", "C1:"),
+                        ("G_ustress", "uniform stress, discrete", "C2:"),
+                        ("G_heu_meas", "heuristic (53), measured", "C4-"),
+                        ("G_heu_ideal", "heuristic (55)", "C4--")):
+        ax.plot(lam, g[c].mean().values, sty, label=lab)
+    ax.set_xlabel("lambda = k_t / k_n")
+    ax.set_ylabel("G / k_n")
+    ax.set_title(f"Fig. 6: shear modulus vs lambda, gamma = {gamma}")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "fig6_shear_vs_lambda.png", dpi=120)
+    plt.close(fig)
+
+
+def fig78(df, out: Path, col: str, name: str, title: str, lambdas=(0.0, 0.1, 0.25, 0.5, 1.0)):
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.2, 4.5))
+    gg = np.linspace(4.0, 6.0, 50)
+    for k, lam in enumerate(lambdas):
+        lin = df[(df.solver == "linear") & np.isclose(df["lambda"], lam)]
+        if not len(lin):
+            continue
+        c = f"C{k}"
+        ok = lin[lin.status == "ok"]
+        mech = lin[lin.status != "ok"]
+        x, y, s = _mean_by_gamma(ok, col) if len(ok) else ([], [], [])
+        ax.errorbar(x, y, yerr=s, fmt="o", color=c, ms=4, label=f"linear, lambda {lam:g}")
+        if len(mech):
+            ax.plot(mech.gamma, mech[col], "o", mfc="none", color=c, ms=4)
+        lmp = df[(df.solver == "lammps") & np.isclose(df["lambda"], lam)]
+        if len(lmp):
+            ax.plot(lmp.gamma, lmp[col], "x", color=c, ms=7)
+        if col == "K":
+            th = [theory.heuristic_bulk_closed(g, KN) for g in gg]
+        else:
+            th = [theory.heuristic_shear_closed(g, KN, lam * KN) for g in gg]
+        ax.plot(gg, th, "-", color=c, lw=1)
+    ax.plot([], [], "k-", label=f"eq. ({54 if col == 'K' else 55})")
+    ax.plot([], [], "kx", label="LAMMPS")
+    ax.plot([], [], "ko", mfc="none", label="linear: mechanism")
+    ax.set_xlabel("coordination number gamma")
+    ax.set_ylabel(f"{col} / k_n")
+    ax.set_title(title)
+    ax.set_ylim(bottom=0)
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(out / name, dpi=120)
+    plt.close(fig)
+
+
+def fig_failure(df, out: Path):
+    plt = _plt()
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.3))
+    lams = sorted(df["lambda"].unique())
+    for k, lam in enumerate(lams):
+        c = f"C{k}"
+        lin = df[(df.solver == "linear") & np.isclose(df["lambda"], lam)]
+        g = lin.groupby("gamma_target")
+        x = g.gamma.mean().values
+        rel = (lin.G / lin.affine_scale).clip(lower=1e-17)
+        lin = lin.assign(relG=rel)
+        y = lin.groupby("gamma_target").relG.median().values
+        axes[0].semilogy(x, y, "o-", color=c, ms=4, label=f"lambda {lam:g}")
+        mech = lin[lin.status == "mechanism"]
+        axes[0].semilogy(mech.gamma, mech.relG, "o", mfc="white", color=c, ms=6)
+        fm = (lin.floppy_modes / lin.n_network).groupby(lin.gamma_target).mean().values
+        axes[1].plot(x, fm, "o-", color=c, ms=4, label=f"lambda {lam:g}")
+        lmp = df[(df.solver == "lammps") & np.isclose(df["lambda"], lam)]
+        if len(lmp):
+            steps = lmp[["steps_bulk", "steps_shear"]].max(axis=1)
+            axes[2].semilogy(lmp.gamma, steps, "s-", color=c, ms=4, label=f"lambda {lam:g}")
+            bad = lmp.status != "ok"
+            axes[2].semilogy(lmp.gamma[bad], steps[bad], "s", mfc="white", color=c, ms=8)
+    axes[0].axhline(1e-8, color="k", lw=0.5, ls=":")
+    axes[0].set_ylabel("G (pure shear) / affine normal modulus")
+    axes[0].set_title("modulus (open: status mechanism)")
+    axes[1].set_ylabel("floppy modes per particle")
+    axes[1].set_title("floppy modes (dense eigenvalues of A)")
+    axes[1].plot([3, 4], [0.5, 0.0], "k:", lw=0.8)
+    axes[1].text(3.05, 0.05, "Maxwell, lambda=0: 2 - gamma/2", fontsize=7)
+    axes[2].set_ylabel("LAMMPS relaxation steps (max of bulk, shear)")
+    axes[2].set_title("LAMMPS relaxation (open: not ok)")
+    for ax in axes:
+        ax.set_xlabel("coordination number gamma")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "fig_failure.png", dpi=120)
+    plt.close(fig)
+
+
+def fig_speed(sa, out: Path):
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    for k, ((gamma, lam), d) in enumerate(sa.groupby(["gamma", "lambda"])):
+        c = f"C{k}"
+        lm = d[d.method.str.startswith("lammps ") & d.method.str.contains("steps")]
+        ax.loglog(lm.wall_time_s, lm.error.clip(lower=1e-16), "s-", color=c, ms=4,
+                  label=f"LAMMPS, n steps (gamma {gamma}, lambda {lam})")
+        cv = d[d.method.str.startswith("lammps converged")]
+        ax.loglog(cv.wall_time_s, cv.error.clip(lower=1e-16), "*", color=c, ms=12)
+        th = d[d.method.str.startswith("theory") | d.method.str.startswith("discrete")]
+        ax.loglog(th.wall_time_s.clip(lower=1e-6), th.error.clip(lower=1e-16), "^",
+                  color=c, ms=6)
+        ln = d[d.method == "linear"]
+        ax.loglog(ln.wall_time_s, [1e-15] * len(ln), "o", color=c, ms=8)
+    ax.plot([], [], "k^", label="theory (each formula; incl. tessellation)")
+    ax.plot([], [], "ko", label="linear solve (the reference; drawn at 1e-15)")
+    ax.plot([], [], "k*", label="LAMMPS to default residual")
+    ax.set_xlabel("wall time (s)")
+    ax.set_ylabel("max relative error of K, G vs linear")
+    ax.set_title("speed vs accuracy")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "fig_speed_accuracy.png", dpi=120)
+    plt.close(fig)
+
+
+# ---------------------------------------------------------------------------------------------
+# README
+# ---------------------------------------------------------------------------------------------
+
+def _fmt(x, p=3):
+    return "n/a" if x is None or not np.isfinite(x) else f"{x:.{p}g}"
+
+
+def readme(df, pdt, sa, args: dict) -> str:
+    """The README text: the numbers that compare with the paper's statements."""
+    lin = df[df.solver == "linear"]
+    lmp = df[df.solver == "lammps"]
+    ok = lin[lin.status == "ok"]
+    tol = 1e-9
+    b_k = ((ok.K_ustress <= ok.K * (1 + tol)) & (ok.K <= ok.K_aff * (1 + tol))).mean()
+    b_g = ((ok.G_ustress <= ok.G * (1 + tol)) & (ok.G <= ok.G_aff * (1 + tol))).mean()
+    f_k = ((ok.K_sig_meas <= ok.K) & (ok.K <= ok.K_eps_meas)).mean()
+    f_g = ((ok.G_sig_meas <= ok.G) & (ok.G <= ok.G_eps_meas)).mean()
+    lines = ["# Elastic moduli of bonded, non-rotating disk assemblies",
+             "",
+             "Generated by `dem-strain study moduli " + args["cmd"] + "` "
+             f"({args['wall']:.0f} s on this machine). Kruyt & Rothenburg (1996), eqs. (31)-(55). "
+             "All numbers and figures come from our own assemblies: jammed soft-disk packings "
+             f"(N = {args['n']}, radii uniform in [0.8, 1.2] r, packing fraction {PHI}), bonded "
+             "to the target gamma by thinning their periodic Delaunay neighbour pairs "
+             "(widest gap first, never below 3 bonds per disk for gamma >= 4, 2 below); "
+             f"{args['seeds']} packings per point for the linear solve, the first of them "
+             "also with LAMMPS. k_n = 1; moduli in units of k_n; G is the pure-shear modulus "
+             "(34) (G_35 from (35) is in the CSV).",
+             "",
+             "Files: `sweep.csv` (every point, every theory value), `packing_density.csv`, "
+             "`speed_accuracy.csv`, figures `fig3`-`fig8`, `fig_failure.png`, "
+             "`fig_speed_accuracy.png`.",
+             "",
+             "## Against the paper's statements",
+             ""]
+    lines.append(
+        f"* **Bounds.** Over the {len(ok)} rigid (status ok) linear points, the discrete "
+        "uniform-strain moduli (eq. (27) applied to the actual contacts) are upper bounds and "
+        "the discrete uniform-stress moduli (eq. (28)) lower bounds of the exact moduli at "
+        f"{100 * b_k:.0f} % (K) and {100 * b_g:.0f} % (G) of the points, as Rothenburg & Kruyt "
+        "(1994) prove. The paper's isotropic closed forms with our measured m_s, l0, h0 "
+        f"((46),(47) above, (50),(51) below) bracket the linear K at {100 * f_k:.0f} % and "
+        f"G at {100 * f_g:.0f} % of the points: they are approximations of the bounds, not "
+        "bounds themselves.")
+    # heuristic agreement
+    def dev(d, col, th):
+        return (d[th] / d[col] - 1).abs()
+    mid = ok[(ok.gamma_target >= 4.5) & (ok["lambda"] >= 0.25)]
+    low = ok[(ok.gamma_target <= 4.25) & (ok.gamma_target >= 4.0)]
+    lines.append(
+        "* **\"Fairly good\" agreement of (54), (55).** For gamma >= 4.5 and lambda >= 0.25 "
+        f"the closed forms deviate from the linear solve by at most {_fmt(dev(mid, 'K', 'K_heu_ideal').max() * 100, 2)} % "
+        f"(K) and {_fmt(dev(mid, 'G', 'G_heu_ideal').max() * 100, 2)} % (G) "
+        f"(median {_fmt(dev(mid, 'K', 'K_heu_ideal').median() * 100, 2)} % and "
+        f"{_fmt(dev(mid, 'G', 'G_heu_ideal').median() * 100, 2)} %); "
+        "with the measured geometry, (52), (53): at most "
+        f"{_fmt(dev(mid, 'K', 'K_heu_meas').max() * 100, 2)} % and "
+        f"{_fmt(dev(mid, 'G', 'G_heu_meas').max() * 100, 2)} %.")
+    rows = []
+    for lam in sorted(ok["lambda"].unique()):
+        d = low[np.isclose(low["lambda"], lam)]
+        if len(d):
+            rows.append(f"lambda {lam:g}: K {_fmt(dev(d, 'K', 'K_heu_ideal').max() * 100, 2)} %, "
+                        f"G {_fmt(dev(d, 'G', 'G_heu_ideal').max() * 100, 2)} % (exact K "
+                        f"{_fmt(d.K.min())}-{_fmt(d.K.max())}, G {_fmt(d.G.min())}-"
+                        f"{_fmt(d.G.max())})")
+    lines.append(
+        "* **Largest deviations at low gamma and low lambda.** For 4 <= gamma <= 4.25 the "
+        "largest deviations of (54), (55) from the linear solve are: " + "; ".join(rows) +
+        ". The paper attributes this to the system being least stable there; here it is "
+        "the rigidity threshold itself (next section): at lambda = 0 the exact moduli fall "
+        "to zero at gamma ~ 4 while (54), (55) stay finite (K(4) = k_n/2).")
+    # lammps
+    both = lin.merge(lmp, on=["seed", "gamma_target", "lambda"], suffixes=("", "_lmp"))
+    okb = both[(both.status == "ok") & (both.status_lmp == "ok")]
+    if len(okb):
+        dk = (okb.K_lmp / okb.K - 1).abs()
+        dg = (okb.G_lmp / okb.G - 1).abs()
+        within = ((dk <= 0.01) & (dg <= 0.01)).sum()
+        lines.append(
+            f"* **Two solvers.** On the {len(okb)} points where both are ok, LAMMPS "
+            f"(bpm/rotational, rotations frozen) and the linear solve agree to "
+            f"{_fmt(dk.median() * 100, 2)} % / {_fmt(dg.median() * 100, 2)} % (median, K / G), "
+            f"at worst {_fmt(dk.max() * 100, 2)} % / {_fmt(dg.max() * 100, 2)} %; "
+            f"{within} of {len(okb)} within 1 %.")
+        worst = okb.assign(d=np.maximum(dk, dg)).sort_values("d", ascending=False).head(3)
+        for _, w in worst.iterrows():
+            lines.append(f"  worst: gamma {w.gamma_target:g}, lambda {w['lambda']:g}: "
+                         f"K {w.K:.4g} vs {w.K_lmp:.4g}, G {w.G:.4g} vs {w.G_lmp:.4g} "
+                         f"(G / affine scale {w.G / w.affine_scale:.3g}, steps "
+                         f"{int(max(w.steps_bulk_lmp, w.steps_shear_lmp))})")
+        notok = both[(both.status_lmp != "ok") | (both.status != "ok")]
+        if len(notok):
+            lines.append("  Points where a solver is not ok (linear / LAMMPS): " + ", ".join(
+                f"gamma {r.gamma_target:g} lambda {r['lambda']:g}: {r.status} / {r.status_lmp}"
+                for _, r in notok.iterrows()) + ".")
+    lines += ["", "## Where the methods fail", ""]
+    l0 = lin[np.isclose(lin["lambda"], 0.0)]
+    if len(l0):
+        g = l0.groupby("gamma_target")
+        frac = g.apply(lambda d: (d.status == "ok").mean(), include_groups=False)
+        first_ok = frac[frac == 1.0].index.min() if (frac == 1.0).any() else np.nan
+        lines.append(
+            "* lambda = 0: the linear solve reports `mechanism` (a modulus below 1e-8 of the "
+            "affine one) for gamma < "
+            f"{_fmt(first_ok)} (all packings rigid from there up); the floppy-mode count "
+            "(nullity of the stiffness matrix minus 2 translations) rises below gamma = 4 "
+            "along Maxwell's count 2N - M; "
+            "local floppy modes above the threshold leave K, G defined (status ok).")
+    for lam in sorted(lin["lambda"].unique()):
+        if lam == 0:
+            continue
+        d = lin[np.isclose(lin["lambda"], lam)]
+        lines.append(f"* lambda {lam:g}: status ok at {100 * (d.status == 'ok').mean():.0f} % "
+                     f"of the points down to gamma {d.gamma_target.min():g} "
+                     f"(floppy modes: max {int(d.floppy_modes.max())}).")
+        break
+    if len(lmp):
+        l0l = lmp[np.isclose(lmp["lambda"], 0.0)]
+        if len(l0l):
+            lines.append(
+                "* LAMMPS damped relaxation at lambda = 0 needs "
+                + ", ".join(f"{int(max(r.steps_bulk, r.steps_shear))} steps at gamma "
+                            f"{r.gamma_target:g} ({r.status})"
+                            for _, r in l0l.sort_values("gamma_target").iterrows())
+                + f" (budget {args['lammps_steps']} per load): the relaxation length grows "
+                "without bound towards the threshold, where the slowest modes go soft.")
+    lines += ["", "## Speed against accuracy", "",
+              "Error = max relative error of K and G against the linear solve on the same "
+              "network; wall time of one solve of both moduli (theory: including the "
+              "tessellation that measures m_s, l0, h0). LAMMPS with a fixed number of "
+              "relaxation steps per load, and to its default residual (star in the figure).",
+              ""]
+    if sa is not None and len(sa):
+        for (gamma, lam), d in sa.groupby(["gamma", "lambda"]):
+            parts = [f"{r.method}: {_fmt(r.error, 2)} in {_fmt(r.wall_time_s, 2)} s"
+                     for _, r in d.iterrows()]
+            lines.append(f"* gamma {gamma}, lambda {lam}: " + "; ".join(parts) + ".")
+    lines += ["", "## Packing density (Fig. 3)", ""]
+    for spread in (0.2, 0.0):
+        d = pdt[(pdt.spread == spread) & (pdt.gamma_contacts > 3)]
+        if len(d):
+            lines.append(f"* radius spread {spread:g}: " + "; ".join(
+                f"gamma {r.gamma_contacts:.2f}: eta {r.packing_density:.3f} vs (43) "
+                f"{r.eq43:.3f}" for _, r in d.iterrows()) + ".")
+    lines += ["", "## Notes on the methods", "",
+              "* Linear solve: sparse stiffness matrix of the fluctuations, SuperLU of "
+              "A + 1e-12 mean(diag) I with iterative refinement (handles the translations and "
+              "floppy modes), moduli from the package's stress (8) and strain (19); floppy "
+              "modes from the dense eigenvalues of A (zero below 1e-10 of the largest).",
+              "* LAMMPS: `lammps_inputs/moduli.in`, bond_style bpm/rotational (Kr = k_n, "
+              "Ks = k_t), rotations frozen, strain by change_box remap, fix viscous "
+              "relaxation to max |F| < rtol k_n e l0, bond forces from the written positions "
+              "in numpy. Its shear angle is acos of a dot product, resolved to ~1.5e-8 rad: "
+              "hence e = 1e-3 for lambda > 0 (an O(e) geometric-nonlinearity error of "
+              "~1e-4, the plateau in the speed chart) and e = 1e-6, rtol = 1e-6 for "
+              "lambda = 0, where non-affine motion near the threshold makes the nonlinearity "
+              "large.",
+              "* With the idealised geometry (39), (42) the uniform-strain and uniform-stress "
+              "bulk moduli coincide, k_n / (2 tan(pi/gamma)); (54), (55) instead take the "
+              "uniform-strain values at gamma = 6 and the uniform-stress values at gamma = 4, "
+              "as the paper does.",
+              ""]
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------------------
+# driver
+# ---------------------------------------------------------------------------------------------
+
+def draw(outdir: Path, df, pdt, sa, meta: dict) -> None:
+    """All figures and the README from the tables (also used by ``--replot``)."""
+    if any(np.isclose(meta["lambdas"], 0.5)):
+        _bounds_figure(df, 0.5, "K", outdir, "fig4_bulk_lambda0.5.png",
+                       "Fig. 4: bulk modulus, lambda = 0.5")
+        _bounds_figure(df, 0.5, "G", outdir, "fig5_shear_lambda0.5.png",
+                       "Fig. 5: shear modulus, lambda = 0.5")
+    fig3(pdt, outdir)
+    fig6(df, outdir)
+    fig78(df, outdir, "K", "fig7_bulk_vs_gamma.png", "Fig. 7: bulk modulus vs gamma")
+    fig78(df, outdir, "G", "fig8_shear_vs_gamma.png", "Fig. 8: shear modulus vs gamma")
+    fig_failure(df, outdir)
+    if sa is not None and len(sa):
+        fig_speed(sa, outdir)
+    atomic_write_text(outdir / "README.md", readme(df, pdt, sa, meta))
+
+
+def replot(out: str = "docs/moduli", quiet: bool = False) -> int:
+    """Redraw figures and README from the CSV files a previous study wrote under ``out``."""
+    import json
+
+    import pandas as pd
+    from ..errors import InputError
+    outdir = Path(out)
+    need = ["sweep.csv", "packing_density.csv", "speed_accuracy.csv", "study.json"]
+    missing = [f for f in need if not (outdir / f).is_file()]
+    if missing:
+        raise InputError(f"no previous study under {outdir} (missing {', '.join(missing)})")
+    df = pd.read_csv(outdir / "sweep.csv")
+    pdt = pd.read_csv(outdir / "packing_density.csv")
+    sa = pd.read_csv(outdir / "speed_accuracy.csv")
+    meta = json.loads((outdir / "study.json").read_text())
+    draw(outdir, df, pdt, sa, meta)
+    _say(quiet, f"redrew {outdir}/")
+    return 0
+
+
+def run_study(gammas=None, lambdas=None, particles: int = 400, seeds: int = 2,
+              lammps_lambdas=None, lammps_steps: int = 40000, use_lammps: bool = True,
+              out: str = "docs/moduli", quiet: bool = False) -> int:
+    """Run the sweep and write CSV, figures and README under ``out``. Returns 0."""
+    import tempfile
+    from ..errors import InputError
+    gammas = tuple(DEFAULT_GAMMAS if gammas is None else gammas)
+    lambdas = tuple(DEFAULT_LAMBDAS if lambdas is None else lambdas)
+    lammps_lambdas = tuple(DEFAULT_LAMMPS_LAMBDAS if lammps_lambdas is None else lammps_lambdas)
+    if particles < 50:
+        raise InputError(f"--particles must be at least 50 (got {particles})")
+    if seeds < 1:
+        raise InputError(f"--seeds must be at least 1 (got {seeds})")
+    bad = [g for g in gammas if not (2.0 < g <= 6.0)]
+    if bad:
+        raise InputError(f"gammas must be in (2, 6] (got {bad[0]:g})")
+    bad = [x for x in lambdas + lammps_lambdas if not (0.0 <= x)]
+    if bad:
+        raise InputError(f"lambdas must be >= 0 (got {bad[0]:g})")
+    outdir = Path(out)
+    outdir.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="dem_strain_study_") as tmp:
+        work = Path(tmp)
+        pdt = packing_density_table(particles, quiet)
+        _write_csv(outdir / "packing_density.csv", pdt)
+        df = sweep(particles, gammas, lambdas, seeds, lammps_lambdas, lammps_steps,
+                   use_lammps, work, quiet)
+        _write_csv(outdir / "sweep.csv", df)
+        sa = speed_accuracy(particles, work, quiet, use_lammps=use_lammps)
+        _write_csv(outdir / "speed_accuracy.csv", sa)
+    cmd = (f"--particles {particles} --seeds {seeds} --gammas {' '.join(map(str, gammas))} "
+           f"--lambdas {' '.join(map(str, lambdas))} --lammps-lambdas "
+           f"{' '.join(map(str, lammps_lambdas))} --lammps-steps {lammps_steps}"
+           + ("" if use_lammps else " --no-lammps"))
+    meta = {"cmd": cmd, "wall": time.perf_counter() - t0, "n": particles, "seeds": seeds,
+            "lammps_steps": lammps_steps, "lambdas": list(lambdas)}
+    from ..reports import atomic_write_json
+    atomic_write_json(outdir / "study.json", meta)
+    draw(outdir, df, pdt, sa, meta)
+    _say(quiet, f"wrote {outdir}/ ({time.perf_counter() - t0:.0f} s)")
+    return 0
