@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from dem_strain.errors import InputError, NetworkError
+from dem_strain.fabric import orientation_classes
 from dem_strain.lattices import lattice, random_periodic_network
 from dem_strain.moduli import theory
 from dem_strain.moduli.assemblies import (jammed_packing, make_assembly, write_data,
@@ -76,6 +77,9 @@ def test_assemblies_reach_gamma_stay_isotropic_and_round_trip(packing, tmp_path)
         deg = np.bincount(np.concatenate([a.p, a.q]), minlength=a.n_particles)
         assert deg.min() >= (3 if g >= 4 else 2)
         assert a.anisotropy() < 0.1
+        # E(phi) of eq. (36): within sampling noise of 1 / (2 pi) in 8 classes
+        e = orientation_classes(a.branch_vectors(), 8).distribution * 2 * np.pi
+        assert np.abs(e - 1).max() < 0.35
     a = make_assembly(0, 4.5, packing=packing)
     path = write_data(tmp_path / "a.data", a, origin=(-7.5, 3.25), rattlers=5)
     d = read_data(path)

@@ -100,8 +100,17 @@ def test_remap_moves_bonds_affinely_zero_steps_gives_uniform_strain(packing, tmp
     # and LAMMPS's write_data output is read back by our reader: the cell grew by 1 + e
     ref = read_data(path)
     out = read_data(tmp_path / "relaxed_bulk.data")
-    np.testing.assert_allclose(out.cell.matrix, ref.cell.matrix * (1 + 1e-3), rtol=1e-12)
+    e = r.extra["eps"]
+    np.testing.assert_allclose(out.cell.matrix, ref.cell.matrix * (1 + e), rtol=1e-12)
     assert len(out.bonds) == len(ref.bonds) and out.atom_style == "bpm/sphere"
+    # positions: the affine map about the box centre (change_box scale), re-wrapped
+    centre = ref.cell.origin + 0.5 * ref.cell.matrix.sum(axis=1)
+    want = centre + (1 + e) * (ref.positions - centre)
+    got = out.positions[np.argsort(out.ids)][np.argsort(np.argsort(ref.ids))]
+    d = got - want
+    frac = d @ np.linalg.inv(out.cell.matrix).T
+    d = (frac - np.rint(frac)) @ out.cell.matrix.T
+    assert np.abs(d).max() < 1e-12
 
 
 @pytest.mark.parametrize("gamma,lam,seed", [(5.0, 0.5, 1), (4.4, 0.2, 2)])
@@ -149,3 +158,20 @@ def test_deck_runs_with_plain_lmp(packing, tmp_path):
     assert "RELAXED load=shear" in out.stdout
     d = read_data(tmp_path / "plain.data")
     assert d.n_atoms == a.n_particles
+
+
+def test_cli_lammps_solver_matches_linear(packing, tmp_path):
+    import json
+
+    from dem_strain.cli import main
+    a = make_assembly(0, 4.8, packing=packing)
+    path = write_data(tmp_path / "a.data", a, rattlers=2, origin=(10.0, 10.0))
+    for solver in ("linear", "lammps"):
+        assert main(["--quiet", "moduli", "--data", str(path), "--kn", "3", "--kt", "1.2",
+                     "--solver", solver, "--json", str(tmp_path / f"{solver}.json")]) == 0
+    lin = json.loads((tmp_path / "linear.json").read_text())
+    lmp = json.loads((tmp_path / "lammps.json").read_text())
+    assert lmp["status"] == "ok" and lmp["n_rattlers"] == 2
+    assert lmp["K"] == pytest.approx(lin["K"], rel=1e-2)
+    assert lmp["G"] == pytest.approx(lin["G"], rel=1e-2)
+    assert set(lmp["steps"]) == {"bulk", "shear"}
