@@ -429,6 +429,17 @@ def readme(df, pdt, sa, args: dict) -> str:
         f"((46),(47) above, (50),(51) below) bracket the linear K at {100 * f_k:.0f} % and "
         f"G at {100 * f_g:.0f} % of the points: they are approximations of the bounds, not "
         "bounds themselves.")
+    geo = lin.drop_duplicates(["seed", "gamma_target"])
+    r42 = geo.h0_over_l0 / geo.tan_pi_over_gamma
+    lines.append(
+        f"* **Geometry (39), (42).** Over the {len(geo)} assemblies m_s l0 h0 = "
+        f"{geo.ms_l0_h0.min():.3f} to {geo.ms_l0_h0.max():.3f} (eq. (39): about 2; the exact identity "
+        "(25) holds to round-off on such assemblies, tests/test_moduli.py), and the measured "
+        "h0/l0 is "
+        f"{r42.min():.3f} to {r42.max():.3f} times tan(pi/gamma) of eq. (42) (closest to 1 "
+        f"at gamma = {geo.gamma_target.iloc[int(np.argmin(np.abs(r42.values - 1)))]:g}). "
+        f"Bond fabric anisotropy 2|phi - I/2| <= {geo.anisotropy.max():.3f}: isotropic, "
+        "eq. (36).")
     # heuristic agreement
     def dev(d, col, th):
         return (d[th] / d[col] - 1).abs()
