@@ -7,10 +7,10 @@ Recipe (the paper's assemblies: jammed, isotropic, narrow size distribution):
    that a 2D packing does not crystallise), placed at random in a square periodic cell at a
    packing fraction ``phi`` above jamming (about 0.84 in 2D), then relaxed to a minimum of the
    harmonic soft-disk energy sum (overlap)^2 / 2 with FIRE (Bitzek et al. 2006; numpy, no
-   BLAS threads: scipy's L-BFGS-B was 5x slower here with other jobs on the cores). This is the standard
-   numerical jamming protocol (O'Hern et al. 2003): the result is a mechanically stable,
-   statistically isotropic packing. It is cheap (no LAMMPS, about 1 s for 1000 disks) and
-   its randomness comes from one seed.
+   BLAS threads: scipy's L-BFGS-B was 5x slower here with other jobs on the cores). This is
+   the standard numerical jamming protocol (O'Hern et al. 2003): the result is a
+   mechanically stable, statistically isotropic packing. It is cheap (no LAMMPS; 1-6 s for
+   400 disks here) and its randomness comes from one seed.
 2. **Neighbour bonds**: the periodic Delaunay triangulation of the centres pairs every disk
    with its geometric neighbours (gamma = 6 exactly on the torus, Euler); each pair has a
    gap |l| - r_p - r_q (negative: contact). Bonding all pairs below a gap threshold is
@@ -302,7 +302,8 @@ def write_snapshot_data(path: str | os.PathLike, snapshot: Snapshot, *, origin=N
 
     ``origin`` moves the box (default: the snapshot's); ``tilt`` maps cell and particles by
     the simple shear F = [[1, tilt / ly], [0, 1]] (a triclinic cell with that extra xy; the
-    network is the same graph, sheared: no longer isotropic for large tilts); ``rattlers`` adds that many unbonded disks at random points (they may
+    network is the same graph, sheared: no longer isotropic for large tilts); ``rattlers``
+    adds that many unbonded disks at random points (they may
     overlap others: only bonds carry force here). Radii default to half the shortest bond.
     Returns the path.
     """

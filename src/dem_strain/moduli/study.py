@@ -433,9 +433,9 @@ def readme(df, pdt, sa, args: dict) -> str:
     r42 = geo.h0_over_l0 / geo.tan_pi_over_gamma
     lines.append(
         f"* **Geometry (39), (42).** Over the {len(geo)} assemblies m_s l0 h0 = "
-        f"{geo.ms_l0_h0.min():.3f} to {geo.ms_l0_h0.max():.3f} (eq. (39): about 2; the exact identity "
-        "(25) holds to round-off on such assemblies, tests/test_moduli.py), and the measured "
-        "h0/l0 is "
+        f"{geo.ms_l0_h0.min():.3f} to {geo.ms_l0_h0.max():.3f} (eq. (39): about 2; the "
+        "exact identity (25) holds to round-off on such assemblies, tests/test_moduli.py), "
+        "and the measured h0/l0 is "
         f"{r42.min():.3f} to {r42.max():.3f} times tan(pi/gamma) of eq. (42) (closest to 1 "
         f"at gamma = {geo.gamma_target.iloc[int(np.argmin(np.abs(r42.values - 1)))]:g}). "
         f"Bond fabric anisotropy 2|phi - I/2| <= {geo.anisotropy.max():.3f}: isotropic, "
@@ -447,7 +447,8 @@ def readme(df, pdt, sa, args: dict) -> str:
     low = ok[(ok.gamma_target <= 4.25) & (ok.gamma_target >= 4.0)]
     lines.append(
         "* **\"Fairly good\" agreement of (54), (55).** For gamma >= 4.5 and lambda >= 0.25 "
-        f"the closed forms deviate from the linear solve by at most {_fmt(dev(mid, 'K', 'K_heu_ideal').max() * 100, 2)} % "
+        "the closed forms deviate from the linear solve by at most "
+        f"{_fmt(dev(mid, 'K', 'K_heu_ideal').max() * 100, 2)} % "
         f"(K) and {_fmt(dev(mid, 'G', 'G_heu_ideal').max() * 100, 2)} % (G) "
         f"(median {_fmt(dev(mid, 'K', 'K_heu_ideal').median() * 100, 2)} % and "
         f"{_fmt(dev(mid, 'G', 'G_heu_ideal').median() * 100, 2)} %); "
