@@ -22,9 +22,12 @@ import numpy as np
 from .scenes import cache_dir
 
 
-def prepared_restart(n: int, seed: int = 4711, compress_steps: int = 20000,
-                     relax_steps: int = 5000) -> Path:
-    """A prepared assembly of ``n`` disks (prepare.in via the runner), cached."""
+def prepared_restart(n: int, seed: int = 4711, compress_steps: int = 40000,
+                     relax_steps: int = 20000) -> Path:
+    """A prepared assembly of ``n`` disks (prepare.in via the runner, the deck's default
+    steps), cached. Shorter compressions are not safe at 10^4 disks: the pressure-controlled
+    box oscillates, and stopping at 20000 steps caught it expanded (P ~ 0.05 instead of 10,
+    coordination 0.6: no contact network)."""
     from ..protocols import LammpsRun, deck_path
     stem = cache_dir() / f"prepared-{n}-{seed}-{compress_steps}-{relax_steps}"
     restart = stem.with_suffix(".restart")
@@ -37,18 +40,56 @@ def prepared_restart(n: int, seed: int = 4711, compress_steps: int = 20000,
     return restart
 
 
-def run(restart: str, steps: int, every: int, gammadot: float = 1e-3,
-        dump_every: int | None = None, dump_dir: str | None = None) -> dict:
-    from ..network import ContactNetwork
-    from ..protocols import LammpsRun, deck_path
-    from ..tensors import Increment, stress_internal
-    from ..trajectory import compose
-    state = {"prev": None, "frames": 0, "thetas": [], "stress": [], "analysis_s": 0.0,
-             "first": None}
+def lattice_restart(n: int, seed: int = 4711, overlap=(5e-4, 2e-3)) -> Path:
+    """A jammed periodic packing of about ``n`` disks, fast: a triangular lattice (unit
+    spacing) of disks with diameters 1 + U(overlap), so every neighbour pair overlaps a
+    little, 3 % of the sites left empty. Written with ``read_data`` + ``write_restart``
+    (cached), for ``shear.in``. (prepare.in is the physical route; see prepared_restart.)"""
+    from ..protocols import LammpsRun
+    from .scenes import SQRT3_2, _lattice_size
+    stem = cache_dir() / f"lattice-packing-{n}-{seed}"
+    restart = stem.with_suffix(".restart")
+    if restart.exists():
+        return restart
+    rng = np.random.default_rng(seed)
+    nx, ny = _lattice_size(n)
+    i, j = np.meshgrid(np.arange(nx), np.arange(ny), indexing="xy")
+    pos = np.column_stack([(i + 0.5 * (j % 2)).ravel() + 0.25, (j * SQRT3_2).ravel() + 0.25])
+    keep = rng.random(len(pos)) >= 0.03
+    pos = pos[keep]
+    diam = 1.0 + rng.uniform(*overlap, len(pos))
+    lines = ["dem_strain bench lattice packing", "", f"{len(pos)} atoms", "1 atom types", "",
+             f"0 {nx} xlo xhi", f"0 {float(ny * SQRT3_2)!r} ylo yhi", "-0.5 0.5 zlo zhi", "",
+             "Atoms # sphere", ""]
+    lines += [f"{k + 1} 1 {d!r} 1.0 {x!r} {y!r} 0.0" for k, (d, (x, y))
+              in enumerate(zip(diam.tolist(), pos.tolist()))]
+    data = stem.with_suffix(".data")
+    data.write_text("\n".join(lines) + "\n")
+    with LammpsRun() as lr:
+        lr.commands([
+            "units lj", "dimension 2", "boundary p p p", "atom_style sphere",
+            "comm_modify vel yes", "newton off", f"read_data {data}",
+            "set group all density/disc 1.0", "velocity all set 0.0 0.0 0.0",
+            "pair_style granular",
+            "pair_coeff * * hooke 1.0e4 50.0 tangential linear_history 5.0e3 1.0 0.5 "
+            "damping mass_velocity",
+            "fix 2d all enforce2d", "run 0", f"write_restart {restart}"])
+    return restart
 
-    def analyse(frame):
+
+class _Analysis:
+    """The per-frame analysis of the in-situ benchmark: network, stress (8), identity (25),
+    increment (19) from the previous frame; keeps only the previous network."""
+
+    def __init__(self):
+        self.state = {"prev": None, "frames": 0, "thetas": [], "stress": [],
+                      "analysis_s": 0.0, "first": None}
+
+    def __call__(self, snap):
+        from ..network import ContactNetwork
+        from ..tensors import Increment, stress_internal
+        state = self.state
         t0 = time.perf_counter()
-        snap = frame.snapshot
         net = ContactNetwork().compute(snap)
         sigma = np.asarray(stress_internal(snap))
         if state["prev"] is not None:
@@ -62,8 +103,63 @@ def run(restart: str, steps: int, every: int, gammadot: float = 1e-3,
         state["frames"] += 1
         state["analysis_s"] += time.perf_counter() - t0
 
+    def summary(self) -> dict:
+        from ..trajectory import compose
+        state = self.state
+        out = {"frames": state["frames"], "analysis_s": state["analysis_s"]}
+        if state["frames"]:
+            out.update(first=state["first"], first_increment=state["thetas"][0].tolist()
+                       if state["thetas"] else None, F=compose(state["thetas"]).tolist(),
+                       last_stress=state["stress"][-1].tolist())
+        return out
+
+
+def _worker(inbox, outbox) -> None:
+    """Analysis in a separate process (``--async``): frames arrive pickled, None ends."""
+    analysis = _Analysis()
+    import dem_strain.network  # noqa: F401  (imports done before the clock starts)
+    import dem_strain.tensors  # noqa: F401
+    outbox.put("ready")
+    while True:
+        snap = inbox.get()
+        if snap is None:
+            break
+        analysis(snap)
+    outbox.put(analysis.summary())
+
+
+def run(restart: str, steps: int, every: int, gammadot: float = 1e-3,
+        dump_every: int | None = None, dump_dir: str | None = None,
+        asynchronous: bool = False, extract_only: bool = False) -> dict:
+    """One LAMMPS run of ``steps``; analysis every ``every`` steps (0: bare run), in the
+    callback, or with ``asynchronous`` handed to a worker process on another core (the
+    callback only extracts and sends the frame; rank 0 only). ``extract_only``: the runner
+    extracts the frames and the callback does nothing (the cost of extraction alone)."""
+    from ..protocols import LammpsRun, deck_path
+    analysis = _Analysis()
+    worker = None
+    if every and asynchronous:
+        import multiprocessing as mp
+        ctx = mp.get_context("spawn")  # never fork a process holding MPI / LAMMPS
+        inbox, outbox = ctx.Queue(maxsize=4), ctx.Queue()
+        worker = ctx.Process(target=_worker, args=(inbox, outbox), daemon=True)
+
+    def analyse(frame):
+        if extract_only:
+            return
+        if worker is None:
+            analysis(frame.snapshot)
+        elif worker.is_alive():
+            inbox.put(frame.snapshot)
+
     with LammpsRun(deck_path("shear"), {"restart": restart, "steps": 0,
                                         "gammadot": gammadot}) as lr:
+        if worker is not None and lr.rank == 0:
+            worker.start()
+            if outbox.get(timeout=120) != "ready":
+                raise RuntimeError("analysis worker did not start")
+        elif worker is not None:
+            worker = None
         t0 = time.perf_counter()
         c0 = time.process_time()
         kwargs = {}
@@ -77,12 +173,17 @@ def run(restart: str, steps: int, every: int, gammadot: float = 1e-3,
         rank = lr.rank
         natoms = int(lr.lmp.get_natoms())
     out = {"steps": steps, "every": every, "ranks": ranks, "wall_s": wall, "cpu_s": cpu,
-           "natoms": natoms, "frames": state["frames"], "analysis_s": state["analysis_s"]}
-    if state["frames"]:
-        F = compose(state["thetas"])
-        out.update(first=state["first"], first_increment=state["thetas"][0].tolist()
-                   if state["thetas"] else None, F=F.tolist(),
-                   last_stress=state["stress"][-1].tolist())
+           "natoms": natoms, "asynchronous": worker is not None}
+    if worker is not None:
+        inbox.put(None)
+        t1 = time.perf_counter()
+        out.update(outbox.get())
+        worker.join()
+        out["drain_s"] = time.perf_counter() - t1  # analysis still queued when LAMMPS ended
+        out["run_wall_s"] = wall
+        out["wall_s"] = wall + out["drain_s"]       # until the last frame is analysed
+    else:
+        out.update(analysis.summary())
     out["rank"] = rank
     return out
 
@@ -92,16 +193,24 @@ def main(argv=None) -> int:
     p.add_argument("--restart")
     p.add_argument("--prepare", type=int, default=None,
                    help="prepare N disks (cached) and print the restart path")
+    p.add_argument("--packing", choices=["lattice", "prepare"], default="lattice",
+                   help="with --prepare: a jammed lattice packing (fast) or prepare.in")
     p.add_argument("--steps", type=int, default=1000)
     p.add_argument("--every", type=int, default=0)
     p.add_argument("--gammadot", type=float, default=1e-3)
     p.add_argument("--dump-every", type=int, default=None)
     p.add_argument("--dump-dir", default=None)
+    p.add_argument("--async", dest="asynchronous", action="store_true",
+                   help="analyse in a worker process (rank 0), overlapping LAMMPS")
+    p.add_argument("--extract-only", action="store_true",
+                   help="extract the frames, analyse nothing")
     a = p.parse_args(argv)
     if a.prepare:
-        print(json.dumps({"restart": str(prepared_restart(a.prepare))}))
+        make = lattice_restart if a.packing == "lattice" else prepared_restart
+        print(json.dumps({"restart": str(make(a.prepare))}))
         return 0
-    out = run(a.restart, a.steps, a.every, a.gammadot, a.dump_every, a.dump_dir)
+    out = run(a.restart, a.steps, a.every, a.gammadot, a.dump_every, a.dump_dir,
+              a.asynchronous, a.extract_only)
     if out.pop("rank") == 0:
         print(json.dumps(out))
     return 0

@@ -52,8 +52,11 @@ def _targets(r: dict) -> list[dict]:
         "x")
     lam = r.get("lammps", {})
     ins = lam.get("insitu", {})
-    add("in-situ analysis every 10 steps, 10^4 disks: added wall time",
+    add("in-situ analysis every 10 steps, 10^4 disks: added wall time (in the callback)",
         100 * ins["10"]["overhead"] if "10" in ins else None, 30.0, "<=", " %")
+    if "10-async" in ins:
+        add("the same, analysis handed to a worker process (2nd core)",
+            100 * ins["10-async"]["overhead"], 30.0, "<=", " %")
     mpi = lam.get("mpi", {})
     add("2 MPI ranks vs 1, 10^4 disks, bare LAMMPS run", mpi.get("speedup_bare"), 1.6, ">=",
         "x")
@@ -126,7 +129,9 @@ def plots(r: dict, outdir: Path) -> list[str]:
     if lam.get("insitu"):
         fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.8))
         ks = [k for k in lam["insitu"] if k != "0"]
-        ax1.bar([f"every {k}" for k in ks], [100 * lam["insitu"][k]["overhead"] for k in ks])
+        ax1.bar([f"every {k}".replace("-async", "\nworker").replace("-extract", "\nextract")
+                 for k in ks],
+                [max(100 * lam["insitu"][k]["overhead"], 0.1) for k in ks])
         ax1.axhline(30, color="r", ls="--", lw=0.8, label="target at every 10")
         ax1.set_yscale("log")
         ax1.set_ylabel("added wall time vs bare run (%)")
@@ -257,15 +262,26 @@ def markdown(r: dict, figs: list[str], json_name: str) -> str:
         L.append(f"| `pd.read_csv(f, sep=r\"\\s+\", skiprows=9, header=None)` of both files "
                  f"(whole process: python + import pandas + parse) | {p['process_wall_s']:.3g} "
                  f"| {p['process_cpu_s']:.3g} | {p['process_peak_mb']:.0f} |")
+        api = f.get("api_process")
+        if api:
+            L.append(f"| `python -c \"from dem_strain import analyze; ...\"` + JSON (whole "
+                     f"process, no CLI) | {api['process_wall_s']:.3g} | "
+                     f"{api['process_cpu_s']:.3g} | {api['process_peak_mb']:.0f} |")
+        L.append(f"| imports alone: pandas {p.get('import_s', float('nan')):.3g} s"
+                 + (f"; dem_strain {api['import_s']:.3g} s" if api else "") + " | | | |")
         L.append(f"| the same pandas parse, timed inside the process | {p['wall_s']:.3g} | | |")
         L.append(f"| `dem_strain.analyze(A, C)` timed inside the process | "
                  f"{f['analyze_in_process']['wall_s']:.3g} | | |")
         L.append("")
-        L.append(f"Ratio analyze / pandas: **{f['ratio_process']:.2f}x** as whole processes, "
+        L.append(f"Ratio analyze / pandas: **{f['ratio_process']:.2f}x** as whole processes "
+                 f"(CPU time {f.get('ratio_process_cpu', float('nan')):.2f}x; through the "
+                 f"API without the CLI {f.get('ratio_api_process', float('nan')):.2f}x), "
                  f"{f['ratio_in_process']:.2f}x timed inside the processes (without the "
                  "interpreter start and imports common to both).\n")
-        L.append("Reproduce: `python -m dem_strain.bench.tasks pandas --atoms A --contacts C`, "
-                 "`/usr/bin/time -v dem-strain analyze --atoms A --contacts C --json o.json`.\n")
+        L.append("Reproduce: `/usr/bin/time -v dem-strain analyze --atoms A --contacts C "
+                 "--json o.json` against `/usr/bin/time -v python -c \"import sys, pandas as pd; "
+                 "[pd.read_csv(f, sep=r'\\\\s+', skiprows=9, header=None) for f in "
+                 "sys.argv[1:]]\" A C`.\n")
     o = r.get("ovito", {})
     if o:
         L.append("## Against OVITO\n")
@@ -300,7 +316,8 @@ def markdown(r: dict, figs: list[str], json_name: str) -> str:
     if acc:
         L.append("### Error in the cell-average deformation gradient over a deforming LAMMPS "
                  "run\n")
-        L.append(f"A LAMMPS simple-shear run (`shear.in`, {r['lammps']['n']} disks, "
+        L.append(f"A LAMMPS simple-shear run (`shear.in` on the packing below, "
+                 f"{r['lammps']['n']} disks, "
                  f"{acc['steps']} steps, dumps every {acc['dump_every']} steps: "
                  f"{acc['frames']} frames, written by the runner). Cell F = H(t) H(0)^-1.\n")
         L.append("| method | F_xx | F_xy | F_yx | F_yy | max abs error vs cell |")
@@ -347,8 +364,11 @@ def markdown(r: dict, figs: list[str], json_name: str) -> str:
     lam = r.get("lammps", {})
     if lam.get("insitu"):
         L.append("## In-situ cost in a LAMMPS run\n")
-        L.append(f"{lam['n']} disks prepared with `lammps_inputs/prepare.in` through "
-                 f"`LammpsRun` (cached), then `shear.in` and one `run {lam['steps']}` with "
+        L.append(f"About {lam['n']} disks: a jammed periodic packing, a triangular lattice "
+                 "with 3 % vacancies and diameters 1 + U(5e-4, 2e-3) so that neighbours overlap "
+                 "(`dem_strain.bench.insitu.lattice_restart`: `read_data` + `write_restart`, "
+                 "cached; `prepare.in` at 10^4 disks did not end jammed, see the notes), then "
+                 f"`shear.in` and one `run {lam['steps']}` with "
                  "`LammpsRun.run(steps, analyze_every=k, callback=...)`; the callback does "
                  "the full per-frame analysis (network, stress, identity, increment from the "
                  "previous frame). Bare = the same run without extraction.\n")
@@ -357,9 +377,15 @@ def markdown(r: dict, figs: list[str], json_name: str) -> str:
         for k, x in lam["insitu"].items():
             add = "" if k == "0" else f"{100 * x['overhead']:.0f} %"
             per = "" if k == "0" else f"{x['analysis_per_frame_s']:.3g}"
-            L.append(f"| {'bare' if k == '0' else k} | {x['wall_s']:.3g} | {x['cpu_s']:.3g} | "
+            name = "bare" if k == "0" else k.replace("-async", " (worker process)").replace(
+                "-extract", " (extraction only, no analysis)")
+            L.append(f"| {name} | {x['wall_s']:.3g} | {x['cpu_s']:.3g} | "
                      f"{x['frames']} | {add} | {per} |")
         L.append("")
+        L.append("CPU is that of the LAMMPS process. \"worker process\": the callback only "
+                 "extracts the frame and queues it (pickled) to an analysis process started "
+                 "before the run (`python -m dem_strain.bench.insitu ... --async`); the wall "
+                 "time runs until the last frame is analysed.\n")
         mpi = lam.get("mpi", {})
         L.append("### MPI\n")
         if "1-0" in mpi:

@@ -185,6 +185,31 @@ def dump_pair(n: int, frames: int, tag: str = "") -> tuple[Path, Path]:
     return atoms, contacts
 
 
+PANDAS_SCRIPT = """\
+import json, sys, time
+t0 = time.perf_counter()
+import pandas as pd
+t1 = time.perf_counter()
+rows = 0
+for path in sys.argv[1:3]:
+    rows += len(pd.read_csv(path, sep=r"\\s+", skiprows=9, header=None))
+t2 = time.perf_counter()
+print(json.dumps({"import_s": t1 - t0, "wall_s": t2 - t1, "rows": rows}))
+"""
+
+API_SCRIPT = """\
+import json, sys, time
+t0 = time.perf_counter()
+from dem_strain import analyze
+t1 = time.perf_counter()
+result = analyze(sys.argv[1], sys.argv[2])
+with open(sys.argv[3], "w") as fh:
+    json.dump(result.as_dict(), fh)
+t2 = time.perf_counter()
+print(json.dumps({"import_s": t1 - t0, "wall_s": t2 - t1}))
+"""
+
+
 def bench_files(n, repeat) -> dict:
     log(f"files: writing/reading the {n}-disk dump pair")
     atoms, contacts = dump_pair(n, 1)
@@ -194,15 +219,20 @@ def bench_files(n, repeat) -> dict:
                                       "--atoms", str(atoms), "--contacts", str(contacts),
                                       "--json", str(out_json)]), repeat)
     internal = json.loads(out_json.read_text()).get("wall_time_s")
-    pandas_ = repeated(lambda: task("pandas", "--atoms", str(atoms), "--contacts",
-                                    str(contacts)), repeat)
+    # the baseline: a plain script that imports pandas only (not dem_strain)
+    pandas_ = repeated(lambda: child([PY, "-c", PANDAS_SCRIPT, str(atoms), str(contacts)]),
+                       repeat)
+    api = repeated(lambda: child([PY, "-c", API_SCRIPT, str(atoms), str(contacts),
+                                  str(out_json)]), repeat)
     frames = repeated(lambda: task("analyze-frames", "--atoms", str(atoms), "--contacts",
                                    str(contacts)), repeat)
     frame = json.loads(out_json.read_text())["frames"][0]
     return {"n_particles": frame["n_particles"], "n_contacts": frame["n_contacts"],
             "files": sizes, "analyze_process": analyze, "analyze_internal_s": internal,
-            "analyze_in_process": frames, "pandas_process": pandas_,
+            "analyze_in_process": frames, "pandas_process": pandas_, "api_process": api,
             "ratio_process": analyze["process_wall_s"] / pandas_["process_wall_s"],
+            "ratio_process_cpu": analyze["process_cpu_s"] / pandas_["process_cpu_s"],
+            "ratio_api_process": api["process_wall_s"] / pandas_["process_wall_s"],
             "ratio_in_process": frames["wall_s"] / pandas_["wall_s"]}
 
 
@@ -258,9 +288,14 @@ def bench_streaming(n, frame_counts) -> list:
     return out
 
 
-def _insitu(restart, steps, every, ranks=1, dump_every=None, dump_dir=None) -> dict:
+def _insitu(restart, steps, every, ranks=1, dump_every=None, dump_dir=None,
+            asynchronous=False, extract_only=False) -> dict:
     cmd = [PY, "-m", "dem_strain.bench.insitu", "--restart", str(restart), "--steps",
            str(steps), "--every", str(every)]
+    if asynchronous:
+        cmd.append("--async")
+    if extract_only:
+        cmd.append("--extract-only")
     if dump_every:
         cmd += ["--dump-every", str(dump_every), "--dump-dir", str(dump_dir)]
     if ranks > 1 or ranks == -1:
@@ -277,12 +312,18 @@ def bench_lammps(n, steps, everies, repeat, mpi_every, strain_steps, strain_dump
     for k in [0] + list(everies):
         log(f"in-situ every {k or 'bare'}")
         insitu[str(k)] = repeated(lambda: _insitu(restart, steps, k), repeat)
+    log(f"in-situ every {mpi_every}, extraction only")
+    insitu[f"{mpi_every}-extract"] = repeated(
+        lambda: _insitu(restart, steps, mpi_every, extract_only=True), repeat)
+    log(f"in-situ every {mpi_every}, analysis in a worker process")
+    insitu[f"{mpi_every}-async"] = repeated(
+        lambda: _insitu(restart, steps, mpi_every, asynchronous=True), repeat)
     bare = insitu["0"]["wall_s"]
-    for k in everies:
+    for k in list(everies) + [f"{mpi_every}-extract", f"{mpi_every}-async"]:
         insitu[str(k)]["overhead"] = insitu[str(k)]["wall_s"] / bare - 1.0
         insitu[str(k)]["cpu_overhead"] = insitu[str(k)]["cpu_s"] / insitu["0"]["cpu_s"] - 1.0
         insitu[str(k)]["analysis_per_frame_s"] = insitu[str(k)]["analysis_s"] / \
-            insitu[str(k)]["frames"]
+            max(insitu[str(k)]["frames"], 1)
     res["insitu"] = insitu
     # MPI
     mpi = {"available": shutil.which("mpiexec", path=str(BIN)) is not None}
