@@ -201,17 +201,23 @@ def _mean_by_gamma(df, col):
     return g["gamma"].mean().values, g[col].mean().values, g[col].std().fillna(0).values
 
 
+def _jammed(table):
+    """Packings that jammed: at most 10 % rattlers (the others are below their jamming
+    density: equal disks jam higher, where they partly crystallise)."""
+    return (table.rattlers <= 0.1 * table.n) & (table.gamma_contacts > 2)
+
+
 def fig3(pd_table, out: Path):
     plt = _plt()
     fig, ax = plt.subplots(figsize=(5.5, 4))
     gg = np.linspace(3.5, 6.2, 100)
     ax.plot(gg, [theory.packing_density(g) for g in gg], "k-", label="eq. (43)")
     for spread, mk in ((0.2, "o"), (0.0, "s")):
-        d = pd_table[(pd_table.spread == spread) & (pd_table.gamma_contacts > 3)]
+        d = pd_table[(pd_table.spread == spread) & _jammed(pd_table)]
         ax.plot(d.gamma_contacts, d.packing_density, mk, mfc="none",
                 label=f"jammed packings, radius spread {spread:g}")
     ax.set_xlabel("coordination number gamma (contacts, rattlers excluded;\n"
-                  "packings with gamma < 3 did not jam and are left out)")
+                  "packings with > 10 % rattlers did not jam and are left out)")
     ax.set_ylabel("packing density eta")
     ax.legend(fontsize=8)
     ax.set_title("Fig. 3: packing density vs coordination number")
@@ -298,12 +304,14 @@ def fig78(df, out: Path, col: str, name: str, title: str, lambdas=(0.0, 0.1, 0.2
         lmp = df[(df.solver == "lammps") & np.isclose(df["lambda"], lam)]
         if len(lmp):
             ax.plot(lmp.gamma, lmp[col], "x", color=c, ms=7)
-        if col == "K":
-            th = [theory.heuristic_bulk_closed(g, KN) for g in gg]
-        else:
+        if col == "G":
             th = [theory.heuristic_shear_closed(g, KN, lam * KN) for g in gg]
-        ax.plot(gg, th, "-", color=c, lw=1)
-    ax.plot([], [], "k-", label=f"eq. ({54 if col == 'K' else 55})")
+            ax.plot(gg, th, "-", color=c, lw=1)
+    if col == "K":   # (54) does not depend on lambda
+        ax.plot(gg, [theory.heuristic_bulk_closed(g, KN) for g in gg], "k-", lw=1.2,
+                label="eq. (54), any lambda")
+    else:
+        ax.plot([], [], "k-", label="eq. (55), colour = lambda")
     ax.plot([], [], "kx", label="LAMMPS")
     ax.plot([], [], "ko", mfc="none", label="linear: mechanism")
     ax.set_xlabel("coordination number gamma")
@@ -431,15 +439,19 @@ def readme(df, pdt, sa, args: dict) -> str:
         "bounds themselves.")
     geo = lin.drop_duplicates(["seed", "gamma_target"])
     r42 = geo.h0_over_l0 / geo.tan_pi_over_gamma
-    lines.append(
-        f"* **Geometry (39), (42).** Over the {len(geo)} assemblies m_s l0 h0 = "
-        f"{geo.ms_l0_h0.min():.3f} to {geo.ms_l0_h0.max():.3f} (eq. (39): about 2; the "
-        "exact identity (25) holds to round-off on such assemblies, tests/test_moduli.py), "
-        "and the measured h0/l0 is "
-        f"{r42.min():.3f} to {r42.max():.3f} times tan(pi/gamma) of eq. (42) (closest to 1 "
-        f"at gamma = {geo.gamma_target.iloc[int(np.argmin(np.abs(r42.values - 1)))]:g}). "
-        f"Bond fabric anisotropy 2|phi - I/2| <= {geo.anisotropy.max():.3f}: isotropic, "
-        "eq. (36).")
+    hi, lo = geo[geo.gamma_target >= 4.0], geo[geo.gamma_target < 4.0]
+    r_hi, r_lo = r42[geo.gamma_target >= 4.0], r42[geo.gamma_target < 4.0]
+    text = (f"* **Geometry (39), (42).** Over the {len(hi)} assemblies with gamma >= 4, "
+            f"m_s l0 h0 = {hi.ms_l0_h0.min():.3f} to {hi.ms_l0_h0.max():.3f} (eq. (39): about "
+            "2; the exact identity (25) holds to round-off on such assemblies, "
+            "tests/test_moduli.py) and the measured h0/l0 is "
+            f"{r_hi.min():.3f} to {r_hi.max():.3f} times tan(pi/gamma) of eq. (42)")
+    if len(lo):
+        text += (f"; below gamma = 4 (fewer, larger polygons) m_s l0 h0 rises to "
+                 f"{lo.ms_l0_h0.max():.3f}, h0/l0 down to {r_lo.min():.3f} tan(pi/gamma)")
+    text += (f". Bond fabric anisotropy 2|phi - I/2| <= {geo.anisotropy.max():.3f}: "
+             "isotropic, eq. (36).")
+    lines.append(text)
     # heuristic agreement
     def dev(d, col, th):
         return (d[th] / d[col] - 1).abs()
@@ -537,7 +549,7 @@ def readme(df, pdt, sa, args: dict) -> str:
             lines.append(f"* gamma {gamma}, lambda {lam}: " + "; ".join(parts) + ".")
     lines += ["", "## Packing density (Fig. 3)", ""]
     for spread in (0.2, 0.0):
-        d = pdt[(pdt.spread == spread) & (pdt.gamma_contacts > 3)]
+        d = pdt[(pdt.spread == spread) & _jammed(pdt)]
         if len(d):
             lines.append(f"* radius spread {spread:g}: " + "; ".join(
                 f"gamma {r.gamma_contacts:.2f}: eta {r.packing_density:.3f} vs (43) "
