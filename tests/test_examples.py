@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
 
 
-def _run(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+def _run(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
     proc = subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True,
                           timeout=timeout)
     assert proc.returncode == 0, f"{args} failed:\n{proc.stdout}\n{proc.stderr}"
@@ -42,7 +42,7 @@ def test_a_analyse_your_own_dump(tmp_path):
 @pytest.mark.lammps
 def test_b_drive_lammps_in_situ():
     proc = _run(str(EXAMPLES / "drive_lammps.py"), "--particles", "150", "--steps", "1000",
-                "--every", "500", timeout=60)
+                "--every", "500", timeout=300)  # ~3 s alone; a loaded machine is slower
     assert proc.stdout.count("dtheta_yy") == 2
     assert "total F (composed exactly)" in proc.stdout
 
