@@ -623,3 +623,28 @@ def test_unwritable_outputs_are_one_line_errors(run, valid, tmp_path):
     assert len(err) == 1 and "Traceback" not in err[0]
     with pytest.raises(OSError):
         main(["--debug", "analyze", "--atoms", a, "--contacts", c, "--json", str(folder)])
+
+
+def test_interrupted_analysis_keeps_every_finished_frame(run, valid, monkeypatch):
+    import dem_strain.trajectory as trajectory
+    a, c = run.write(*valid)
+    real = trajectory.analyze_frame
+    calls = []
+
+    def interrupt_third(snapshot, network, index):
+        calls.append(index)
+        if index == 2:
+            raise KeyboardInterrupt
+        return real(snapshot, network, index)
+    monkeypatch.setattr(trajectory, "analyze_frame", interrupt_third)
+    out, csv = run.dir / "r.json", run.dir / "csv"
+    assert main(["--quiet", "analyze", "--atoms", a, "--contacts", c, "--json", str(out),
+                 "--csv", str(csv)]) == 130
+    assert "interrupted: wrote the 2 finished frame(s)" in run.capsys.readouterr().err
+    data = json.loads(out.read_text())
+    assert data["interrupted"] is True
+    assert [f["timestep"] for f in data["frames"]] == [0, 100]
+    assert [(i["from"], i["to"]) for i in data["increments"]] == [(0, 100)]
+    contacts = pd.read_csv(csv / "contacts.csv")
+    assert set(contacts["from"]) == {0} and len(pd.read_csv(csv / "frames.csv")) == 2
+    assert not [p for p in run.dir.rglob(".*.tmp")]

@@ -42,14 +42,15 @@ def _cmd_analyze(args) -> int:
     from contextlib import ExitStack
     from pathlib import Path
 
-    from .api import analyze
+    from .readers import read_snapshots
     from .reports import atomic_open, atomic_write_json, format_tensor
+    from .trajectory import Trajectory
     if args.json is None and args.csv is None:
         raise InputError("analyze writes its results to --json FILE and/or --csv DIR; "
                          "give at least one")
     t0 = time.perf_counter()
     with ExitStack() as stack:
-        on_increment = None
+        on_increment = on_frame = None
         if args.csv is not None:
             from .local import contacts_table, local_strain
             csv_dir = Path(args.csv)
@@ -57,19 +58,38 @@ def _cmd_analyze(args) -> int:
             fh = stack.enter_context(atomic_open(csv_dir / "contacts.csv"))
             fp = stack.enter_context(atomic_open(csv_dir / "particles.csv"))
             first = [True]
+            pending: list = []
 
             def on_increment(increment, inc):
                 for out, table in ((fh, contacts_table(increment.network, increment)),
                                    (fp, local_strain(increment).particles_table())):
                     table.insert(0, "to", inc.end)
                     table.insert(0, "from", inc.start)
+                    pending.append((out, table))
+
+            def on_frame(frame, inc):
+                # written once the frame is complete, so an interrupted run's tables agree
+                for out, table in pending:
                     table.to_csv(out, header=first[0], index=False, float_format="%.17g")
-                first[0] = False
-        result = analyze(args.atoms, args.contacts, columns=args.columns, method=args.method,
-                         walls=args.walls, on_increment=on_increment,
-                         progress=False if args.quiet else None)
+                if pending:
+                    first[0] = False
+                pending.clear()
+        trajectory = Trajectory(method=args.method, on_frame=on_frame, on_increment=on_increment,
+                                progress=False if args.quiet else None)
+        interrupted = False
+        try:
+            trajectory.compute(read_snapshots(args.atoms, args.contacts, columns=args.columns,
+                                              walls=args.walls))
+        except KeyboardInterrupt:
+            if not trajectory.result.frames:
+                raise
+            interrupted = True  # keep every finished frame: the outputs below hold them
+        result = trajectory.result
+        del result.increments[len(result.frames) - 1:]  # one whose frame did not finish
         data = result.as_dict()
         data["wall_time_s"] = time.perf_counter() - t0
+        if interrupted:
+            data["interrupted"] = True
         if args.json is not None:
             atomic_write_json(args.json, data)
         if args.csv is not None:
@@ -91,6 +111,10 @@ def _cmd_analyze(args) -> int:
         for out in (args.json, args.csv):
             if out is not None:
                 print(f"wrote {out}")
+    if interrupted:
+        print(f"dem-strain: interrupted: wrote the {len(result.frames)} finished frame(s)",
+              file=sys.stderr)
+        return 130
     return 0
 
 
