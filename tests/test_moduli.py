@@ -302,6 +302,10 @@ def test_cli_moduli_linear_and_theory(packing, tmp_path):
     assert th["K"] == lin["theory"]["heuristic"]["measured"]["K"]
     assert lin["K"] == pytest.approx(solve_linear(read_data(path).snapshot(), 2, 0.6).K,
                                      rel=1e-12)
+    # against the independent dense reference (rattlers included in its matrix)
+    ref = _dense_reference(read_data(path).snapshot(), 2.0, 0.6)
+    assert lin["K"] == pytest.approx(ref["K"], rel=1e-6)
+    assert lin["G"] == pytest.approx(ref["G"], rel=1e-6)
 
 
 def test_cli_moduli_bad_input_is_one_line(tmp_path, capsys):
