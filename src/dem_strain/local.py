@@ -176,8 +176,9 @@ def local_strain(increment: Increment) -> LocalStrain:
     tail[0::2], tail[1::2] = g.tail, g.head
     # each (vertex, polygon) corner once, even if the polygon visits the vertex twice
     ok = np.isfinite(area[face])
-    pairs = np.unique(np.column_stack([tail[ok], face[ok]]), axis=0)
-    v, f = pairs[:, 0], pairs[:, 1]
+    n_f = np.int64(len(area))
+    key = np.unique(tail[ok] * n_f + face[ok])   # one int64 key sorts fast
+    v, f = key // n_f, key % n_f
     w = area[f]
     n_v = g.n_vertices
     weight = np.bincount(v, weights=w, minlength=n_v)
