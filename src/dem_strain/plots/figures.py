@@ -285,8 +285,9 @@ def _legend(ax, items) -> None:
 
 def plot_force_chains(snapshot: Snapshot, *, title: str | None = None,
                       max_width: float = 6.0) -> Figure:
-    """Force chains: every contact centre to centre, line width proportional to its normal
-    force (compression only; tensile contacts thin and blue), over faint disks."""
+    """Force chains: every contact centre to centre, line width proportional to the size of
+    its normal force (compression black, tension blue), over faint disks; wall contacts
+    brown."""
     fig, ax, clip = _new_axes(snapshot, title=title)
     _disks(ax, snapshot, np.arange(snapshot.n_particles), "#f2f2f2", clip, edge="#bdbdbd")
     if snapshot.n_contacts:
