@@ -144,10 +144,16 @@ def bench_scale(sizes, delaunay_sizes, repeat) -> dict:
     for kind, ns in (("lattice", sizes), ("delaunay", delaunay_sizes)):
         for n in ns:
             log(f"scale {kind} N={n}")
-            task("make-scene", "--kind", kind, "--n", str(n))
-            r = repeated(lambda: task("snapshot", "--kind", kind, "--n", str(n)), repeat)
+            try:
+                task("make-scene", "--kind", kind, "--n", str(n))
+                r = repeated(lambda: task("snapshot", "--kind", kind, "--n", str(n)), repeat)
+            except ChildError as exc:
+                log(f"scale {kind} N={n} failed: {exc}")
+                out.setdefault("errors", []).append({"kind": kind, "n": n,
+                                                     "error": str(exc)[-1500:]})
+                continue
             out[kind].append(r)
-    for kind in list(out):
+    for kind in ("lattice", "delaunay"):
         pts = [(r["n_particles"], r["cpu_s"]) for r in out[kind] if r["n_particles"] >= 5000]
         if len(pts) >= 2:
             x, y = np.log([p[0] for p in pts]), np.log([p[1] for p in pts])
@@ -298,9 +304,12 @@ def _insitu(restart, steps, every, ranks=1, dump_every=None, dump_dir=None,
         cmd.append("--extract-only")
     if dump_every:
         cmd += ["--dump-every", str(dump_every), "--dump-dir", str(dump_dir)]
-    if ranks > 1 or ranks == -1:
+    if ranks < 0 or ranks > 1:  # negative: under mpiexec even for one rank
         cmd = [str(BIN / "mpiexec"), "-n", str(abs(ranks))] + cmd
-    return child(cmd)
+    out = child(cmd)
+    if out.get("ranks") != abs(ranks):
+        raise ChildError(f"asked for {abs(ranks)} MPI ranks, LAMMPS ran on {out.get('ranks')}")
+    return out
 
 
 def bench_lammps(n, steps, everies, repeat, mpi_every, strain_steps, strain_dump) -> dict:

@@ -40,7 +40,9 @@ def task_snapshot(a) -> dict:
     from .scenes import deformed, scene
     ref = scene(a.kind, a.n, a.seed).validated()
     prev = ContactNetwork().compute(ref)
-    cur = deformed(ref, [[1e-3, 2e-4], [0.0, -1e-3]])  # a fresh snapshot: nothing cached
+    # a fresh snapshot (nothing cached); non-affine noise only on the lattice: random
+    # points' Delaunay triangles can be thin enough for any noise to flip one
+    cur = deformed(ref, [[1e-3, 2e-4], [0.0, -1e-3]], noise=0.01 if a.kind == "lattice" else 0.0)
     base_mb = _peak_mb()
     t0, c0 = time.perf_counter(), time.process_time()
     cur = cur.validated()
