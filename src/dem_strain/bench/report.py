@@ -223,7 +223,7 @@ def markdown(r: dict, figs: list[str], json_name: str) -> str:
                  "Rows are in spatial order, ids shuffled (as in a dump of a spatially "
                  "sorted LAMMPS run).\n")
         L.append("| scene | N | contacts | CPU (s) | wall (s) | validate | network | "
-                 "stress+identity | increment | peak RSS (MB) | identity residual | "
+                 "stress, identity, fabric | increment | peak RSS (MB) | identity residual | "
                  "(19) vs cell |")
         L.append("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: "
                  "| ---: |")
@@ -242,7 +242,11 @@ def markdown(r: dict, figs: list[str], json_name: str) -> str:
                 L.append(f"- Growth law ({kind}, CPU time, N >= {fit['from_n']}): t = "
                          f"{fit['prefactor']:.3g} N^{fit['exponent']:.2f} s.")
         L.append("- The process peak includes the interpreter and imports (~90 MB), both "
-                 "snapshots and the previous frame's network, as in a trajectory.\n")
+                 "snapshots and the previous frame's network, as in a trajectory.")
+        L.append("- Columns after wall: wall seconds of each part. \"stress, identity, "
+                 "fabric\" is `analyze_frame` (stress (8), (4), identity (25), fabric and "
+                 "anisotropy); at small N it is mostly the one-off import of the fabric "
+                 "module (~3 ms).\n")
         if "scale.png" in figs:
             L.append("![time and memory vs N](bench/scale.png)\n")
 
@@ -415,7 +419,7 @@ def markdown(r: dict, figs: list[str], json_name: str) -> str:
     L.append("## Notes on the targets\n")
     L.append(r.get("notes", "(none)") + "\n")
     L.append("## How to measure\n")
-    L.append("```\nmake bench                                   # everything, ~1 h on 2 cores\n"
+    L.append("```\nmake bench                                   # everything, ~15 min on 2 cores\n"
              ".venv/bin/dem-strain bench --quick --json /tmp/b.json --doc /tmp/b.md  # small\n"
              ".venv/bin/python -m dem_strain.bench.tasks snapshot --n 1000000     # one size\n"
              ".venv/bin/python -m dem_strain.bench.tasks reference --n 10000\n"
