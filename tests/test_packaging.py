@@ -38,3 +38,10 @@ def test_missing_mpi_library_gives_a_clear_error(monkeypatch):
         assert "pip install mpich" in str(err)
     else:
         raise AssertionError("no error for a missing libmpi")
+
+
+def test_cli_parser_imports_no_heavy_layer():
+    got = _run("import sys; from dem_strain.cli import build_parser; build_parser(); "
+               "print([m for m in ('matplotlib', 'lammps', 'mpi4py', 'networkx', 'shapely') "
+               "if m in sys.modules])")
+    assert got == "[]"

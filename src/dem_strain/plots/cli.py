@@ -82,7 +82,7 @@ def register(sub, studies) -> None:
 
 def _check_outputs(paths: list[str]) -> None:
     # refuse a bad suffix before any work, so nothing is computed for nothing
-    from .figures import FORMATS
+    from .figures import FORMATS  # matplotlib: only when a figure is asked for
     for path in paths:
         suffix = path.rsplit(".", 1)[-1].lower() if "." in path else ""
         if suffix not in FORMATS:
