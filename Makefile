@@ -24,4 +24,5 @@ clean:
 	rm -rf $(VENV) build src/*.egg-info
 
 bench: venv
+	$(BIN)/python -m pip install --quiet -e ".[test,mpi,bench]"
 	$(BIN)/dem-strain bench --json docs/bench/benchmarks.json
