@@ -129,6 +129,17 @@ def _second_harmonic(c: float, s: float) -> tuple[float, float]:
     return float(np.hypot(c, s)), float(0.5 * np.arctan2(s, c))
 
 
+def normal_tangential_forces(snapshot: Snapshot) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Unit contact normals n (along l, id1 to id2) and the normal force f_n = -f . n
+    (compression positive) and tangential force f_t = f . t, t = n turned by +90 degrees."""
+    l = snapshot.contact_vectors()
+    n = l / np.linalg.norm(l, axis=1)[:, None]
+    f = snapshot.contacts.force
+    fn = -(f * n).sum(axis=1)
+    ft = f[:, 1] * n[:, 0] - f[:, 0] * n[:, 1]
+    return n, fn, ft
+
+
 def anisotropy(snapshot: Snapshot) -> Anisotropy:
     """Fourier coefficients of contact orientation and mean normal / tangential force.
 
@@ -136,11 +147,7 @@ def anisotropy(snapshot: Snapshot) -> Anisotropy:
     normal and tangential forces against (1, cos 2 phi, sin 2 phi) (contact-weighted).
     """
     l = snapshot.contact_vectors()
-    n = l / np.linalg.norm(l, axis=1)[:, None]
-    t = np.column_stack([-n[:, 1], n[:, 0]])
-    f = snapshot.contacts.force
-    fn = -(f * n).sum(axis=1)
-    ft = (f * t).sum(axis=1)
+    n, fn, ft = normal_tangential_forces(snapshot)
     phi = np.arctan2(n[:, 1], n[:, 0])
     fab = np.asarray(fabric_tensor(l))
     a, theta_a = _second_harmonic(2 * (fab[0, 0] - fab[1, 1]), 4 * fab[0, 1])

@@ -25,7 +25,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from .network import CONTACT, PARTICLE, SIDE, WALL, ContactNetwork
-from .network.fast import half_edges, label_cycles, next_half_edge, prefix_shifts
 from .tensor import Tensor2
 from .tensors import Increment, network_contact_forces
 
@@ -33,30 +32,6 @@ __all__ = ["LocalStrain", "local_strain", "polygon_gradients", "contacts_table",
            "shear_strain", "volumetric_strain"]
 
 _KIND_NAMES = {CONTACT: "contact", WALL: "wall", SIDE: "side"}
-
-
-def _face_frames(network: ContactNetwork):
-    """Half-edge faces (in the tessellation's numbering), tails in each face's own frame.
-
-    Returns (face of each half-edge, tail position relative to the face root, vector).
-    The walk repeats the fast path's rotation system, whichever method tessellated, and is
-    mapped onto the tessellation's face ids through left_face / right_face.
-    """
-    g = network.graph
-    t = network.tessellation
-    tail, vec, shift = half_edges(g)
-    nxt = next_half_edge(g, tail, vec)
-    n_faces, face = label_cycles(nxt)
-    if n_faces != t.n_faces:
-        raise RuntimeError("face walk disagrees with the tessellation")  # pragma: no cover
-    to_tess = np.empty(n_faces, np.int64)
-    to_tess[face[0::2]] = t.left_face
-    to_tess[face[1::2]] = t.right_face
-    root = np.full(n_faces, len(tail), np.int64)
-    np.minimum.at(root, face, np.arange(len(tail)))
-    m = prefix_shifts(nxt, face, root, shift)
-    rel = g.positions[tail] - g.positions[tail[root[face]]] + m @ g.cell_matrix.T
-    return to_tess[face], rel, vec
 
 
 def polygon_gradients(increment: Increment) -> tuple[np.ndarray, np.ndarray]:
@@ -72,7 +47,8 @@ def polygon_gradients(increment: Increment) -> tuple[np.ndarray, np.ndarray]:
 def _polygon_gradients(increment: Increment):
     net = increment.network
     t = net.tessellation
-    face, rel, vec = _face_frames(net)
+    frames = net.half_edge_frames()
+    face, rel, vec = frames.face, frames.relative, frames.vector
     n_faces = t.n_faces
     dl_edge = increment.relative_displacements
     dl = np.empty((2 * len(dl_edge), 2))

@@ -9,6 +9,8 @@ One class, two tessellation methods: ``"fast"`` (vectorised numpy/scipy, the def
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ..errors import NetworkError
@@ -24,7 +26,7 @@ def _reference_tessellate(graph: NetworkGraph) -> Tessellation:
 
 METHODS = {"fast": fast.tessellate, "reference": _reference_tessellate}
 
-__all__ = ["ContactNetwork", "NetworkGraph", "Tessellation", "METHODS",
+__all__ = ["ContactNetwork", "HalfEdgeFrames", "NetworkGraph", "Tessellation", "METHODS",
            "CONTACT", "WALL", "SIDE", "PARTICLE", "WALL_POINT", "CORNER"]
 
 
@@ -42,6 +44,7 @@ class ContactNetwork:
         self._snapshot: Snapshot | None = None
         self._graph: NetworkGraph | None = None
         self._tess: Tessellation | None = None
+        self._frames: HalfEdgeFrames | None = None
 
     def compute(self, snapshot: Snapshot) -> "ContactNetwork":
         """Prune, lay out and tessellate the network of ``snapshot``."""
@@ -58,6 +61,7 @@ class ContactNetwork:
                                     frame=err.frame, timestep=err.timestep)
             raise err from None
         self._snapshot, self._graph, self._tess = snapshot, graph, tess
+        self._frames = None
         return self
 
     # -- access -----------------------------------------------------------------------------
@@ -126,9 +130,58 @@ class ContactNetwork:
         g = self.graph
         return g.particle[g.vertex_kind == PARTICLE]
 
+    def half_edge_frames(self) -> "HalfEdgeFrames":
+        """Every half-edge in its face's own frame (for per-polygon work: local strain,
+        drawing). The walk repeats the fast path's rotation system, whichever method
+        tessellated, and is numbered like the tessellation's faces."""
+        if self._frames is None:
+            self._frames = _half_edge_frames(self.graph, self.tessellation)
+        return self._frames
+
     def euler_characteristic(self) -> int:
         """V - E + F: 0 on the torus, 2 on the plane (outer face counted)."""
         return self.graph.n_vertices - self.graph.n_edges + self.tessellation.n_faces
+
+
+@dataclass(frozen=True)
+class HalfEdgeFrames:
+    """Half-edge ``2e`` runs along edge e's l, ``2e + 1`` against it; faces on the left.
+
+    ``face``: tessellation face id of each half-edge; ``next``: the next half-edge round its
+    face; ``root``: its face's first half-edge; ``relative``: the tail's position relative to
+    the root's tail, in the face's own (unwrapped) frame; ``tail`` and ``vector`` as laid out.
+    """
+
+    tail: np.ndarray
+    vector: np.ndarray
+    next: np.ndarray
+    face: np.ndarray
+    root: np.ndarray
+    relative: np.ndarray
+    origin: np.ndarray      # position of the root's tail, per half-edge
+
+    @property
+    def absolute(self) -> np.ndarray:
+        """Tail positions with each face in one image (that of its root vertex)."""
+        return self.origin + self.relative
+
+
+def _half_edge_frames(g: NetworkGraph, t: Tessellation) -> HalfEdgeFrames:
+    tail, vec, shift = fast.half_edges(g)
+    nxt = fast.next_half_edge(g, tail, vec)
+    n_faces, face = fast.label_cycles(nxt)
+    if n_faces != t.n_faces:
+        raise NetworkError("face walk disagrees with the tessellation")  # pragma: no cover
+    to_tess = np.empty(n_faces, np.int64)
+    to_tess[face[0::2]] = t.left_face
+    to_tess[face[1::2]] = t.right_face
+    root = np.full(n_faces, len(tail), np.int64)
+    np.minimum.at(root, face, np.arange(len(tail)))
+    m = fast.prefix_shifts(nxt, face, root, shift)
+    origin = g.positions[tail[root[face]]]
+    rel = g.positions[tail] - origin + m @ g.cell_matrix.T
+    return HalfEdgeFrames(tail=tail, vector=vec, next=nxt, face=to_tess[face],
+                          root=root[face], relative=rel, origin=origin)
 
 
 def _crossing_hint(graph: NetworkGraph | None, snapshot: Snapshot) -> str:

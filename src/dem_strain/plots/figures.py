@@ -19,10 +19,9 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 
 from ..errors import InputError
-from ..fabric import anisotropy, orientation_classes
+from ..fabric import anisotropy, normal_tangential_forces, orientation_classes
 from ..local import LocalStrain, shear_strain, volumetric_strain
 from ..network import CONTACT, SIDE, WALL, ContactNetwork
-from ..network.fast import half_edges, label_cycles, next_half_edge, prefix_shifts
 from ..snapshot import Snapshot
 
 __all__ = ["plot_tessellation", "plot_rose", "plot_force_chains", "plot_local_strain",
@@ -54,27 +53,19 @@ def face_polygons(network: ContactNetwork) -> tuple[list[np.ndarray], np.ndarray
     the cell."""
     g = network.graph
     t = network.tessellation
-    tail, vec, shift = half_edges(g)
-    nxt = next_half_edge(g, tail, vec)
-    n_faces, face = label_cycles(nxt)
-    to_tess = np.empty(n_faces, np.int64)
-    to_tess[face[0::2]] = t.left_face
-    to_tess[face[1::2]] = t.right_face
-    root = np.full(n_faces, len(tail), np.int64)
-    np.minimum.at(root, face, np.arange(len(tail)))
-    m = prefix_shifts(nxt, face, root, shift)
-    pos = g.positions[tail[root[face]]] + (g.positions[tail] - g.positions[tail[root[face]]]
-                                           + m @ g.cell_matrix.T)
+    frames = network.half_edge_frames()
+    pos, nxt = frames.absolute, frames.next
+    roots = np.unique(frames.root)
     loops, ids = [], []
     snap = network.snapshot
-    for f in range(n_faces):
-        tf = int(to_tess[f])
+    for root in roots:
+        tf = int(frames.face[root])
         if tf == t.outer_face:
             continue
-        he = int(root[f])
+        he = int(root)
         order = [he]
         he = int(nxt[he])
-        while he != root[f]:  # walk the face: a plotting loop, O(half-edges) overall
+        while he != root:  # walk the face: a plotting loop, O(half-edges) overall
             order.append(he)
             he = int(nxt[he])
         loop = pos[order]
@@ -325,11 +316,7 @@ def plot_rose(snapshot: Snapshot, n_classes: int = 36, *, title: str | None = No
         raise snapshot.error("a rose diagram needs contacts; this frame has "
                              f"{snapshot.n_contacts}")
     l = snapshot.contact_vectors()
-    n = l / np.linalg.norm(l, axis=1)[:, None]
-    t = np.column_stack([-n[:, 1], n[:, 0]])
-    f = snapshot.contacts.force
-    fn = -(f * n).sum(axis=1)
-    ft = (f * t).sum(axis=1)
+    _, fn, ft = normal_tangential_forces(snapshot)
     classes = orientation_classes(l, n_classes)
     fit = anisotropy(snapshot)
     phi = np.linspace(0, 2 * np.pi, 361)
