@@ -17,15 +17,22 @@ from .graph import NetworkGraph
 from .tessellation import AREA_TOLERANCE, Tessellation, polygon_vector_from_gap
 
 
-def half_edges(graph: NetworkGraph):
-    """Tail vertex, vector and image shift of the 2E half-edges."""
+def half_edge_tails(graph: NetworkGraph) -> tuple[np.ndarray, np.ndarray]:
+    """Tail vertex and vector of the 2E half-edges (2e along l, 2e + 1 against it)."""
     e = graph.n_edges
     tail = np.empty(2 * e, np.int64)
     tail[0::2] = graph.tail
     tail[1::2] = graph.head
     vec = np.empty((2 * e, 2))
     vec[0::2] = graph.edge_vector
-    vec[1::2] = -graph.edge_vector
+    np.negative(graph.edge_vector, out=vec[1::2])
+    return tail, vec
+
+
+def half_edges(graph: NetworkGraph):
+    """Tail vertex, vector and image shift of the 2E half-edges."""
+    e = graph.n_edges
+    tail, vec = half_edge_tails(graph)
     shift = np.empty((2 * e, 2), np.int64)
     shift[0::2] = graph.shift
     shift[1::2] = -graph.shift
@@ -161,13 +168,7 @@ def face_roots(face: np.ndarray, n_faces: int) -> np.ndarray:
 
 def tessellate(graph: NetworkGraph) -> Tessellation:
     """Faces, areas, centroids and polygon vectors (20) of the network, vectorised."""
-    e = graph.n_edges
-    tail = np.empty(2 * e, np.int64)
-    tail[0::2] = graph.tail
-    tail[1::2] = graph.head
-    vec = np.empty((2 * e, 2))
-    vec[0::2] = graph.edge_vector
-    np.negative(graph.edge_vector, out=vec[1::2])
+    tail, vec = half_edge_tails(graph)  # shifts: only where faces cross the cell (below)
     nxt = next_half_edge(graph, tail, vec)
     n_faces, face = label_cycles(nxt)
     n_he = len(tail)
