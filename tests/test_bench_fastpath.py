@@ -80,6 +80,36 @@ def test_rotation_system_faces_and_shifts_match_plain_versions(kind):
                           _reference_prefix(nxt, face, root, shift))
 
 
+def _plain_cycle_labels(nxt):
+    label = np.full(len(nxt), -1)
+    count = 0
+    for start in range(len(nxt)):  # smallest member first: labels in that order
+        if label[start] < 0:
+            i = start
+            while label[i] < 0:
+                label[i] = count
+                i = nxt[i]
+            count += 1
+    return count, label
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_cycle_labels_by_pointer_jumping_match_a_plain_walk(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 3000))
+    # a random permutation made of cycles of mixed lengths (fixed points to a few hundred)
+    perm = rng.permutation(n)
+    nxt = np.empty(n, np.int64)
+    cuts = np.unique(np.r_[0, rng.integers(0, n, size=int(rng.integers(1, 60))), n])
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        members = perm[a:b]
+        nxt[members] = np.roll(members, -1)
+    count, label = fast.label_cycles(nxt)
+    want_count, want = _plain_cycle_labels(nxt)
+    assert count == want_count
+    assert np.array_equal(label, want)
+
+
 def test_sparse_ids_use_the_sorted_search_and_name_unknown_ids():
     cell = Cell((0, 0), ((10, 0), (0, 10)))
     ids = np.array([10 ** 9, 5, 77])

@@ -9,7 +9,7 @@ import pytest
 
 from dem_strain.errors import NetworkError
 from dem_strain.lattices import (FACES_PER_CELL, LATTICES, lattice, random_periodic_network,
-                                 random_planar_network, retilt)
+                                 random_planar_network, retilt, walled_lattice)
 from dem_strain.network import ContactNetwork
 from dem_strain.snapshot import Cell, Contacts, Snapshot
 from dem_strain.tensors import identity_residual
@@ -139,6 +139,54 @@ def test_floating_cluster_is_dropped_and_counted():
     net = ContactNetwork().compute(s2)
     assert net.graph.pruning.n_floating == 3
     assert identity_residual(net) < 1e-12
+
+
+def _with_floating_triangle(snap, pid, side):
+    """``snap`` without particle ``pid`` (and its contacts) and with a triangle of three new
+    particles, touching only each other, where it was: a floating cluster inside a void."""
+    c = snap.contacts
+    keep = (c.id1 != pid) & (c.id2 != pid)
+    row = int(np.flatnonzero(snap.ids == pid)[0])
+    centre = snap.positions[row]
+    others = np.flatnonzero(snap.ids != pid)
+    holed = replace(snap, ids=snap.ids[others], positions=snap.positions[others],
+                    radii=None, image=None, _cache={},
+                    contacts=Contacts(c.id1[keep], c.id2[keep], c.force[keep],
+                                      c.branch[keep] if c.branch is not None else None))
+    corners = centre + side * np.array([[0.0, 0.577], [-0.5, -0.289], [0.5, -0.289]])
+    new_ids = np.array([10 ** 6, 10 ** 6 + 1, 10 ** 6 + 2])
+    tri_1, tri_2 = np.array([0, 1, 2]), np.array([1, 2, 0])
+    branch = None if c.branch is None else np.vstack(
+        [c.branch[keep], corners[tri_1] - corners[tri_2]])
+    floating = replace(holed, ids=np.concatenate([holed.ids, new_ids]),
+                       positions=np.vstack([holed.positions, corners]), _cache={},
+                       contacts=Contacts(np.concatenate([holed.contacts.id1, new_ids[tri_1]]),
+                                         np.concatenate([holed.contacts.id2, new_ids[tri_2]]),
+                                         np.zeros((len(keep[keep]) + 3, 2)), branch))
+    return holed.validated(), floating.validated()
+
+
+@pytest.mark.parametrize("scene", ["periodic", "walls", "free"])
+def test_floating_cluster_in_a_void_is_caught_by_the_tessellation(scene):
+    # The fast path skips the connected components: a second component must make the
+    # tessellation fail (second outer face, V - E + F off), and then be pruned.
+    from dem_strain.network import fast
+    from dem_strain.network.graph import build_graph
+    base = {"periodic": lambda: lattice("triangular", 6, 6),
+            "walls": lambda: walled_lattice(6, jitter=0.1, seed=3),
+            "free": lambda: random_planar_network(60, seed=5)}[scene]()
+    pid = int(base.ids[np.argmin(np.linalg.norm(
+        base.positions - base.positions.mean(axis=0), axis=1))])  # an interior particle
+    holed, floating = _with_floating_triangle(base, pid, side=0.05)
+    with pytest.raises(NetworkError):
+        fast.tessellate(build_graph(floating, floating=False))
+    want = ContactNetwork().compute(holed)
+    for method in ("fast", "reference"):
+        net = ContactNetwork(method).compute(floating)
+        assert net.graph.pruning.n_floating == 3
+        assert net.n_particles == want.n_particles
+        np.testing.assert_allclose(net.polygon_vectors, want.polygon_vectors, atol=1e-13)
+        assert abs(net.area - want.area) < 1e-12 * want.area
 
 
 def test_non_percolating_strip_is_an_error():

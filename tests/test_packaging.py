@@ -27,6 +27,15 @@ def test_lammps_imports_with_no_environment_variables():
     assert got == "True True"
 
 
+def test_plain_import_lammps_after_import_dem_strain_works():
+    # the meta-path hook loads libmpi on the first `import lammps`, not on `import dem_strain`
+    got = _run("import dem_strain, dem_strain.lammps_env as e; before = e._MPI_HANDLE is None; "
+               "import lammps; lmp = lammps.lammps(cmdargs=['-log','none','-screen','none']); "
+               "print(before, e._MPI_HANDLE is not None, lmp.has_package('GRANULAR')); "
+               "lmp.close()")
+    assert got == "True True True"
+
+
 def test_missing_mpi_library_gives_a_clear_error(monkeypatch):
     import dem_strain.lammps_env as env
     from dem_strain.errors import LammpsError
@@ -42,6 +51,17 @@ def test_missing_mpi_library_gives_a_clear_error(monkeypatch):
 
 def test_cli_parser_imports_no_heavy_layer():
     got = _run("import sys; from dem_strain.cli import build_parser; build_parser(); "
-               "print([m for m in ('matplotlib', 'lammps', 'mpi4py', 'networkx', 'shapely') "
-               "if m in sys.modules])")
+               "print([m for m in ('matplotlib', 'lammps', 'mpi4py', 'networkx', 'shapely', "
+               "'scipy') if m in sys.modules])")
+    assert got == "[]"
+
+
+def test_fast_path_of_a_connected_network_imports_no_scipy():
+    # scipy costs ~0.2 s to import, more than the whole analysis of a 10^5-disk snapshot:
+    # the fast path needs it only to prune floating clusters.
+    got = _run("import sys; from dem_strain.lattices import lattice; "
+               "snap = lattice('triangular', 8, 8); "
+               "from dem_strain import ContactNetwork, stress_internal, identity_residual; "
+               "net = ContactNetwork().compute(snap); identity_residual(net); "
+               "print([m for m in sys.modules if m.startswith('scipy')][:3])")
     assert got == "[]"

@@ -8,11 +8,12 @@ Flow: readers -> Snapshot -> ContactNetwork -> tensors -> trajectory -> protocol
 Sign convention: tension positive (the paper); LAMMPS pressure is compression positive.
 """
 
-from .lammps_env import preload_mpi as _preload_mpi
+from .lammps_env import install_import_hook as _install_import_hook
 
-# Load the mpich wheel's libmpi now so that a later `import lammps` just works (DESIGN.md);
-# failure is silent here because the core does not need LAMMPS. `import_lammps` is strict.
-_preload_mpi(strict=False)
+# The mpich wheel's libmpi must be loaded before `import lammps` (DESIGN.md): a meta-path
+# hook loads it when lammps (or mpi4py) is first imported, so a user's `import lammps` after
+# `import dem_strain` just works and the core does not pay for it. `import_lammps` is strict.
+_install_import_hook()
 
 from .errors import DemStrainError, InputError, LammpsError, NetworkError  # noqa: E402
 from .snapshot import Cell, Contacts, Snapshot, WallBox, WallContacts  # noqa: E402

@@ -5,6 +5,8 @@ puts it at ``sys.prefix/lib``, where the dynamic loader does not look. Loading i
 ``RTLD_GLOBAL`` lets ``import lammps`` resolve it (DESIGN.md, "Facts about the dependencies").
 
 Only the protocol layer imports :func:`import_lammps`; the core never imports LAMMPS.
+``import dem_strain`` installs :class:`PreloadBeforeLammps`, so a user's own ``import lammps``
+afterwards works too, without the core paying ~45 ms for the library it does not use.
 """
 
 from __future__ import annotations
@@ -41,6 +43,29 @@ def preload_mpi(strict: bool = False) -> bool:
                 "install the mpich wheel into this environment: pip install mpich") from None
         return False
     return True
+
+
+class PreloadBeforeLammps:
+    """A ``sys.meta_path`` hook: the first ``import lammps`` (or ``mpi4py``) loads libmpi
+    first, then the normal import proceeds. It never finds a module itself."""
+
+    NAMES = ("lammps", "mpi4py")
+
+    def find_spec(self, name, path=None, target=None):
+        if name.partition(".")[0] in self.NAMES:
+            preload_mpi(strict=False)
+            uninstall_import_hook()
+        return None
+
+
+def install_import_hook() -> None:
+    """Load libmpi just before ``lammps`` or ``mpi4py`` is first imported (see module doc)."""
+    if _MPI_HANDLE is None and not any(isinstance(f, PreloadBeforeLammps) for f in sys.meta_path):
+        sys.meta_path.insert(0, PreloadBeforeLammps())
+
+
+def uninstall_import_hook() -> None:
+    sys.meta_path[:] = [f for f in sys.meta_path if not isinstance(f, PreloadBeforeLammps)]
 
 
 def import_lammps():

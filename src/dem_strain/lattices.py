@@ -8,7 +8,6 @@ Used by the tests and available to users' own test suites. Each function returns
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import Delaunay
 
 from .snapshot import Cell, Contacts, Snapshot
 
@@ -95,6 +94,7 @@ def periodic_delaunay(positions: np.ndarray, cell: Cell) -> Contacts:
     cover = (pos[None, :, :] + cell.shift(offsets)[:, None, :]).reshape(-1, 2)
     owner = np.tile(np.arange(n), len(offsets))
     image = np.repeat(offsets, n, axis=0)
+    from scipy.spatial import Delaunay  # only the random networks need scipy
     s = Delaunay(cover).simplices
     edges = np.concatenate([s[:, [0, 1]], s[:, [1, 2]], s[:, [2, 0]]])
     edges = edges[(image[edges[:, 0]] == 0).all(axis=1)]
@@ -125,6 +125,7 @@ def random_planar_network(n: int, seed: int = 0, size: float | None = None) -> S
     rng = np.random.default_rng(seed)
     size = np.sqrt(float(n)) if size is None else size
     pos = rng.random((n, 2)) * size
+    from scipy.spatial import Delaunay
     tri = Delaunay(pos)
     s = tri.simplices
     edges = np.concatenate([s[:, [0, 1]], s[:, [1, 2]], s[:, [2, 0]]])

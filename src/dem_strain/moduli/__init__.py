@@ -11,9 +11,18 @@ bpm/rotational with the deck ``lammps_inputs/moduli.in``), :mod:`.api` (one JSON
 call), :mod:`.study` (the sweep and figures), :mod:`.cli`.
 """
 
-from .api import compute_moduli
-from .assemblies import jammed_packing, make_assembly, write_data, write_snapshot_data
-from .linear import BondNetwork, ModuliResult, solve_linear
+# Names load lazily (scipy.spatial and scipy.sparse.linalg cost ~0.3 s to import), so the
+# CLI can register ``moduli`` without paying for them on every command.
+_NAMES = {"compute_moduli": "api", "jammed_packing": "assemblies",
+          "make_assembly": "assemblies", "write_data": "assemblies",
+          "write_snapshot_data": "assemblies", "BondNetwork": "linear",
+          "ModuliResult": "linear", "solve_linear": "linear"}
 
-__all__ = ["compute_moduli", "jammed_packing", "make_assembly", "write_data",
-           "write_snapshot_data", "BondNetwork", "ModuliResult", "solve_linear"]
+__all__ = list(_NAMES)
+
+
+def __getattr__(name):
+    if name in _NAMES:
+        from importlib import import_module
+        return getattr(import_module(f".{_NAMES[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -48,21 +48,33 @@ class ContactNetwork:
 
     def compute(self, snapshot: Snapshot) -> "ContactNetwork":
         """Prune, lay out and tessellate the network of ``snapshot``."""
-        graph = None
         try:
-            graph = build_graph(snapshot)
-            tess = METHODS[self.method](graph)
+            graph, tess = self._tessellate(snapshot)
         except NetworkError as err:
             if err.file is None and err.frame is None:
                 err = err.located(file=snapshot.source, frame=snapshot.frame,
                                   timestep=snapshot.timestep)
                 if "contacts cross" in err.problem:
-                    err = type(err)(err.problem + _crossing_hint(graph, snapshot), file=err.file,
+                    err = type(err)(err.problem + _crossing_hint(snapshot), file=err.file,
                                     frame=err.frame, timestep=err.timestep)
             raise err from None
         self._snapshot, self._graph, self._tess = snapshot, graph, tess
         self._frames = None
         return self
+
+    def _tessellate(self, snapshot: Snapshot) -> tuple[NetworkGraph, Tessellation]:
+        if self.method == "fast":
+            # The tessellation itself proves the network connected: on the torus a second
+            # component would add faces of non-positive area, 2 to V - E + F, or a second
+            # cover of the cell's area; in the plane a second outer face. So skip the
+            # connected components (and scipy) unless the first attempt fails.
+            try:
+                graph = build_graph(snapshot, floating=False)
+                return graph, fast.tessellate(graph)
+            except NetworkError:
+                pass
+        graph = build_graph(snapshot)
+        return graph, METHODS[self.method](graph)
 
     # -- access -----------------------------------------------------------------------------
     def _need(self):
@@ -184,9 +196,11 @@ def _half_edge_frames(g: NetworkGraph, t: Tessellation) -> HalfEdgeFrames:
                           root=root[face], relative=rel, origin=origin)
 
 
-def _crossing_hint(graph: NetworkGraph | None, snapshot: Snapshot) -> str:
+def _crossing_hint(snapshot: Snapshot) -> str:
     """Name two contacts that cross (slow search, only on the error path)."""
-    if graph is None:
+    try:
+        graph = build_graph(snapshot)
+    except NetworkError:
         return ""
     try:
         from shapely import STRtree

@@ -1,7 +1,8 @@
 """Vectorised tessellation: sorted half-edges, next-edge permutation, cycle labelling.
 
 No Python loop over particles, contacts or faces; the only loops run log2(longest face)
-pointer-jumping passes. Half-edge ``2e`` runs along edge e's contact vector l (tail to head),
+pointer-jumping passes. numpy only: no scipy import on this path (it costs more than the
+whole tessellation of a 10^5-disk snapshot). Half-edge ``2e`` runs along edge e's contact vector l (tail to head),
 ``2e + 1`` against it. Faces are traced with the face on the left of each half-edge:
 ``next(u -> v)`` is the half-edge leaving v that precedes ``v -> u`` counter-clockwise.
 """
@@ -9,8 +10,6 @@ pointer-jumping passes. Half-edge ``2e`` runs along edge e's contact vector l (t
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import connected_components
 
 from ..errors import NetworkError
 from .graph import NetworkGraph
@@ -99,13 +98,32 @@ def _order_by_vertex_and_angle(tail: np.ndarray, angle: np.ndarray):
 
 
 def label_cycles(nxt: np.ndarray) -> tuple[int, np.ndarray]:
-    """Label the cycles of a permutation (each cycle is one face)."""
+    """Label the cycles of a permutation (each cycle is one face): (count, labels), labels
+    numbered in order of each cycle's smallest member.
+
+    Pointer jumping: after k passes ``low[i]`` is the smallest of the 2^k successors of i;
+    once a pass changes nothing it never will (the window's minimum is its cycle's), so
+    the loop runs about log2(longest face) + 1 passes.
+    """
     n = len(nxt)
-    # A permutation is already a CSR matrix: one entry per row, column nxt[row].
-    itype = np.int32 if n < 2 ** 31 - 1 else np.int64
-    adj = csr_matrix((np.ones(n), nxt.astype(itype), np.arange(n + 1, dtype=itype)),
-                     shape=(n, n))
-    return connected_components(adj, directed=True, connection="weak")
+    if n == 0:
+        return 0, np.zeros(0, np.int64)
+    itype = np.int32 if n < 2 ** 31 - 1 else np.int64  # half the bytes to gather
+    jump = nxt.astype(itype)
+    low = np.minimum(np.arange(n, dtype=itype), jump)
+    jump = jump[jump]
+    new = np.empty_like(low)
+    while True:
+        np.take(low, jump, out=new)
+        np.minimum(new, low, out=new)
+        if np.array_equal(new, low):
+            break
+        low, new = new, low
+        jump = jump[jump]
+    roots = np.flatnonzero(low == np.arange(n, dtype=itype))
+    number = np.empty(n, np.int64)
+    number[roots] = np.arange(len(roots))
+    return len(roots), number[low]
 
 
 def prefix_shifts(nxt: np.ndarray, face: np.ndarray, root: np.ndarray,

@@ -16,7 +16,8 @@ From a :class:`~dem_strain.snapshot.Snapshot` this module
    * a free assembly (non-periodic, no walls): particles and contacts; the outer face of the
      network is the boundary.
 
-Vectorised numpy/scipy only: it is shared by the fast path and the reference path.
+Vectorised numpy only (scipy's connected components only when floating clusters are looked
+for): it is shared by the fast path and the reference path.
 """
 
 from __future__ import annotations
@@ -24,8 +25,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from ..errors import NetworkError
 from ..snapshot import Snapshot
@@ -83,12 +82,13 @@ class NetworkGraph:
         return len(self.tail)
 
 
-def prune(snapshot: Snapshot) -> Pruning:
+def prune(snapshot: Snapshot, floating: bool = True) -> Pruning:
     """Drop rattlers, dangling chains (repeatedly) and floating clusters; count each.
 
     Wall contacts count towards a particle's degree (the wall is a vertex that is never
     dropped). The main network is the largest connected component; with walls, the one
-    touching the walls.
+    touching the walls. ``floating=False`` skips the connected components (the fast path
+    asks for them only when the tessellation shows more than one component).
     """
     n = snapshot.n_particles
     i1, i2 = snapshot.contact_indices()
@@ -117,8 +117,10 @@ def prune(snapshot: Snapshot) -> Pruning:
     dangling = ~rattler & ~alive
 
     # Floating clusters: connected components other than the main one.
-    floating = np.zeros(n, bool)
-    if alive.any():
+    in_floating = np.zeros(n, bool)
+    if floating and alive.any():
+        from scipy.sparse.csgraph import connected_components  # ~0.2 s to import: on demand
+
         wall_node = n  # all walls as one extra node, so walled networks stay one component
         all_edges = edge_alive.all()
         rows = np.concatenate([i1 if all_edges else i1[edge_alive], wall_rows[wall_alive]])
@@ -130,10 +132,10 @@ def prune(snapshot: Snapshot) -> Pruning:
         else:
             counts = np.bincount(label[:n][alive])
             main = int(np.argmax(counts))
-        floating = alive & (label[:n] != main)
-        alive &= ~floating
+        in_floating = alive & (label[:n] != main)
+        alive &= ~in_floating
     return Pruning(kept=alive, n_rattlers=int(rattler.sum()), n_dangling=int(dangling.sum()),
-                   n_floating=int(floating.sum()))
+                   n_floating=int(in_floating.sum()))
 
 
 def _adjacency(rows: np.ndarray, cols: np.ndarray, n: int):
@@ -152,12 +154,14 @@ def _adjacency(rows: np.ndarray, cols: np.ndarray, n: int):
             return csr_matrix((data, indices, indptr), shape=(n, n))
         except (ImportError, TypeError, ValueError):  # pragma: no cover - scipy internals
             pass
+    from scipy.sparse import coo_matrix
     return coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
 
 
-def build_graph(snapshot: Snapshot) -> NetworkGraph:
-    """Lay out the vertices and edges of the snapshot's load-bearing contact network."""
-    pruning = prune(snapshot)
+def build_graph(snapshot: Snapshot, floating: bool = True) -> NetworkGraph:
+    """Lay out the vertices and edges of the snapshot's load-bearing contact network
+    (``floating``: see :func:`prune`)."""
+    pruning = prune(snapshot, floating)
     kept = pruning.kept
     if kept.sum() < 3:
         raise NetworkError("fewer than three load-bearing particles: no contact network "

@@ -246,16 +246,32 @@ def _read_header(r: ByteReader, kind: str, frame: int) -> _Header | None:
 
 def _read_rows(r: ByteReader, h: _Header, frame: int, what: str) -> bytes:
     block, got = r.read_lines(h.count)
-    where = dict(file=r.path, frame=frame, timestep=h.timestep)
     if got < h.count:
         raise InputError(f"truncated frame: header says {h.count} {what}, file ends after "
-                         f"{got}", **where)
+                         f"{got}", file=r.path, frame=frame, timestep=h.timestep)
+    return block
+
+
+def _check_not_truncated(block: bytes, h: _Header, path: str, frame: int, what: str) -> None:
+    """A frame with fewer rows than its header says swallows the next frame's 'ITEM:' line."""
     pos = block.find(b"ITEM:")
     if pos >= 0:
         found = block.count(b"\n", 0, pos)
         raise InputError(f"truncated frame: header says {h.count} {what}, found {found} "
-                         f"before the next 'ITEM:' line", **where)
-    return block
+                         f"before the next 'ITEM:' line", file=path, frame=frame,
+                         timestep=h.timestep)
+
+
+def _parse_rows(block: bytes, ncols: int, h: _Header, path: str, frame: int,
+                what: str) -> np.ndarray:
+    """Parse a frame's rows; an 'ITEM:' line among them cannot parse, so the truncation
+    check (a scan of the whole block) runs only when parsing fails."""
+    try:
+        return parse_block(block, ncols, file=path, first_line=h.first_line, frame=frame,
+                           timestep=h.timestep)
+    except InputError:
+        _check_not_truncated(block, h, path, frame, what)
+        raise
 
 
 def _frames(path: str | os.PathLike, kind: str,
@@ -273,6 +289,7 @@ def _frames(path: str | os.PathLike, kind: str,
             what = "atoms" if kind == "ATOMS" else "entries"
             block = _read_rows(r, h, frame, what)
             if timesteps is not None and h.timestep not in timesteps:
+                _check_not_truncated(block, h, r.path, frame, what)  # it is not parsed
                 block = None
             yield r, h, frame, block
             frame += 1
@@ -300,8 +317,7 @@ def read_dump_custom(path: str | os.PathLike, *,
 def _atoms_frame(path: str, h: _Header, frame: int, block: bytes) -> AtomsFrame:
     where = dict(file=path, frame=frame, timestep=h.timestep)
     names = h.names
-    arr = parse_block(block, len(names), file=path, first_line=h.first_line, frame=frame,
-                      timestep=h.timestep)
+    arr = _parse_rows(block, len(names), h, path, frame, "atoms")
     if arr.shape[0] != h.count:
         raise InputError(f"found {arr.shape[0]} atom rows, header says {h.count}", **where)
     cols = {n: arr[:, i] for i, n in enumerate(names)}
@@ -418,8 +434,7 @@ def read_dump_local(path: str | os.PathLike, columns: Sequence[str] | None = Non
                              f"names {len(h.names)}", **where)
         if not col_names:
             raise InputError("'ITEM: ENTRIES' names no columns; pass names=[...]", **where)
-        arr = parse_block(block, len(col_names), file=r.path, first_line=h.first_line,
-                          frame=frame, timestep=h.timestep)
+        arr = _parse_rows(block, len(col_names), h, r.path, frame, "entries")
         if arr.shape[0] != h.count:
             raise InputError(f"found {arr.shape[0]} entry rows, header says {h.count}",
                              **where)
