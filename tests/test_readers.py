@@ -139,6 +139,50 @@ def test_dump_custom_multi_frame(tmp_path, gz):
     np.testing.assert_array_equal(frames[0].cell.origin, [0, -2])
 
 
+@pytest.mark.parametrize("trailing_space", [False, True])
+def test_single_frame_file_parsed_from_its_path_equals_the_buffer_path(tmp_path, monkeypatch,
+                                                                     trailing_space):
+    # A file of one frame is parsed by pandas from the path (FileRows); the same frame
+    # followed by another is parsed from a buffer: identical arrays, and the reader really
+    # took each route.
+    rng = np.random.default_rng(1)
+    cell = Cell.from_bounds(0, 10, 0, 10)
+    rows = np.column_stack([np.arange(1, 301), np.ones(300), rng.random((300, 2)) * 10,
+                            np.zeros(300), np.full(300, 0.5)])
+    names = ["id", "type", "x", "y", "z", "radius"]
+    text = dump_custom_text([(0, cell, rows)], names)  # rows end in a space, as LAMMPS's
+    if not trailing_space:
+        text = "".join(line.rstrip() + "\n" for line in text.splitlines())
+    one = write(tmp_path / "one.dump", text)
+    two = write(tmp_path / "two.dump", text + dump_custom_text([(7, cell, rows)], names))
+    seen = []
+    real = _io._parse_single_spaced
+    monkeypatch.setattr(_io, "_parse_single_spaced",
+                        lambda block, ncols: seen.append(type(block).__name__) or
+                        real(block, ncols))
+    a = next(iter(read_dump_custom(one)))
+    b = next(iter(read_dump_custom(two)))
+    assert seen == ["FileRows", "bytearray"]
+    np.testing.assert_array_equal(a.positions, rows[:, 2:4])
+    np.testing.assert_array_equal(a.positions, b.positions)
+    np.testing.assert_array_equal(a.ids, b.ids)
+
+
+def test_single_frame_file_errors_name_the_file_line(tmp_path):
+    cell = Cell.from_bounds(0, 10, 0, 10)
+    rows = np.column_stack([np.arange(1, 6), np.ones(5), np.arange(5.0), np.arange(5.0),
+                            np.zeros(5), np.full(5, 0.5)])
+    text = dump_custom_text([(0, cell, rows)], ["id", "type", "x", "y", "z", "radius"])
+    lines = text.splitlines()
+    bad_last = write(tmp_path / "last.dump", "\n".join(lines[:-1] + [lines[-1] + " 9"]) + "\n")
+    with pytest.raises(InputError, match=r"line 14 has 7 values, expected 6"):
+        list(read_dump_custom(bad_last))
+    lines[11] = lines[11].replace("2", "x", 1)
+    bad_mid = write(tmp_path / "mid.dump", "\n".join(lines) + "\n")
+    with pytest.raises(InputError, match=r"non-numeric|line 12"):
+        list(read_dump_custom(bad_mid))
+
+
 def test_triclinic_bounds_hand_computed(tmp_path):
     # Cell xlo=1, xhi=11, ylo=0, yhi=8, xy=-3: LAMMPS writes xlo_bound = 1 + min(0, -3) = -2,
     # xhi_bound = 11 + max(0, -3) = 11.

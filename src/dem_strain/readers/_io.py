@@ -3,15 +3,22 @@
 Header lines are few and read one at a time; data rows are read as one byte block (the N-th
 newline is found with numpy) and parsed by the pandas C tokenizer, so no Python loop ever
 runs per data row and only one frame is held in memory.
+
+A frame that is the whole rest of an uncompressed file (a file per frame, as
+``dump ... dump.*`` writes, or the last frame) is not copied at all: pandas parses it from
+the path, which in pandas 3 is about 2.5x faster than from a buffer or file object
+(measured, docs/benchmarks.md) because its path reader overlaps reading and conversion.
 """
 
 from __future__ import annotations
 
 import gzip
 import io
+import mmap
 import os
 import re
 import zlib
+from dataclasses import dataclass
 from typing import BinaryIO
 
 import numpy as np
@@ -41,6 +48,24 @@ def open_binary(path: str | os.PathLike) -> BinaryIO:
         raise InputError(f"cannot open file ({exc.strerror or exc})", file=name) from None
 
 
+@dataclass(frozen=True)
+class FileRows:
+    """Data rows left on disk: the rest of an uncompressed file from byte ``offset`` (after
+    ``skip`` lines), where the header promised ``count`` rows; ``first`` is its first row."""
+
+    path: str
+    offset: int
+    skip: int
+    count: int
+    first: bytes
+
+    def read(self) -> bytes:
+        """The rows as bytes (for the general parser and its error messages)."""
+        with open(self.path, "rb") as fh:
+            fh.seek(self.offset)
+            return fh.read()
+
+
 class ByteReader:
     """A buffered line reader over a (possibly gzipped) file that counts lines.
 
@@ -51,6 +76,7 @@ class ByteReader:
     def __init__(self, path: str | os.PathLike):
         self.path = os.fspath(path)
         self._raw = open_binary(path)
+        self._plain = not isinstance(self._raw, gzip.GzipFile)
         self._buf = b""
         self._pos = 0
         self._eof = False
@@ -95,6 +121,32 @@ class ByteReader:
             chunk = self._read_chunk()
             self._buf = self._buf[self._pos:] + chunk
             self._pos = 0
+
+    def rest_if_last(self, n: int, marker: bytes = b"ITEM:",
+                     max_skip: int = 100) -> FileRows | None:
+        """If the rest of an uncompressed file holds no ``marker`` (no further frame) and at
+        most ``max_skip`` lines come before it (pandas skips lines slowly), consume it and
+        return it as :class:`FileRows` of ``n`` expected rows (the parser checks the count);
+        otherwise consume nothing and return None."""
+        if not self._plain or self.line > max_skip or n < 1:
+            return None
+        raw = self._raw
+        offset = raw.tell() - (len(self._buf) - self._pos)
+        size = os.fstat(raw.fileno()).st_size
+        if size <= offset:
+            return None
+        # searched backwards in the mapped file: no copy; a later frame is found at once
+        with mmap.mmap(raw.fileno(), 0, access=mmap.ACCESS_READ) as view:
+            if view.rfind(marker, offset) >= 0:
+                return None
+            head = view[offset:min(size, offset + 4096)]
+        if not head.strip():
+            return None
+        rows = FileRows(self.path, offset, self.line, n, head.split(b"\n", 1)[0])
+        raw.seek(size)
+        self._buf, self._pos, self._eof = b"", 0, True
+        self.line += n
+        return rows
 
     def read_lines(self, n: int) -> tuple[bytearray, int]:
         """The next ``n`` lines as one block, and how many were actually there (< n at EOF)."""
@@ -152,14 +204,21 @@ class _MemReader(io.RawIOBase):
         return n
 
 
-def parse_block(block: bytes | bytearray, ncols: int, *, file: str, first_line: int,
-                frame: int | None = None, timestep: int | None = None,
+def parse_block(block: bytes | bytearray | FileRows, ncols: int, *, file: str,
+                first_line: int, frame: int | None = None, timestep: int | None = None,
                 comment: str | None = None) -> np.ndarray:
     """Parse whitespace-separated numeric rows into a float64 array of shape (rows, ncols).
 
     ``first_line`` is the file line number of the block's first row, for error messages.
     """
     where = dict(file=file, frame=frame, timestep=timestep)
+    if isinstance(block, FileRows):
+        # any irregularity (row count, width, spacing, a value) sends the rows through the
+        # general path below, which also words the error
+        arr = _parse_single_spaced(block, ncols) if comment is None else None
+        if arr is not None and len(arr) == block.count:
+            return arr
+        block = block.read()
     # Leading blank lines (data-file sections) would shift the reported line numbers;
     # find them without copying a large block.
     lead = _LEADING_WS.match(block).end()
@@ -200,7 +259,7 @@ def parse_block(block: bytes | bytearray, ncols: int, *, file: str, first_line: 
     return arr
 
 
-def _parse_single_spaced(block: bytes | bytearray, ncols: int) -> np.ndarray | None:
+def _parse_single_spaced(block: bytes | bytearray | FileRows, ncols: int) -> np.ndarray | None:
     """Fast path for what LAMMPS writes: values separated by exactly one space, every line
     with or without one trailing space. pandas' tokenizer on a one-character separator is
     about twice as fast as on ``\\s+``. None (use the general path, which also words the
@@ -209,13 +268,18 @@ def _parse_single_spaced(block: bytes | bytearray, ncols: int) -> np.ndarray | N
     No pre-scan is needed: any other spacing (two spaces, a leading space, a tab, a
     trailing space on some lines only) makes an empty field (NaN), a non-numeric field or a
     row of the wrong width, and so the general path."""
-    nl = block.find(b"\n")
-    first = block[:nl] if nl >= 0 else block
+    if isinstance(block, FileRows):
+        first = block.first
+        source, skip = block.path, block.skip
+    else:
+        nl = block.find(b"\n")
+        first = block[:nl] if nl >= 0 else block
+        source, skip = io.BufferedReader(_MemReader(block), 1 << 20), 0
     trailing = first.endswith(b" ")
     width = ncols + 1 if trailing else ncols
     try:
-        df = pd.read_csv(io.BufferedReader(_MemReader(block), 1 << 20), sep=" ",
-                         header=None, names=range(width), dtype=np.float64, engine="c")
+        df = pd.read_csv(source, sep=" ", skiprows=skip, header=None, names=range(width),
+                         dtype=np.float64, engine="c")
     except (ValueError, pd.errors.ParserError, pd.errors.EmptyDataError):
         return None
     arr = df.to_numpy(dtype=np.float64)

@@ -16,7 +16,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..snapshot import Cell
-from ._io import ByteReader, exact_ints, first_bad_row, parse_block
+from ._io import ByteReader, FileRows, exact_ints, first_bad_row, parse_block
 
 # z of a 2D assembly must vanish; beyond this fraction of the box size it is 3D data.
 Z_TOLERANCE = 1e-9
@@ -244,7 +244,11 @@ def _read_header(r: ByteReader, kind: str, frame: int) -> _Header | None:
                              file=r.path, frame=frame, timestep=timestep)
 
 
-def _read_rows(r: ByteReader, h: _Header, frame: int, what: str) -> bytes:
+def _read_rows(r: ByteReader, h: _Header, frame: int, what: str) -> bytes | FileRows:
+    if frame == 0:
+        rows = r.rest_if_last(h.count)  # a file of one frame: parsed from the path
+        if rows is not None:
+            return rows
     block, got = r.read_lines(h.count)
     if got < h.count:
         raise InputError(f"truncated frame: header says {h.count} {what}, file ends after "
@@ -252,8 +256,11 @@ def _read_rows(r: ByteReader, h: _Header, frame: int, what: str) -> bytes:
     return block
 
 
-def _check_not_truncated(block: bytes, h: _Header, path: str, frame: int, what: str) -> None:
+def _check_not_truncated(block: bytes | FileRows, h: _Header, path: str, frame: int,
+                         what: str) -> None:
     """A frame with fewer rows than its header says swallows the next frame's 'ITEM:' line."""
+    if isinstance(block, FileRows):
+        block = block.read()
     pos = block.find(b"ITEM:")
     if pos >= 0:
         found = block.count(b"\n", 0, pos)
@@ -267,11 +274,15 @@ def _parse_rows(block: bytes, ncols: int, h: _Header, path: str, frame: int,
     """Parse a frame's rows; an 'ITEM:' line among them cannot parse, so the truncation
     check (a scan of the whole block) runs only when parsing fails."""
     try:
-        return parse_block(block, ncols, file=path, first_line=h.first_line, frame=frame,
-                           timestep=h.timestep)
+        arr = parse_block(block, ncols, file=path, first_line=h.first_line, frame=frame,
+                          timestep=h.timestep)
     except InputError:
         _check_not_truncated(block, h, path, frame, what)
         raise
+    if isinstance(block, FileRows) and len(arr) < h.count:  # the rest of the file, counted
+        raise InputError(f"truncated frame: header says {h.count} {what}, file ends after "
+                         f"{len(arr)}", file=path, frame=frame, timestep=h.timestep)
+    return arr
 
 
 def _frames(path: str | os.PathLike, kind: str,
