@@ -180,6 +180,17 @@ def test_floating_cluster_in_a_void_is_caught_by_the_tessellation(scene):
     holed, floating = _with_floating_triangle(base, pid, side=0.05)
     with pytest.raises(NetworkError):
         fast.tessellate(build_graph(floating, floating=False))
+    # dropped from the rotation system already built: the same graph and faces as pruned
+    # before tessellating
+    graph, tess = fast.tessellate_main_component(build_graph(floating, floating=False))
+    pruned = build_graph(floating)
+    for name in ("positions", "vertex_kind", "particle", "tail", "head", "edge_vector",
+                 "shift", "edge_kind", "contact"):
+        assert np.array_equal(getattr(graph, name), getattr(pruned, name)), name
+    assert np.array_equal(graph.pruning.kept, pruned.pruning.kept)
+    want_tess = fast.tessellate(pruned)
+    assert np.array_equal(tess.polygon_vectors, want_tess.polygon_vectors)
+    assert np.array_equal(tess.left_face, want_tess.left_face)
     want = ContactNetwork().compute(holed)
     for method in ("fast", "reference"):
         net = ContactNetwork(method).compute(floating)

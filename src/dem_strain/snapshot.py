@@ -333,7 +333,9 @@ class Snapshot:
         if cached is not None:
             return cached
         i1, i2 = self.contact_indices()
-        sep = self.positions[i2] - self.positions[i1]
+        # np.take along axis 0: row gathers ~6x faster than fancy indexing
+        sep = np.take(self.positions, i2, axis=0)
+        sep -= np.take(self.positions, i1, axis=0)
         m = len(i1)
         branch = self.contacts.branch
         if not self.cell.periodic:
@@ -368,8 +370,9 @@ class Snapshot:
         cached = self._cache.get("branch_vectors")
         if cached is None:
             i1, i2 = self.contact_indices()
-            cached = (self.positions[i2] - self.positions[i1]
-                      + _times(self.cell.matrix, self.contact_shifts()))
+            cached = np.take(self.positions, i2, axis=0)
+            cached -= np.take(self.positions, i1, axis=0)
+            cached += _times(self.cell.matrix, self.contact_shifts())
             self._cache["branch_vectors"] = cached
         return cached
 

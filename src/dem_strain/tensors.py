@@ -96,8 +96,8 @@ def _unwrapped_pair(ref: Snapshot, cur: Snapshot, rows_ref: np.ndarray):
     Returns (X0, X1, image0) with X0 = x0 + H0 image0.
     """
     rows_cur = cur.index_of(ref.ids[rows_ref], "reference network particle (missing now)")
-    x0 = ref.positions[rows_ref]
-    x1 = cur.positions[rows_cur]
+    x0 = np.take(ref.positions, rows_ref, axis=0)
+    x1 = np.take(cur.positions, rows_cur, axis=0)
     if ref.image is not None and cur.image is not None:
         img0 = ref.image[rows_ref]
         return x0 + ref.cell.shift(img0), x1 + cur.cell.shift(cur.image[rows_cur]), img0

@@ -64,15 +64,9 @@ class ContactNetwork:
 
     def _tessellate(self, snapshot: Snapshot) -> tuple[NetworkGraph, Tessellation]:
         if self.method == "fast":
-            # The tessellation itself proves the network connected: on the torus a second
-            # component would add faces of non-positive area, 2 to V - E + F, or a second
-            # cover of the cell's area; in the plane a second outer face. So skip the
-            # connected components (and scipy) unless the first attempt fails.
-            try:
-                graph = build_graph(snapshot, floating=False)
-                return graph, fast.tessellate(graph)
-            except NetworkError:
-                pass
+            # Floating clusters are found from the rotation system (Euler's formula), so a
+            # connected network needs no connected-components pass (nor scipy).
+            return fast.tessellate_main_component(build_graph(snapshot, floating=False))
         graph = build_graph(snapshot)
         return graph, METHODS[self.method](graph)
 

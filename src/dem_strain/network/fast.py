@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import NetworkError
-from .graph import NetworkGraph
+from .graph import NetworkGraph, drop_vertices, floating_vertices
 from .tessellation import AREA_TOLERANCE, Tessellation, polygon_vector_from_gap
 
 
@@ -109,18 +109,23 @@ def label_cycles(nxt: np.ndarray) -> tuple[int, np.ndarray]:
     if n == 0:
         return 0, np.zeros(0, np.int64)
     itype = np.int32 if n < 2 ** 31 - 1 else np.int64  # half the bytes to gather
+    ident = np.arange(n, dtype=itype)
     jump = nxt.astype(itype)
-    low = np.minimum(np.arange(n, dtype=itype), jump)
-    jump = jump[jump]
+    low = np.minimum(ident, jump)
+    # two buffers each, swapped: fresh arrays would cost a page fault per 4 kB every pass;
+    # mode="clip" lets take write into `out` unbuffered (the indices are valid anyway)
+    spare = np.take(jump, jump)
+    jump, spare = spare, jump
     new = np.empty_like(low)
     while True:
-        np.take(low, jump, out=new)
+        np.take(low, jump, out=new, mode="clip")
         np.minimum(new, low, out=new)
         if np.array_equal(new, low):
             break
         low, new = new, low
-        jump = jump[jump]
-    roots = np.flatnonzero(low == np.arange(n, dtype=itype))
+        np.take(jump, jump, out=spare, mode="clip")
+        jump, spare = spare, jump
+    roots = np.flatnonzero(low == ident)
     number = np.empty(n, np.int64)
     number[roots] = np.arange(len(roots))
     return len(roots), number[low]
@@ -189,6 +194,53 @@ def tessellate(graph: NetworkGraph) -> Tessellation:
     tail, vec = half_edge_tails(graph)  # shifts: only where faces cross the cell (below)
     nxt = next_half_edge(graph, tail, vec)
     n_faces, face = label_cycles(nxt)
+    return _faces(graph, tail, vec, nxt, n_faces, face)
+
+
+def tessellate_main_component(graph: NetworkGraph) -> tuple[NetworkGraph, Tessellation]:
+    """:func:`tessellate` for a graph pruned of rattlers and dangling chains but not of
+    floating clusters (``build_graph(..., floating=False)``): returns the graph of the main
+    component and its tessellation.
+
+    Euler's formula tells whether there is more than one component: every cluster that
+    floats inside a pore adds 2 to V - E + F (0 on the torus, 2 in the plane, for one
+    cellular component). Only then are the connected components computed, and the floating
+    ones' vertices, edges and faces dropped from the rotation system already built: the
+    faces of the main component do not change.
+    """
+    tail, vec = half_edge_tails(graph)
+    nxt = next_half_edge(graph, tail, vec)
+    n_faces, face = label_cycles(nxt)
+    euler = graph.n_vertices - graph.n_edges + n_faces
+    if euler > (0 if graph.periodic else 2):
+        return _without_floating(graph, nxt, n_faces, face)
+    try:
+        return graph, _faces(graph, tail, vec, nxt, n_faces, face)
+    except NetworkError:
+        # a floating cluster whose own contacts cross hides from Euler's formula; the
+        # pruned graph then decides (and words the error if it still fails)
+        return _without_floating(graph, nxt, n_faces, face)
+
+
+def _without_floating(graph, nxt, n_faces, face) -> tuple[NetworkGraph, Tessellation]:
+    floating = floating_vertices(graph)
+    if floating.any():
+        graph, keep_edge = drop_vertices(graph, floating)
+        keep = np.repeat(keep_edge, 2)  # half-edges 2e, 2e + 1
+        new_index = np.cumsum(keep) - 1
+        nxt = new_index[nxt[keep]]
+        used = np.zeros(n_faces, bool)
+        used[face[keep]] = True  # whole faces go: each lies in one component
+        face = (np.cumsum(used) - 1)[face[keep]]
+        n_faces = int(used.sum())
+    tail, vec = half_edge_tails(graph)
+    return graph, _faces(graph, tail, vec, nxt, n_faces, face)
+
+
+def _faces(graph: NetworkGraph, tail: np.ndarray, vec: np.ndarray, nxt: np.ndarray,
+           n_faces: int, face: np.ndarray) -> Tessellation:
+    """Geometry of the faces given by the cycles of ``nxt``: the checks, areas, centroids
+    and polygon vectors (20)."""
     n_he = len(tail)
     root = face_roots(face, n_faces)
     # Image shifts: only the few half-edges crossing the cell boundary have any.
@@ -207,9 +259,11 @@ def tessellate(graph: NetworkGraph) -> Tessellation:
 
     # Tail of every half-edge in its face's frame, relative to the root vertex (small numbers).
     m = _prefix_on(nxt, face, root, crossing, shift_of)
+    # np.take(..., axis=0): row gathers of (n, 2) arrays ~6x faster than fancy indexing
     pos = graph.positions
-    rel = pos[tail]
-    rel -= pos[tail[root]][face]
+    root_pos = np.take(pos, np.take(tail, root), axis=0)
+    rel = np.take(pos, tail, axis=0)
+    rel -= np.take(root_pos, face, axis=0)
     moved = np.flatnonzero((m[:, 0] != 0) | (m[:, 1] != 0))
     rel[moved] += m[moved] @ graph.cell_matrix.T
     cross = rel[:, 0] * vec[:, 1] - rel[:, 1] * vec[:, 0]
@@ -254,7 +308,7 @@ def tessellate(graph: NetworkGraph) -> Tessellation:
         centroid_rel = moment / (6.0 * area[:, None])
     # Centroid relative to each half-edge's tail; the outer side of a boundary edge uses the
     # edge midpoint (the boundary point x^alpha of eq. (17)).
-    to_centroid = centroid_rel[face]
+    to_centroid = np.take(centroid_rel, face, axis=0)
     to_centroid -= rel
     if outer >= 0:
         on_outer = face == outer
@@ -263,7 +317,7 @@ def tessellate(graph: NetworkGraph) -> Tessellation:
     g = to_centroid[1::2] + vec[0::2]
     g -= to_centroid[0::2]
     h = polygon_vector_from_gap(g)
-    centroid = centroid_rel + pos[tail[root]]
+    centroid = centroid_rel + root_pos
     if outer >= 0:
         centroid[outer] = np.nan
     return Tessellation(left_face=face[0::2], right_face=face[1::2], face_area=area,

@@ -138,6 +138,49 @@ def prune(snapshot: Snapshot, floating: bool = True) -> Pruning:
                    n_floating=int(in_floating.sum()))
 
 
+def floating_vertices(graph: "NetworkGraph") -> np.ndarray:
+    """Particle vertices outside the main connected component of ``graph`` (bool mask over
+    vertices), with the same rule as :func:`prune`: the component of the walls' boundary,
+    else the one with the most particles."""
+    from scipy.sparse.csgraph import connected_components  # ~0.2 s to import: on demand
+    n = graph.n_vertices
+    _, label = connected_components(_adjacency(graph.tail, graph.head, n), directed=False)
+    is_particle = graph.vertex_kind == PARTICLE
+    boundary = np.flatnonzero(~is_particle)
+    if len(boundary):
+        main = label[boundary[0]]  # the sides join all boundary vertices into one ring
+    else:
+        main = int(np.argmax(np.bincount(label[is_particle])))
+    return is_particle & (label != main)
+
+
+def drop_vertices(graph: "NetworkGraph", drop: np.ndarray) -> tuple["NetworkGraph", np.ndarray]:
+    """``graph`` without the vertices ``drop`` (bool mask) and their edges, which must be
+    whole components; the dropped particles count as floating. Returns the new graph and
+    the mask of edges kept. Orders are kept, so the result equals the graph built from a
+    pruning that had dropped them."""
+    keep_v = ~drop
+    keep_e = keep_v[graph.tail]
+    if np.any(keep_e != keep_v[graph.head]):
+        raise ValueError("drop_vertices: an edge joins a dropped and a kept vertex")
+    new_vertex = np.cumsum(keep_v) - 1
+    p = graph.pruning
+    kept = p.kept.copy()
+    kept[graph.particle[drop]] = False
+    pruning = Pruning(kept=kept, n_rattlers=p.n_rattlers, n_dangling=p.n_dangling,
+                      n_floating=p.n_floating + int(np.count_nonzero(drop)))
+    sub = NetworkGraph(
+        positions=np.compress(keep_v, graph.positions, axis=0),
+        vertex_kind=graph.vertex_kind[keep_v], particle=graph.particle[keep_v],
+        wall_of_vertex=graph.wall_of_vertex[keep_v],
+        tail=new_vertex[graph.tail[keep_e]], head=new_vertex[graph.head[keep_e]],
+        edge_vector=np.compress(keep_e, graph.edge_vector, axis=0),
+        shift=np.compress(keep_e, graph.shift, axis=0), edge_kind=graph.edge_kind[keep_e],
+        contact=graph.contact[keep_e], periodic=graph.periodic,
+        cell_matrix=graph.cell_matrix, pruning=pruning)
+    return sub, keep_e
+
+
 def _adjacency(rows: np.ndarray, cols: np.ndarray, n: int):
     """Sparse adjacency for scipy's csgraph: CSR, int32 indices, float64 data (what
     csgraph converts to anyway), built by one counting sort."""
@@ -177,10 +220,11 @@ def build_graph(snapshot: Snapshot, floating: bool = True) -> NetworkGraph:
     contact_rows = np.flatnonzero(keep_c)
     tail = vertex_of_row[i1[keep_c]]
     head = vertex_of_row[i2[keep_c]]
-    vec = snapshot.branch_vectors()[keep_c]
-    shift = snapshot.contact_shifts()[keep_c]
+    # compress/take along axis 0: ~5x faster than boolean or fancy row indexing
+    vec = np.compress(keep_c, snapshot.branch_vectors(), axis=0)
+    shift = np.compress(keep_c, snapshot.contact_shifts(), axis=0)
 
-    positions = [snapshot.positions[rows]]
+    positions = [np.take(snapshot.positions, rows, axis=0)]
     vertex_kind = [np.full(len(rows), PARTICLE)]
     particle = [rows]
     wall_of_vertex = [np.full(len(rows), -1)]
