@@ -211,29 +211,27 @@ def tessellate_main_component(graph: NetworkGraph) -> tuple[NetworkGraph, Tessel
     tail, vec = half_edge_tails(graph)
     nxt = next_half_edge(graph, tail, vec)
     n_faces, face = label_cycles(nxt)
-    euler = graph.n_vertices - graph.n_edges + n_faces
-    if euler > (0 if graph.periodic else 2):
-        return _without_floating(graph, nxt, n_faces, face)
-    try:
-        return graph, _faces(graph, tail, vec, nxt, n_faces, face)
-    except NetworkError:
-        # a floating cluster whose own contacts cross hides from Euler's formula; the
-        # pruned graph then decides (and words the error if it still fails)
-        return _without_floating(graph, nxt, n_faces, face)
-
-
-def _without_floating(graph, nxt, n_faces, face) -> tuple[NetworkGraph, Tessellation]:
+    if graph.n_vertices - graph.n_edges + n_faces <= (0 if graph.periodic else 2):
+        try:
+            return graph, _faces(graph, tail, vec, nxt, n_faces, face)
+        except NetworkError:
+            pass  # a floating cluster whose own contacts cross hides from Euler's formula
+    # Memory: at 10^6 disks each of these is ~100 MB; the graph passed in is dropped below
+    # by rebinding (the caller hands over a temporary).
+    del tail, vec
     floating = floating_vertices(graph)
     if floating.any():
         graph, keep_edge = drop_vertices(graph, floating)
         keep = np.repeat(keep_edge, 2)  # half-edges 2e, 2e + 1
-        new_index = np.cumsum(keep) - 1
-        nxt = new_index[nxt[keep]]
+        del keep_edge
+        nxt = (np.cumsum(keep) - 1)[nxt[keep]]
         used = np.zeros(n_faces, bool)
         used[face[keep]] = True  # whole faces go: each lies in one component
         face = (np.cumsum(used) - 1)[face[keep]]
         n_faces = int(used.sum())
+        del keep, used
     tail, vec = half_edge_tails(graph)
+    # the pruned graph decides now, and words the error if it still fails
     return graph, _faces(graph, tail, vec, nxt, n_faces, face)
 
 
