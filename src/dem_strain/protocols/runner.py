@@ -28,6 +28,10 @@ tests/test_lammps_runner.py):
   Positions, branches and springs are unaffected. Not in the fix deform docs.
 * An exception raised inside a ctypes callback is printed and swallowed; the callback stores
   it and trips an internal variable watched by ``fix halt``, and :meth:`run` re-raises it.
+
+The callback copies raw arrays only (:meth:`LammpsRun._raw_local`); :func:`build_frame` makes
+the frame from them, in the callback or, with ``run(..., worker=...)``, in the analysis
+worker process of :mod:`dem_strain.protocols.worker` on another core.
 """
 
 from __future__ import annotations
@@ -57,6 +61,8 @@ PAIR_FIELDS = {
 
 # Image flags: 32-bit imageint packs 3 x 10 bits, each offset by 512 (LAMMPS lmptype.h).
 _IMGBITS, _IMGMASK, _IMGMAX = 10, 1023, 512
+
+_UNSET = object()  # a cached value not looked up yet
 
 
 @dataclass
@@ -149,6 +155,11 @@ class LammpsRun:
         self._callback: Callable[[Frame], None] | None = None
         self._dump_dir: Path | None = None
         self.natoms0: int | None = None
+        self._kn = _UNSET
+        self._worker = None
+        self._worker_mode = False
+        # the callback as the worker left it, after a run(..., worker=True)
+        self.worker_callback = None
         if deck is not None:
             self.file(deck)
 
@@ -232,24 +243,30 @@ class LammpsRun:
         self._walls = str(names).split() if names else []
         return self._walls
 
-    def _local_atoms(self) -> dict[str, np.ndarray]:
+    def _raw_local(self, copy: bool = True) -> dict[str, np.ndarray]:
+        """This rank's raw arrays, as LAMMPS holds them: id, type, x (n, 2), radius, packed
+        image flags, pair/local ids (M, 2) and columns (M, 6), one (m, 5) array per wall fix.
+
+        With ``copy=False`` the atom and contact arrays are numpy views into LAMMPS memory,
+        valid only until LAMMPS runs on (the caller copies them, e.g. into shared memory).
+        """
         lmp = self.lmp
         n = int(lmp.extract_global("nlocal"))
         npy = lmp.numpy
-        # copies: the numpy views point into LAMMPS memory, reallocated on the next step
-        out = {
-            "id": np.array(npy.extract_atom("id")[:n], dtype=np.int64),
-            "type": np.array(npy.extract_atom("type")[:n], dtype=np.int64),
-            "x": np.array(npy.extract_atom("x")[:n, :2], dtype=float),
-            "radius": np.array(npy.extract_atom("radius")[:n], dtype=float),
-        }
-        img = np.array(npy.extract_atom("image")[:n], dtype=np.int64)
-        out["image"] = np.column_stack([(img & _IMGMASK) - _IMGMAX,
-                                        ((img >> _IMGBITS) & _IMGMASK) - _IMGMAX])
+        out = {"id": npy.extract_atom("id")[:n], "type": npy.extract_atom("type")[:n],
+               "x": npy.extract_atom("x")[:n, :2], "radius": npy.extract_atom("radius")[:n],
+               "image": npy.extract_atom("image")[:n]}
+        out["pairs"], out["forces"] = self._local_contact_arrays()
+        if copy:
+            # the views point into LAMMPS memory, reallocated on the next step
+            out = {k: np.array(v) for k, v in out.items()}
+        for i, wall in enumerate(self._local_walls() if self._wall_fixes() else []):
+            out[f"wall{i}"] = wall
         return out
 
-    def _local_contacts(self) -> np.ndarray:
-        """(M, 8) rows id1 id2 fnx fny ftx fty dx dy of this rank."""
+    def _local_contact_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """Views of this rank's property/local (M, 2: id1 id2 as float64) and pair/local
+        (M, 6: fnx fny ftx fty dx dy) rows."""
         from lammps import LMP_SIZE_ROWS, LMP_STYLE_LOCAL, LMP_TYPE_ARRAY  # noqa: PLC0415
         lmp = self.lmp
         rows = lmp.extract_compute(f"{_P}pl", LMP_STYLE_LOCAL, LMP_SIZE_ROWS)
@@ -257,11 +274,15 @@ class LammpsRun:
         if rows != rows2:
             raise LammpsError(f"pair/local has {rows} rows but property/local {rows2}")
         if not rows:
-            return np.zeros((0, 8))
-        forces = np.array(lmp.numpy.extract_compute(f"{_P}pl", LMP_STYLE_LOCAL, LMP_TYPE_ARRAY),
-                          dtype=float).reshape(rows, 6)
-        pairs = np.array(lmp.numpy.extract_compute(f"{_P}pp", LMP_STYLE_LOCAL, LMP_TYPE_ARRAY),
-                         dtype=float).reshape(rows, 2)
+            return np.zeros((0, 2)), np.zeros((0, 6))
+        forces = lmp.numpy.extract_compute(f"{_P}pl", LMP_STYLE_LOCAL, LMP_TYPE_ARRAY)
+        pairs = lmp.numpy.extract_compute(f"{_P}pp", LMP_STYLE_LOCAL, LMP_TYPE_ARRAY)
+        return (np.asarray(pairs, dtype=float).reshape(rows, 2),
+                np.asarray(forces, dtype=float).reshape(rows, 6))
+
+    def _local_contacts(self) -> np.ndarray:
+        """(M, 8) rows id1 id2 fnx fny ftx fty dx dy of this rank."""
+        pairs, forces = self._local_contact_arrays()
         return np.column_stack([pairs, forces])
 
     def _local_walls(self) -> list[np.ndarray]:
@@ -277,6 +298,33 @@ class LammpsRun:
             out.append(np.column_stack([ids[touch], arr[touch, 1], arr[touch, 2],
                                         arr[touch, 4], arr[touch, 5]]))
         return out
+
+    def _frame_meta(self) -> dict:
+        """The global part of a frame (box, pressure, kinetic energy, walls), on every rank:
+        the pressure and ke computes sum over ranks, so every rank must ask. Raises on lost
+        atoms."""
+        from lammps import LMP_STYLE_GLOBAL, LMP_TYPE_SCALAR, LMP_TYPE_VECTOR  # noqa: PLC0415
+        lmp = self.lmp
+        step = self.timestep
+        (xlo, ylo, _), (xhi, yhi, _), xy, _, _, periodicity, _ = lmp.extract_box()
+        natoms = int(lmp.get_natoms())
+        if self.natoms0 is not None and natoms != self.natoms0:
+            raise LammpsError(f"lost atoms: {self.natoms0 - natoms} of {self.natoms0}",
+                              timestep=step)
+        walls = None
+        if self._wall_fixes():
+            vals = [self.variable(n) for n in ("wall_xlo", "wall_xhi", "wall_ylo", "wall_yhi")]
+            if any(v is None for v in vals):
+                raise LammpsError("deck names wall fixes but not the variables "
+                                  "wall_xlo wall_xhi wall_ylo wall_yhi")
+            walls = tuple(map(float, vals))
+        press = lmp.numpy.extract_compute(f"{_P}press", LMP_STYLE_GLOBAL, LMP_TYPE_VECTOR)
+        ke = float(lmp.extract_compute(f"{_P}ke", LMP_STYLE_GLOBAL, LMP_TYPE_SCALAR))
+        return {"timestep": step, "bounds": (float(xlo), float(xhi), float(ylo), float(yhi),
+                                             float(xy)),
+                "periodic": bool(periodicity[0] and periodicity[1]), "natoms": natoms,
+                "pressure": (float(press[0]), float(press[1]), float(press[3])),
+                "kinetic_energy": ke, "walls": walls, "n_walls": len(self._wall_fixes())}
 
     def _gather(self, parts):
         if self.comm is None or self.comm.Get_size() == 1:
@@ -296,77 +344,23 @@ class LammpsRun:
         return self._extract()
 
     def _extract(self) -> Frame:
-        from lammps import LMP_STYLE_GLOBAL, LMP_TYPE_SCALAR, LMP_TYPE_VECTOR  # noqa: PLC0415
-        lmp = self.lmp
-        step = self.timestep
-        box = lmp.extract_box()
-        (xlo, ylo, _), (xhi, yhi, _), xy, _, _, periodicity, _ = box
-        walls_ids = self._wall_fixes()
-        parts = (self._local_atoms(), self._local_contacts(),
-                 self._local_walls() if walls_ids else [])
-        allparts = self._gather(parts)
-        atoms = {k: np.concatenate([p[0][k] for p in allparts]) for k in parts[0]}
-        rows = np.concatenate([p[1] for p in allparts])
-        order = np.argsort(atoms["id"], kind="stable")
-        atoms = {k: v[order] for k, v in atoms.items()}
-        natoms = int(lmp.get_natoms())
-        if self.natoms0 is not None and natoms != self.natoms0:
-            raise LammpsError(f"lost atoms: {self.natoms0 - natoms} of {self.natoms0}",
-                              timestep=step)
-        contacts = _canonical_contacts(rows)
-        periodic = bool(periodicity[0] and periodicity[1])
-        cell = Cell.from_bounds(xlo, xhi, ylo, yhi, xy, periodic=periodic)
-        walls = wall_contacts = None
-        if walls_ids:
-            vals = [self.variable(n) for n in ("wall_xlo", "wall_xhi", "wall_ylo", "wall_yhi")]
-            if any(v is None for v in vals):
-                raise LammpsError("deck names wall fixes but not the variables "
-                                  "wall_xlo wall_xhi wall_ylo wall_yhi")
-            walls = WallBox(*map(float, vals))
-            w = [np.concatenate([p[2][i] for p in allparts]) for i in range(len(walls_ids))]
-            wall = np.concatenate(w) if w else np.zeros((0, 5))
-            wo = np.lexsort((np.concatenate([np.full(len(a), i) for i, a in enumerate(w)]),
-                             wall[:, 0]))
-            wall = wall[wo]
-            wall_contacts = WallContacts(wall[:, 0].astype(np.int64), wall[:, 3:5], wall[:, 1:3])
-        snap = Snapshot(cell, atoms["id"], atoms["x"], contacts, radii=atoms["radius"],
-                        image=atoms["image"] if periodic else None, walls=walls,
-                        wall_contacts=wall_contacts, timestep=step)
-        press = np.array(lmp.numpy.extract_compute(f"{_P}press", LMP_STYLE_GLOBAL,
-                                                   LMP_TYPE_VECTOR), dtype=float)
-        ke = float(lmp.extract_compute(f"{_P}ke", LMP_STYLE_GLOBAL, LMP_TYPE_SCALAR))
-        self._check_blowup(snap, ke)
-        return Frame(snap, np.array([press[0], press[1], press[3]]), natoms, ke, atoms["type"],
-                     (float(xlo), float(xhi), float(ylo), float(yhi), float(xy)))
+        meta = self._frame_meta()
+        frame = build_frame(concat_parts(self._gather(self._raw_local())), meta)
+        self._check_blowup(frame)
+        return frame
 
-    def _check_blowup(self, snap: Snapshot, kinetic_energy: float = math.nan) -> None:
-        bad = None
-        if not np.all(np.isfinite(snap.positions)):
-            bad = "non-finite positions"
-        elif len(snap.contacts) and not np.all(np.isfinite(snap.contacts.force)):
-            bad = "non-finite contact forces"
-        elif len(snap.contacts) and snap.radii is not None and snap.contacts.branch is not None:
-            # ids are sorted (extract sorts them): searchsorted is the index
-            i1 = np.searchsorted(snap.ids, snap.contacts.id1)
-            i2 = np.searchsorted(snap.ids, snap.contacts.id2)
-            dist = np.hypot(*snap.contacts.branch.T)
-            rmin = np.minimum(snap.radii[i1], snap.radii[i2])
-            ratio = (snap.radii[i1] + snap.radii[i2] - dist) / rmin
-            if ratio.max() > self.max_overlap:
-                bad = (f"overlap {ratio.max():.3g} of the smaller radius "
-                       f"(limit {self.max_overlap:g})")
-        if bad is None and math.isfinite(kinetic_energy) and snap.radii is not None:
-            # kinetic energy beyond the elastic energy of every disk overlapping by the limit
-            kn = self._float_variable("kn")
-            if kn is not None:
-                limit = 0.5 * kn * (self.max_overlap * float(snap.radii.min())) ** 2
-                if kinetic_energy > limit * snap.n_particles:
-                    bad = (f"kinetic energy {kinetic_energy:.3g} exceeds the elastic energy of "
-                           f"all disks overlapping by {self.max_overlap:g} radii "
-                           f"({limit * snap.n_particles:.3g})")
+    def _check_blowup(self, frame: Frame) -> None:
+        bad = blowup_reason(frame, self.max_overlap, self._kn_value())
         if bad:
             raise LammpsError(f"run blew up: {bad}; {self._critical_time_step()}",
-                              timestep=snap.timestep)
+                              timestep=frame.timestep)
+
+    def _kn_value(self) -> float | None:
+        # the deck's normal stiffness: looked up once per run (a variable lookup per frame
+        # costs more than the check it feeds)
+        if self._kn is _UNSET:
+            self._kn = self._float_variable("kn")
+        return self._kn
 
     def _float_variable(self, name: str) -> float | None:
         value = self.variable(name)
@@ -399,7 +393,7 @@ class LammpsRun:
     def run(self, steps: int, analyze_every: int | None = None,
             callback: Callable[[Frame], None] | None = None, *,
             dump_every: int | None = None, dump_dir: str | os.PathLike = ".",
-            keep: bool | None = None) -> list[Frame]:
+            keep: bool | None = None, worker=None) -> list[Frame]:
         """One ``run steps`` with extraction at the start, every k steps, and at the end.
 
         ``callback(frame)`` is called on every rank for every extracted frame. Frames are
@@ -407,6 +401,22 @@ class LammpsRun:
         writes ``atoms.dump`` and ``contacts.dump`` into ``dump_dir`` (rank 0), first and
         last frame included, floats round-tripping exactly (repr); each such run starts the
         two files afresh.
+
+        ``worker=True`` (or an :class:`~dem_strain.protocols.worker.AnalysisWorker`) moves
+        everything but the copy out of LAMMPS into a separate process on another core: the
+        callback here only copies the raw arrays (gathered to rank 0 under MPI) into shared
+        memory; the worker assembles the :class:`Frame` (sorting, contact orientation),
+        checks for a blow-up, writes the dumps and calls the callback, on rank 0 only, while
+        LAMMPS steps on. The frames are the same as in the callback mode. A blow-up or an
+        exception in the worker stops the run and is re-raised here with the same message,
+        but it is seen by LAMMPS one or two analysis steps late (the frames in flight), so
+        LAMMPS runs up to ``2 * analyze_every`` steps further than in the callback mode;
+        if LAMMPS itself fails meanwhile, the worker's error is raised instead, from it.
+        run() returns when the worker has finished every frame of the run. With
+        ``worker=True`` the worker lives for this run only and the callback (picklable: a
+        module-level function or an instance of a module-level class) comes back after the
+        last frame as :attr:`worker_callback`; pass an ``AnalysisWorker`` to keep one worker
+        (and the callback's state) over several runs. Kept frames come back on rank 0.
         """
         steps = int(steps)
         if steps < 0:
@@ -417,8 +427,39 @@ class LammpsRun:
         self._define()
         if self.natoms0 is None:  # commands given by hand, no deck: count from here
             self.natoms0 = int(self.lmp.get_natoms())
+        self._kn = _UNSET
         start = self.timestep
-        keep = callback is None if keep is None else keep
+        want_any = analyze_every is not None or dump_every is not None
+        wk, owned = None, False
+        if worker is not None and worker is not False and want_any:
+            from .worker import AnalysisWorker  # noqa: PLC0415 (multiprocessing only then)
+            if isinstance(worker, AnalysisWorker):
+                if callback is not None:
+                    raise LammpsError("give the callback to the AnalysisWorker, not to run()")
+                wk = worker
+            else:
+                wk, owned = AnalysisWorker(callback), True
+            has_callback = wk.callback is not None
+            callback = None
+        else:
+            has_callback = callback is not None
+        keep = not has_callback if keep is None else keep
+        self._worker = None
+        if wk is not None:
+            # the worker checks blow-ups without LAMMPS: everything that check needs, now
+            # (the critical time step is a reduction over ranks: every rank takes part)
+            config = {"max_overlap": self.max_overlap, "kn": self._kn_value(),
+                      "critical": self._critical_time_step(), "keep": keep,
+                      "dump_dir": str(Path(dump_dir)) if dump_every is not None else None}
+            if self.rank == 0:
+                try:
+                    wk.begin(config)  # starts the process if need be
+                except BaseException:
+                    if owned:
+                        wk.close()
+                    raise
+                self._worker = wk
+        self._worker_mode = wk is not None
         plan = _RunPlan(start, start + steps, analyze_every, dump_every)
         self._plan, self._callback, self._keep = plan, callback, keep
         if dump_every is not None:
@@ -427,6 +468,7 @@ class LammpsRun:
                 self._dump_dir.mkdir(parents=True, exist_ok=True)
                 for name in ("atoms.dump", "contacts.dump"):
                     (self._dump_dir / name).write_text("")
+        self._pending = None
         # fix external calls back when ntimestep % ncall == 0 (absolute steps, also in
         # setup): ncall = gcd of everything wanted makes each wanted step a callback step.
         ncall = 0
@@ -434,18 +476,24 @@ class LammpsRun:
             if v:
                 ncall = math.gcd(ncall, int(v))
         ncall = max(ncall, 1)
-        want_any = analyze_every is not None or dump_every is not None
-        self._pending = None
         if want_any:
             self.commands([
                 f"fix {_P}ext all external pf/callback {ncall} 1",
                 # makes LAMMPS tally the virial on every callback step
                 f"fix {_P}vir all ave/time {ncall} 1 {ncall} c_{_P}press[*]",
-                f"fix {_P}halt all halt 1 v_{_P}abort > 0.5 error continue",
+                # checked on the callback steps only, right after the callback (end of the
+                # same step): `fix halt 1` measured ~10 % of a bare 10^4-disk run (0.3 ms a
+                # step; each check clears and re-arms the computes for the next step)
+                f"fix {_P}halt all halt {ncall} v_{_P}abort > 0.5 error continue",
             ])
             self.lmp.set_fix_external_callback(f"{_P}ext", self._on_step, None)
+        lammps_error = None
         try:
             self.command(f"run {steps}")
+        except LammpsError as exc:
+            if wk is None:
+                raise
+            lammps_error = exc  # the worker may know why (a blow-up in a frame in flight)
         finally:
             if want_any:
                 for fid in ("ext", "vir", "halt"):
@@ -454,15 +502,52 @@ class LammpsRun:
                     except Exception:
                         pass
             self._plan = None
+            try:
+                self.lmp.set_internal_variable(f"{_P}abort", 0.0)
+            except Exception:
+                pass
+        if wk is not None:
+            self._finish_worker(wk, owned, plan, lammps_error)
         if self._pending is not None:
             err, self._pending = self._pending, None
-            self.lmp.set_internal_variable(f"{_P}abort", 0.0)
             raise err
         natoms = int(self.lmp.get_natoms())
         if self.natoms0 is not None and natoms != self.natoms0:
             raise LammpsError(f"lost atoms: {self.natoms0 - natoms} of {self.natoms0}",
                               timestep=self.timestep)
         return plan.frames
+
+    def _finish_worker(self, wk, owned: bool, plan: _RunPlan,
+                       lammps_error: LammpsError | None) -> None:
+        """Wait for the worker to finish this run's frames; settle which error run() raises
+        (the same on every rank)."""
+        self._worker = None
+        self._worker_mode = False
+        late = None
+        if self.rank == 0:
+            try:
+                plan.frames = wk.sync()
+            except BaseException as exc:  # noqa: BLE001 (raised below, on every rank)
+                late = exc
+            if owned:
+                try:
+                    self.worker_callback = wk.finish()
+                except BaseException as exc:  # noqa: BLE001
+                    late = late or exc
+                finally:
+                    wk.close()
+        if self.comm is not None and self.comm.Get_size() > 1:
+            # only rank 0 saw the worker's last frames: the others must raise too, or they
+            # would wait in the next collective call while rank 0 unwinds
+            msg = self.comm.bcast(_error_text(late) if late is not None else None, root=0)
+            if msg is not None and late is None:
+                late = LammpsError(f"the analysis failed on 1 other MPI rank(s): {msg}")
+        if self._pending is None and late is not None:
+            self._pending = late
+        if self._pending is None and lammps_error is not None:
+            self._pending = lammps_error
+        elif lammps_error is not None:
+            self._pending.__cause__ = lammps_error
 
     def _on_step(self, _caller, step, nlocal, _tag, _x, fext) -> None:
         fext[:] = 0.0  # fix external adds this array to the forces: add nothing
@@ -473,14 +558,17 @@ class LammpsRun:
         if not (analyze or dump):
             return
         try:
-            frame = self._extract()
-            if dump:
-                self._write_dumps(frame)
-            if analyze:
-                if self._keep:
-                    plan.frames.append(frame)
-                if self._callback is not None:
-                    self._callback(frame)
+            if self._worker_mode:
+                self._hand_over(analyze, dump)
+            else:
+                frame = self._extract()
+                if dump:
+                    self._write_dumps(frame)
+                if analyze:
+                    if self._keep:
+                        plan.frames.append(frame)
+                    if self._callback is not None:
+                        self._callback(frame)
         except BaseException as exc:  # noqa: BLE001  (re-raised by run())
             self._pending = exc  # KeyboardInterrupt too: run() stops LAMMPS, then re-raises
         if self.comm is not None and self.comm.Get_size() > 1:
@@ -488,70 +576,193 @@ class LammpsRun:
             # the others would wait forever in the next gather
             failed = self.comm.allreduce(int(self._pending is not None))
             if failed and self._pending is None:
+                # one more collective, only when something failed: say what it was
+                texts = self.comm.allgather(None)
+                what = next((t for t in texts if t), "")
                 self._pending = LammpsError(f"the analysis failed on {failed} other MPI "
-                                            "rank(s)", timestep=int(step))
+                                            f"rank(s){': ' + what if what else ''}",
+                                            timestep=int(step))
+            elif failed:
+                self.comm.allgather(_error_text(self._pending))
         if self._pending is not None:
             self.lmp.set_internal_variable(f"{_P}abort", 1.0)
+
+    def _hand_over(self, analyze: bool, dump: bool) -> None:
+        """Worker mode: copy this frame's raw arrays to rank 0 and into the worker's shared
+        memory; pick up an error the worker reported on an earlier frame."""
+        meta = self._frame_meta()  # every rank: the computes reduce over ranks
+        mpi = self.comm is not None and self.comm.Get_size() > 1
+        # serially the LAMMPS views go straight into shared memory: one copy
+        local = self._raw_local(copy=mpi)
+        parts = self.comm.gather(local, root=0) if mpi else [local]
+        if self._worker is not None:
+            err = self._worker.poll()
+            if err is None:
+                self._worker.submit(parts, meta, analyze, dump)
+                err = self._worker.poll()
+            if err is not None:
+                raise err
 
     # -- dumps -----------------------------------------------------------------------------
     def _write_dumps(self, frame: Frame) -> None:
         if self.rank != 0 or self._dump_dir is None:
             return
-        snap = frame.snapshot
-        c = snap.cell
-        # the raw LAMMPS bounds: xlo + lx need not round back to xhi
-        xlo, xhi, ylo, yhi, xy = frame.bounds
-        pb = "pp" if c.periodic else "ff"
-        # triclinic header always: readers get the tilt explicitly (0 for orthogonal);
-        # LAMMPS writes the bounding box xlo+min(0,xy), xhi+max(0,xy) on the x line.
-        bounds = (f"ITEM: BOX BOUNDS xy xz yz {pb} {pb} pp\n"
-                  f"{xlo + min(0.0, xy)!r} {xhi + max(0.0, xy)!r} {xy!r}\n"
-                  f"{ylo!r} {yhi!r} 0.0\n-0.5 0.5 0.0\n")
-        image = snap.image if snap.image is not None else np.zeros((snap.n_particles, 2), int)
-        types = frame.atom_types if frame.atom_types is not None else \
-            np.ones(snap.n_particles, int)
-        lines = [f"ITEM: TIMESTEP\n{snap.timestep}\nITEM: NUMBER OF ATOMS\n{snap.n_particles}\n",
-                 bounds, "ITEM: ATOMS id type x y radius ix iy\n"]
-        lines += [f"{i} {t} {x!r} {y!r} {r!r} {ix} {iy}\n" for i, t, (x, y), r, (ix, iy)
-                  in zip(snap.ids.tolist(), types.tolist(), snap.positions.tolist(),
-                         snap.radii.tolist(), image.tolist())]
-        with open(self._dump_dir / "atoms.dump", "a") as fh:
-            fh.write("".join(lines))
-        k = snap.contacts
-        lines = [f"ITEM: TIMESTEP\n{snap.timestep}\nITEM: NUMBER OF ENTRIES\n{len(k)}\n",
-                 bounds, "ITEM: ENTRIES id1 id2 fx fy dx dy\n"]
-        lines += [f"{a} {b} {fx!r} {fy!r} {dx!r} {dy!r}\n" for a, b, (fx, fy), (dx, dy)
-                  in zip(k.id1.tolist(), k.id2.tolist(), k.force.tolist(), k.branch.tolist())]
-        with open(self._dump_dir / "contacts.dump", "a") as fh:
-            fh.write("".join(lines))
+        write_dumps(frame, self._dump_dir)
 
 
-def _canonical_contacts(rows: np.ndarray) -> Contacts:
-    """Contacts from rows id1 id2 fnx fny ftx fty dx dy, oriented id1 < id2 and sorted.
+# --- frames from raw arrays (here, or in the analysis worker) ---------------------------------
+
+def concat_parts(parts: Sequence[Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """The per-rank raw arrays of :meth:`LammpsRun._raw_local` joined rank after rank."""
+    if len(parts) == 1:
+        return dict(parts[0])
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def build_frame(raw: Mapping[str, np.ndarray], meta: Mapping) -> Frame:
+    """A :class:`Frame` from the raw arrays LAMMPS gave (all ranks joined) and the global
+    part of the frame: atoms sorted by id, contacts oriented id1 < id2 and sorted, image
+    flags unpacked. Independent of the rank layout, so 1 and N ranks give the same frame."""
+    ids = np.asarray(raw["id"], dtype=np.int64)
+    order = _id_order(ids)
+    ids = ids[order]
+    x = np.asarray(raw["x"], dtype=float)[order]
+    radius = np.asarray(raw["radius"], dtype=float)[order]
+    types = np.asarray(raw["type"], dtype=np.int64)[order]
+    img = np.asarray(raw["image"], dtype=np.int64)[order]
+    contacts = _canonical_contacts(raw["pairs"], raw["forces"])
+    xlo, xhi, ylo, yhi, xy = meta["bounds"]
+    periodic = meta["periodic"]
+    cell = Cell.from_bounds(xlo, xhi, ylo, yhi, xy, periodic=periodic)
+    walls = wall_contacts = None
+    if meta.get("walls") is not None:
+        walls = WallBox(*meta["walls"])
+        w = [np.asarray(raw[f"wall{i}"], dtype=float).reshape(-1, 5)
+             for i in range(meta["n_walls"])]
+        wall = np.concatenate(w) if w else np.zeros((0, 5))
+        wo = np.lexsort((np.concatenate([np.full(len(a), i) for i, a in enumerate(w)]),
+                         wall[:, 0]))
+        wall = wall[wo]
+        wall_contacts = WallContacts(wall[:, 0].astype(np.int64), wall[:, 3:5], wall[:, 1:3])
+    image = None
+    if periodic:
+        image = np.column_stack([(img & _IMGMASK) - _IMGMAX,
+                                 ((img >> _IMGBITS) & _IMGMASK) - _IMGMAX])
+    snap = Snapshot(cell, ids, x, contacts, radii=radius, image=image, walls=walls,
+                    wall_contacts=wall_contacts, timestep=int(meta["timestep"]))
+    return Frame(snap, np.array(meta["pressure"], dtype=float), int(meta["natoms"]),
+                 float(meta["kinetic_energy"]), types, tuple(meta["bounds"]))
+
+
+def blowup_reason(frame: Frame, max_overlap: float, kn: float | None) -> str | None:
+    """Why ``frame`` counts as blown up (None if it does not): non-finite positions or
+    forces, an overlap beyond ``max_overlap`` of the smaller radius, or a kinetic energy
+    beyond the elastic energy of every disk overlapping by that much (needs ``kn``)."""
+    snap = frame.snapshot
+    c = snap.contacts
+    if not np.all(np.isfinite(snap.positions)):
+        return "non-finite positions"
+    if len(c) and not np.all(np.isfinite(c.force)):
+        return "non-finite contact forces"
+    if len(c) and snap.radii is not None and c.branch is not None:
+        # the snapshot's dense id table (LAMMPS ids are 1..N): a gather, no search; the
+        # analysis reuses the cached indices
+        i1, i2 = snap.contact_indices()
+        r1, r2 = snap.radii[i1], snap.radii[i2]
+        ratio = (r1 + r2 - np.hypot(c.branch[:, 0], c.branch[:, 1])) / np.minimum(r1, r2)
+        worst = float(ratio.max())
+        if worst > max_overlap:
+            return f"overlap {worst:.3g} of the smaller radius (limit {max_overlap:g})"
+    ke = frame.kinetic_energy
+    if math.isfinite(ke) and snap.radii is not None and kn is not None and snap.n_particles:
+        # kinetic energy beyond the elastic energy of every disk overlapping by the limit
+        limit = 0.5 * kn * (max_overlap * float(snap.radii.min())) ** 2
+        if ke > limit * snap.n_particles:
+            return (f"kinetic energy {ke:.3g} exceeds the elastic energy of all disks "
+                    f"overlapping by {max_overlap:g} radii ({limit * snap.n_particles:.3g})")
+    return None
+
+
+def write_dumps(frame: Frame, dump_dir: str | os.PathLike) -> None:
+    """Append ``frame`` to ``atoms.dump`` and ``contacts.dump`` in ``dump_dir``: LAMMPS dump
+    format, triclinic header, floats as repr (they read back bit for bit)."""
+    dump_dir = Path(dump_dir)
+    snap = frame.snapshot
+    c = snap.cell
+    # the raw LAMMPS bounds: xlo + lx need not round back to xhi
+    xlo, xhi, ylo, yhi, xy = frame.bounds
+    pb = "pp" if c.periodic else "ff"
+    # triclinic header always: readers get the tilt explicitly (0 for orthogonal);
+    # LAMMPS writes the bounding box xlo+min(0,xy), xhi+max(0,xy) on the x line.
+    bounds = (f"ITEM: BOX BOUNDS xy xz yz {pb} {pb} pp\n"
+              f"{xlo + min(0.0, xy)!r} {xhi + max(0.0, xy)!r} {xy!r}\n"
+              f"{ylo!r} {yhi!r} 0.0\n-0.5 0.5 0.0\n")
+    image = snap.image if snap.image is not None else np.zeros((snap.n_particles, 2), int)
+    types = frame.atom_types if frame.atom_types is not None else \
+        np.ones(snap.n_particles, int)
+    lines = [f"ITEM: TIMESTEP\n{snap.timestep}\nITEM: NUMBER OF ATOMS\n{snap.n_particles}\n",
+             bounds, "ITEM: ATOMS id type x y radius ix iy\n"]
+    lines += [f"{i} {t} {x!r} {y!r} {r!r} {ix} {iy}\n" for i, t, (x, y), r, (ix, iy)
+              in zip(snap.ids.tolist(), types.tolist(), snap.positions.tolist(),
+                     snap.radii.tolist(), image.tolist())]
+    with open(dump_dir / "atoms.dump", "a") as fh:
+        fh.write("".join(lines))
+    k = snap.contacts
+    lines = [f"ITEM: TIMESTEP\n{snap.timestep}\nITEM: NUMBER OF ENTRIES\n{len(k)}\n",
+             bounds, "ITEM: ENTRIES id1 id2 fx fy dx dy\n"]
+    lines += [f"{a} {b} {fx!r} {fy!r} {dx!r} {dy!r}\n" for a, b, (fx, fy), (dx, dy)
+              in zip(k.id1.tolist(), k.id2.tolist(), k.force.tolist(), k.branch.tolist())]
+    with open(dump_dir / "contacts.dump", "a") as fh:
+        fh.write("".join(lines))
+
+
+def _id_order(ids: np.ndarray) -> np.ndarray:
+    """The permutation sorting ``ids`` (stable). LAMMPS numbers atoms 1..N: then one
+    scatter does it, else an argsort."""
+    n = len(ids)
+    if n:
+        lo = int(ids.min())
+        if int(ids.max()) - lo + 1 == n:
+            order = np.empty(n, np.int64)
+            order[ids - lo] = np.arange(n, dtype=np.int64)
+            if np.array_equal(ids[order], np.arange(lo, lo + n, dtype=np.int64)):
+                return order  # no duplicates: the sorted order, unique
+    return np.argsort(ids, kind="stable")
+
+
+def _canonical_contacts(pairs: np.ndarray, forces: np.ndarray) -> Contacts:
+    """Contacts from property/local rows id1 id2 and pair/local rows fnx fny ftx fty dx dy,
+    oriented id1 < id2 and sorted.
 
     Which particle LAMMPS lists first depends on neighbour-list order and, across ranks, on
     a tag-parity rule; flipping (force and branch change sign) makes serial and MPI runs
     give the same arrays.
     """
-    if len(rows) == 0:
+    pairs = np.asarray(pairs, dtype=float).reshape(-1, 2)
+    forces = np.asarray(forces, dtype=float).reshape(-1, 6)
+    if len(pairs) == 0:
         return Contacts(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 2)),
                         np.zeros((0, 2)))
-    id1 = np.rint(rows[:, 0]).astype(np.int64)  # ids come as float64
-    id2 = np.rint(rows[:, 1]).astype(np.int64)
-    force = rows[:, 2:4] + rows[:, 4:6]  # normal + tangential = total force on id1 from id2
-    branch = rows[:, 6:8].copy()
-    flip = id1 > id2
-    id1[flip], id2[flip] = id2[flip], id1[flip].copy()
-    force[flip] *= -1.0
-    branch[flip] *= -1.0
-    # one int64 key sorts fast; pairs seen through two images (tiny cells) tie: then sort
-    # by the branch too, so the order never depends on the rank layout
+    a = pairs[:, 0].astype(np.int64)  # ids come as float64, exact integers
+    b = pairs[:, 1].astype(np.int64)
+    id1, id2 = np.minimum(a, b), np.maximum(a, b)
+    # normal + tangential = total force on id1 from id2; the branch x_id1 - x_id2
+    sign = np.where(a > b, -1.0, 1.0)[:, None]
+    # one int64 key sorts fast; unique keys make the default sort as good as a stable one.
+    # Pairs seen through two images (tiny cells) tie: then sort by the branch too, so the
+    # order never depends on the rank layout
     key = id1 * (int(id2.max()) + 1) + id2
-    order = np.argsort(key, kind="stable")
+    order = np.argsort(key)
     ks = key[order]
     if np.any(ks[1:] == ks[:-1]):
+        branch = forces[:, 4:6] * sign
         order = np.lexsort((branch[:, 1], branch[:, 0], id2, id1))
-    return Contacts(id1[order], id2[order], force[order], branch[order])
+    f, s = forces[order], sign[order]
+    return Contacts(id1[order], id2[order], (f[:, 0:2] + f[:, 2:4]) * s, f[:, 4:6] * s)
+
+
+def _error_text(exc: BaseException) -> str:
+    return str(exc) or type(exc).__name__
 
 
 def _lammps_message(exc: BaseException, line: str | None) -> str:
