@@ -6,7 +6,9 @@ Run as a program (rank 0 prints one JSON line), serial or under ``mpiexec -n R``
 
 ``--every 0`` is the bare run (no extraction). With ``--every k`` each extracted frame gets
 the full per-frame analysis: network, stress (8), identity (25) and the increment (19) from
-the previous frame.
+the previous frame; in the fix-external callback, or with ``--worker`` in the runner's
+analysis worker process (``LammpsRun.run(..., worker=...)``). ``--extract-only`` makes the
+frames and skips the analysis (with ``--worker``: the cost of the hand-over alone).
 """
 
 from __future__ import annotations
@@ -79,15 +81,17 @@ def lattice_restart(n: int, seed: int = 4711, overlap=(5e-4, 2e-3)) -> Path:
 
 class _Analysis:
     """The per-frame analysis of the in-situ benchmark: network, stress (8), identity (25),
-    increment (19) from the previous frame; keeps only the previous network."""
+    increment (19) from the previous frame; keeps only the previous network. Picklable, so
+    it can run in the runner's analysis worker and come back with its state."""
 
     def __init__(self):
         self.state = {"prev": None, "frames": 0, "thetas": [], "stress": [],
                       "analysis_s": 0.0, "first": None}
 
-    def __call__(self, snap):
+    def __call__(self, frame):
         from ..network import ContactNetwork
         from ..tensors import Increment, stress_internal
+        snap = frame.snapshot
         state = self.state
         t0 = time.perf_counter()
         net = ContactNetwork().compute(snap)
@@ -103,6 +107,13 @@ class _Analysis:
         state["frames"] += 1
         state["analysis_s"] += time.perf_counter() - t0
 
+    def __getstate__(self):
+        # the previous network stays behind: only the numbers travel back from the worker
+        return {"state": {**self.state, "prev": None}}
+
+    def __setstate__(self, d):
+        self.state = d["state"]
+
     def summary(self) -> dict:
         from ..trajectory import compose
         state = self.state
@@ -114,76 +125,55 @@ class _Analysis:
         return out
 
 
-def _worker(inbox, outbox) -> None:
-    """Analysis in a separate process (``--async``): frames arrive pickled, None ends."""
-    analysis = _Analysis()
-    import dem_strain.network  # noqa: F401  (imports done before the clock starts)
-    import dem_strain.tensors  # noqa: F401
-    outbox.put("ready")
-    while True:
-        snap = inbox.get()
-        if snap is None:
-            break
-        analysis(snap)
-    outbox.put(analysis.summary())
+def _nothing(frame) -> None:
+    """The extraction-only callback: the frame is made, then dropped."""
 
 
 def run(restart: str, steps: int, every: int, gammadot: float = 1e-3,
         dump_every: int | None = None, dump_dir: str | None = None,
-        asynchronous: bool = False, extract_only: bool = False) -> dict:
+        worker: bool = False, extract_only: bool = False) -> dict:
     """One LAMMPS run of ``steps``; analysis every ``every`` steps (0: bare run), in the
-    callback, or with ``asynchronous`` handed to a worker process on another core (the
-    callback only extracts and sends the frame; rank 0 only). ``extract_only``: the runner
-    extracts the frames and the callback does nothing (the cost of extraction alone)."""
+    callback, or with ``worker`` in the runner's analysis worker process on another core
+    (``LammpsRun.run(..., worker=AnalysisWorker(analysis))``: the callback only copies the
+    raw arrays into shared memory; rank 0 only under MPI). ``extract_only``: the frames are
+    made (in the callback, or in the worker) and the analysis is skipped. The worker is
+    started before the clock (once per worker; ``worker_start_s``); the wall time runs
+    until the worker has finished the last frame."""
     from ..protocols import LammpsRun, deck_path
-    analysis = _Analysis()
-    worker = None
-    if every and asynchronous:
-        import multiprocessing as mp
-        ctx = mp.get_context("spawn")  # never fork a process holding MPI / LAMMPS
-        inbox, outbox = ctx.Queue(maxsize=4), ctx.Queue()
-        worker = ctx.Process(target=_worker, args=(inbox, outbox), daemon=True)
-
-    def analyse(frame):
-        if extract_only:
-            return
-        if worker is None:
-            analysis(frame.snapshot)
-        elif worker.is_alive():
-            inbox.put(frame.snapshot)
-
+    from ..protocols.worker import AnalysisWorker
+    analysis = None if extract_only else _Analysis()
+    wk = AnalysisWorker(analysis) if every and worker else None
+    out = {}
     with LammpsRun(deck_path("shear"), {"restart": restart, "steps": 0,
                                         "gammadot": gammadot}) as lr:
-        if worker is not None and lr.rank == 0:
-            worker.start()
-            if outbox.get(timeout=120) != "ready":
-                raise RuntimeError("analysis worker did not start")
-        elif worker is not None:
-            worker = None
-        t0 = time.perf_counter()
-        c0 = time.process_time()
+        if wk is not None and lr.rank == 0:
+            t0 = time.perf_counter()
+            wk.start()
+            out["worker_start_s"] = time.perf_counter() - t0
         kwargs = {}
         if dump_every:
             kwargs = {"dump_every": dump_every, "dump_dir": dump_dir}
-        lr.run(steps, analyze_every=every or None, callback=analyse if every else None,
-               keep=False, **kwargs)
+        if wk is not None:
+            kwargs["worker"] = wk
+        elif every:
+            kwargs["callback"] = analysis if analysis is not None else _nothing
+        t0 = time.perf_counter()
+        c0 = time.process_time()
+        lr.run(steps, analyze_every=every or None, keep=False, **kwargs)
         wall = time.perf_counter() - t0
         cpu = time.process_time() - c0
         ranks = 1 if lr.comm is None else lr.comm.Get_size()
         rank = lr.rank
         natoms = int(lr.lmp.get_natoms())
-    out = {"steps": steps, "every": every, "ranks": ranks, "wall_s": wall, "cpu_s": cpu,
-           "natoms": natoms, "asynchronous": worker is not None}
-    if worker is not None:
-        inbox.put(None)
-        t1 = time.perf_counter()
-        out.update(outbox.get())
-        worker.join()
-        out["drain_s"] = time.perf_counter() - t1  # analysis still queued when LAMMPS ended
-        out["run_wall_s"] = wall
-        out["wall_s"] = wall + out["drain_s"]       # until the last frame is analysed
-    else:
+    if wk is not None:
+        analysis = wk.finish()  # the analysis as the worker left it (None off rank 0)
+    out.update({"steps": steps, "every": every, "ranks": ranks, "wall_s": wall,
+                "cpu_s": cpu, "natoms": natoms, "worker": wk is not None,
+                "extract_only": extract_only})
+    if analysis is not None:
         out.update(analysis.summary())
+    else:
+        out.update(frames=0, analysis_s=0.0)
     out["rank"] = rank
     return out
 
@@ -200,17 +190,17 @@ def main(argv=None) -> int:
     p.add_argument("--gammadot", type=float, default=1e-3)
     p.add_argument("--dump-every", type=int, default=None)
     p.add_argument("--dump-dir", default=None)
-    p.add_argument("--async", dest="asynchronous", action="store_true",
-                   help="analyse in a worker process (rank 0), overlapping LAMMPS")
+    p.add_argument("--worker", "--async", dest="worker", action="store_true",
+                   help="analyse in the runner's worker process (rank 0), beside LAMMPS")
     p.add_argument("--extract-only", action="store_true",
-                   help="extract the frames, analyse nothing")
+                   help="make the frames, analyse nothing")
     a = p.parse_args(argv)
     if a.prepare:
         make = lattice_restart if a.packing == "lattice" else prepared_restart
         print(json.dumps({"restart": str(make(a.prepare))}))
         return 0
     out = run(a.restart, a.steps, a.every, a.gammadot, a.dump_every, a.dump_dir,
-              a.asynchronous, a.extract_only)
+              a.worker, a.extract_only)
     if out.pop("rank") == 0:
         print(json.dumps(out))
     return 0
