@@ -451,14 +451,22 @@ class LammpsRun:
             config = {"max_overlap": self.max_overlap, "kn": self._kn_value(),
                       "critical": self._critical_time_step(), "keep": keep,
                       "dump_dir": str(Path(dump_dir)) if dump_every is not None else None}
+            failed = None
             if self.rank == 0:
                 try:
                     wk.begin(config)  # starts the process if need be
-                except BaseException:
+                    self._worker = wk
+                except BaseException as exc:  # noqa: BLE001 (raised below, on every rank)
+                    failed = exc
                     if owned:
                         wk.close()
-                    raise
-                self._worker = wk
+            if self.comm is not None and self.comm.Get_size() > 1:
+                # every rank must know, or the others would run into the first gather alone
+                text = self.comm.bcast(_error_text(failed) if failed else None, root=0)
+                if text and failed is None:
+                    failed = LammpsError(f"the analysis worker on rank 0 did not start: {text}")
+            if failed is not None:
+                raise failed
         self._worker_mode = wk is not None
         plan = _RunPlan(start, start + steps, analyze_every, dump_every)
         self._plan, self._callback, self._keep = plan, callback, keep
@@ -476,24 +484,20 @@ class LammpsRun:
             if v:
                 ncall = math.gcd(ncall, int(v))
         ncall = max(ncall, 1)
-        if want_any:
-            self.commands([
-                f"fix {_P}ext all external pf/callback {ncall} 1",
-                # makes LAMMPS tally the virial on every callback step
-                f"fix {_P}vir all ave/time {ncall} 1 {ncall} c_{_P}press[*]",
-                # checked on the callback steps only, right after the callback (end of the
-                # same step): `fix halt 1` measured ~10 % of a bare 10^4-disk run (0.3 ms a
-                # step; each check clears and re-arms the computes for the next step)
-                f"fix {_P}halt all halt {ncall} v_{_P}abort > 0.5 error continue",
-            ])
-            self.lmp.set_fix_external_callback(f"{_P}ext", self._on_step, None)
         lammps_error = None
         try:
+            if want_any:
+                self._add_callback_fixes(ncall)
             self.command(f"run {steps}")
         except LammpsError as exc:
             if wk is None:
                 raise
             lammps_error = exc  # the worker may know why (a blow-up in a frame in flight)
+        except BaseException:
+            self._worker, self._worker_mode = None, False
+            if owned:
+                wk.close()
+            raise
         finally:
             if want_any:
                 for fid in ("ext", "vir", "halt"):
@@ -516,6 +520,20 @@ class LammpsRun:
             raise LammpsError(f"lost atoms: {self.natoms0 - natoms} of {self.natoms0}",
                               timestep=self.timestep)
         return plan.frames
+
+    def _add_callback_fixes(self, ncall: int) -> None:
+        """The fixes of a run with extraction: the callback every ``ncall`` steps, the
+        virial tally it needs, and the halt the callback trips on an error."""
+        self.commands([
+            f"fix {_P}ext all external pf/callback {ncall} 1",
+            # makes LAMMPS tally the virial on every callback step
+            f"fix {_P}vir all ave/time {ncall} 1 {ncall} c_{_P}press[*]",
+            # checked on the callback steps only, right after the callback (end of the same
+            # step): `fix halt 1` measured ~10 % of a bare 10^4-disk run (0.3 ms a step;
+            # each check clears and re-arms the computes for the next step)
+            f"fix {_P}halt all halt {ncall} v_{_P}abort > 0.5 error continue",
+        ])
+        self.lmp.set_fix_external_callback(f"{_P}ext", self._on_step, None)
 
     def _finish_worker(self, wk, owned: bool, plan: _RunPlan,
                        lammps_error: LammpsError | None) -> None:
