@@ -54,14 +54,19 @@ def _targets(r: dict) -> list[dict]:
     ins = lam.get("insitu", {})
     add("in-situ analysis every 10 steps, 10^4 disks: added wall time (in the callback)",
         100 * ins["10"]["overhead"] if "10" in ins else None, 30.0, "<=", " %")
-    if "10-async" in ins:
-        add("the same, analysis handed to a worker process (2nd core)",
-            100 * ins["10-async"]["overhead"], 30.0, "<=", " %")
+    if "10-worker" in ins:
+        add("the same, analysis in the runner's worker process (run(..., worker=...))",
+            100 * ins["10-worker"]["overhead"], 30.0, "<=", " %",
+            f"LAMMPS-process CPU +{100 * ins['10-worker']['cpu_overhead']:.0f} %")
     mpi = lam.get("mpi", {})
     add("2 MPI ranks vs 1, 10^4 disks, bare LAMMPS run", mpi.get("speedup_bare"), 1.6, ">=",
         "x")
     add(f"2 MPI ranks vs 1, 10^4 disks, with analysis every {mpi.get('every', 10)} steps",
-        mpi.get("speedup_insitu"), 1.6, ">=", "x")
+        mpi.get("speedup_insitu"), 1.6, ">=", "x", "analysis in the callback, every rank")
+    if "speedup_worker" in mpi:
+        add("the same, analysis in the worker process (rank 0)", mpi["speedup_worker"], 1.6,
+            ">=", "x", "2 ranks + worker vs 1 rank in the callback mode: "
+            f"{mpi['speedup_worker_vs_serial_callback']:.2f}x")
     return out
 
 
@@ -129,7 +134,7 @@ def plots(r: dict, outdir: Path) -> list[str]:
     if lam.get("insitu"):
         fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.8))
         ks = [k for k in lam["insitu"] if k != "0"]
-        ax1.bar([f"every {k}".replace("-async", "\nworker").replace("-extract", "\nextract")
+        ax1.bar([f"every {k}".replace("-worker", "\nworker").replace("-extract", "\nextract")
                  for k in ks],
                 [max(100 * lam["insitu"][k]["overhead"], 0.1) for k in ks])
         ax1.axhline(30, color="r", ls="--", lw=0.8, label="target at every 10")
@@ -143,7 +148,11 @@ def plots(r: dict, outdir: Path) -> list[str]:
             labels = ["bare 1", "bare 2", f"every {e}: 1", f"every {e}: 2"]
             vals = [mpi["1-0"]["wall_s"], mpi["2-0"]["wall_s"], mpi[f"1-{e}"]["wall_s"],
                     mpi[f"2-{e}"]["wall_s"]]
-            ax2.bar(labels, vals, color=["C0", "C1", "C0", "C1"])
+            if f"1-{e}-worker" in mpi:
+                labels += ["worker: 1", "worker: 2"]
+                vals += [mpi[f"1-{e}-worker"]["wall_s"], mpi[f"2-{e}-worker"]["wall_s"]]
+            ax2.bar(labels, vals, color=["C0", "C1"] * (len(labels) // 2))
+            ax2.tick_params(axis="x", labelsize=7)
             ax2.set_ylabel("wall time (s), median")
             ax2.set_title("MPI ranks")
         fig.tight_layout()
@@ -376,42 +385,70 @@ def markdown(r: dict, figs: list[str], json_name: str) -> str:
                  "`LammpsRun.run(steps, analyze_every=k, callback=...)`; the callback does "
                  "the full per-frame analysis (network, stress, identity, increment from the "
                  "previous frame). Bare = the same run without extraction.\n")
-        L.append("| k | wall (s) | CPU (s) | frames | added wall time | analysis per frame (s) |")
-        L.append("| --- | ---: | ---: | ---: | ---: | ---: |")
+        L.append("| k | wall (s) | CPU (s) | frames | added wall time | added CPU | "
+                 "analysis per frame (s) |")
+        L.append("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+        names = {"-worker-extract": " (worker process, frames made, no analysis)",
+                 "-worker": " (worker process)", "-extract": " (extraction only, no analysis)"}
         for k, x in lam["insitu"].items():
             add = "" if k == "0" else f"{100 * x['overhead']:.0f} %"
-            per = "" if k == "0" else f"{x['analysis_per_frame_s']:.3g}"
-            name = "bare" if k == "0" else k.replace("-async", " (worker process)").replace(
-                "-extract", " (extraction only, no analysis)")
+            cpu = "" if k == "0" else f"{100 * x['cpu_overhead']:.0f} %"
+            per = "" if k == "0" or not x["frames"] else f"{x['analysis_per_frame_s']:.3g}"
+            name = "bare" if k == "0" else k
+            for suffix, text in names.items():
+                if name.endswith(suffix):
+                    name = name[:-len(suffix)] + text
+                    break
             L.append(f"| {name} | {x['wall_s']:.3g} | {x['cpu_s']:.3g} | "
-                     f"{x['frames']} | {add} | {per} |")
+                     f"{x['frames']} | {add} | {cpu} | {per} |")
         L.append("")
-        L.append("CPU is that of the LAMMPS process. \"worker process\": the callback only "
-                 "extracts the frame and queues it (pickled) to an analysis process started "
-                 "before the run (`python -m dem_strain.bench.insitu ... --async`); the wall "
-                 "time runs until the last frame is analysed.\n")
+        L.append("CPU is that of the LAMMPS process. \"worker process\": "
+                 "`LammpsRun.run(..., worker=AnalysisWorker(analysis))`; the fix-external "
+                 "callback only copies the raw LAMMPS arrays into shared memory, and a spawned "
+                 "process on the other core makes the frame, checks for a blow-up and runs the "
+                 "analysis (`python -m dem_strain.bench.insitu ... --worker`). The worker is "
+                 "started before the clock (once per worker, ~0.5 s); the wall time runs until "
+                 "it has finished the last frame.\n")
         mpi = lam.get("mpi", {})
         L.append("### MPI\n")
         if "1-0" in mpi:
             e = mpi["every"]
+            worker = f"1-{e}-worker" in mpi
             L.append(f"`mpiexec -n R python -m dem_strain.bench.insitu --restart R.restart "
-                     f"--steps {lam['steps']} --every k` (mpiexec from the `mpich` wheel, "
-                     "mpi4py in the venv).\n")
-            L.append("| ranks | bare (s) | analysis every %d (s) |" % e)
-            L.append("| ---: | ---: | ---: |")
+                     f"--steps {lam['steps']} --every k [--worker]` (mpiexec from the `mpich` "
+                     "wheel, mpi4py in the venv). In the callback mode every rank gets the "
+                     "whole frame (allgather) and runs the analysis; in the worker mode the "
+                     "raw arrays are gathered to rank 0 only and its worker analyses them.\n")
+            head = f"| ranks | bare (s) | analysis every {e}, callback (s) |"
+            L.append(head + (" worker (s) |" if worker else ""))
+            L.append("| ---: | ---: | ---: |" + (" ---: |" if worker else ""))
             for ranks in (1, 2):
-                L.append(f"| {ranks} | {mpi[f'{ranks}-0']['wall_s']:.3g} | "
-                         f"{mpi[f'{ranks}-{e}']['wall_s']:.3g} |")
+                row = (f"| {ranks} | {mpi[f'{ranks}-0']['wall_s']:.3g} | "
+                       f"{mpi[f'{ranks}-{e}']['wall_s']:.3g} |")
+                if worker:
+                    row += f" {mpi[f'{ranks}-{e}-worker']['wall_s']:.3g} |"
+                L.append(row)
             L.append("")
-            L.append(f"Speed-up with 2 ranks: **{mpi['speedup_bare']:.2f}x** bare, "
-                     f"**{mpi['speedup_insitu']:.2f}x** with analysis every {e} steps.\n")
+            text = (f"Speed-up with 2 ranks: **{mpi['speedup_bare']:.2f}x** bare, "
+                    f"**{mpi['speedup_insitu']:.2f}x** with analysis every {e} steps in the "
+                    "callback")
+            if worker:
+                text += (f", **{mpi['speedup_worker']:.2f}x** in the worker mode (2 ranks in "
+                         f"the worker mode vs 1 in the callback mode: "
+                         f"{mpi['speedup_worker_vs_serial_callback']:.2f}x)")
+            L.append(text + ".\n")
             L.append(f"Same state on 1 and 2 ranks (the first frame, before any step): stress "
                      f"(8) differs by {mpi['same_state_stress_diff']:.1e} (scale "
                      f"{mpi['same_state_stress_scale']:.3g}); the first increment (19) by "
                      f"{mpi['first_increment_diff']:.1e} (scale "
                      f"{mpi['first_increment_scale']:.2e}); the composed F after the run by "
                      f"{mpi['F_diff']:.1e} (the trajectories themselves drift apart at round-off, "
-                     "LAMMPS sums forces in a different order on 2 ranks).\n")
+                     "LAMMPS sums forces in a different order on 2 ranks).")
+            if worker:
+                L.append(f"The worker mode on 2 ranks against the callback mode on 1: first "
+                         f"stress {mpi['worker_same_state_stress_diff']:.1e}, F after the run "
+                         f"{mpi['worker_F_diff']:.1e}.")
+            L.append("")
         else:
             L.append(f"Not run: {mpi}\n")
         if "lammps.png" in figs:

@@ -295,11 +295,11 @@ def bench_streaming(n, frame_counts) -> list:
 
 
 def _insitu(restart, steps, every, ranks=1, dump_every=None, dump_dir=None,
-            asynchronous=False, extract_only=False) -> dict:
+            worker=False, extract_only=False) -> dict:
     cmd = [PY, "-m", "dem_strain.bench.insitu", "--restart", str(restart), "--steps",
            str(steps), "--every", str(every)]
-    if asynchronous:
-        cmd.append("--async")
+    if worker:
+        cmd.append("--worker")
     if extract_only:
         cmd.append("--extract-only")
     if dump_every:
@@ -321,14 +321,16 @@ def bench_lammps(n, steps, everies, repeat, mpi_every, strain_steps, strain_dump
     for k in [0] + list(everies):
         log(f"in-situ every {k or 'bare'}")
         insitu[str(k)] = repeated(lambda: _insitu(restart, steps, k), repeat)
-    log(f"in-situ every {mpi_every}, extraction only")
-    insitu[f"{mpi_every}-extract"] = repeated(
-        lambda: _insitu(restart, steps, mpi_every, extract_only=True), repeat)
-    log(f"in-situ every {mpi_every}, analysis in a worker process")
-    insitu[f"{mpi_every}-async"] = repeated(
-        lambda: _insitu(restart, steps, mpi_every, asynchronous=True), repeat)
+    e = mpi_every
+    # the callback mode's extraction alone; the worker mode (LammpsRun.run(..., worker=...)),
+    # with the analysis and with the hand-over alone
+    modes = {f"{e}-extract": {"extract_only": True}, f"{e}-worker": {"worker": True},
+             f"{e}-worker-extract": {"worker": True, "extract_only": True}}
+    for key, kw in modes.items():
+        log(f"in-situ every {e}, {key.split('-', 1)[1]}")
+        insitu[key] = repeated(lambda: _insitu(restart, steps, e, **kw), repeat)
     bare = insitu["0"]["wall_s"]
-    for k in list(everies) + [f"{mpi_every}-extract", f"{mpi_every}-async"]:
+    for k in list(everies) + list(modes):
         insitu[str(k)]["overhead"] = insitu[str(k)]["wall_s"] / bare - 1.0
         insitu[str(k)]["cpu_overhead"] = insitu[str(k)]["cpu_s"] / insitu["0"]["cpu_s"] - 1.0
         insitu[str(k)]["analysis_per_frame_s"] = insitu[str(k)]["analysis_s"] / \
@@ -343,13 +345,18 @@ def bench_lammps(n, steps, everies, repeat, mpi_every, strain_steps, strain_dump
         mpi["mpi4py"] = False
     if mpi["available"] and mpi["mpi4py"]:
         for ranks in (1, 2):
-            for k in (0, mpi_every):
-                log(f"mpi ranks={ranks} every={k or 'bare'}")
-                mpi[f"{ranks}-{k}"] = repeated(
-                    lambda: _insitu(restart, steps, k, ranks=-ranks), repeat)
+            for key, k, kw in ((f"{ranks}-0", 0, {}), (f"{ranks}-{e}", e, {}),
+                               (f"{ranks}-{e}-worker", e, {"worker": True})):
+                log(f"mpi ranks={ranks} every={k or 'bare'}{' worker' if kw else ''}")
+                mpi[key] = repeated(lambda: _insitu(restart, steps, k, ranks=-ranks, **kw),
+                                    repeat)
         mpi["speedup_bare"] = mpi["1-0"]["wall_s"] / mpi["2-0"]["wall_s"]
-        mpi["speedup_insitu"] = mpi[f"1-{mpi_every}"]["wall_s"] / mpi[f"2-{mpi_every}"]["wall_s"]
-        a, b = mpi[f"1-{mpi_every}"], mpi[f"2-{mpi_every}"]
+        mpi["speedup_insitu"] = mpi[f"1-{e}"]["wall_s"] / mpi[f"2-{e}"]["wall_s"]
+        mpi["speedup_worker"] = mpi[f"1-{e}-worker"]["wall_s"] / mpi[f"2-{e}-worker"]["wall_s"]
+        # the worker mode at 2 ranks against the serial callback mode: what a user gains
+        mpi["speedup_worker_vs_serial_callback"] = \
+            mpi[f"1-{e}"]["wall_s"] / mpi[f"2-{e}-worker"]["wall_s"]
+        a, b = mpi[f"1-{e}"], mpi[f"2-{e}"]
         mpi["same_state_stress_diff"] = float(np.abs(np.subtract(a["first"]["stress"],
                                                                  b["first"]["stress"])).max())
         mpi["same_state_stress_scale"] = float(np.abs(a["first"]["stress"]).max())
@@ -357,7 +364,11 @@ def bench_lammps(n, steps, everies, repeat, mpi_every, strain_steps, strain_dump
                                                                b["first_increment"])).max())
         mpi["first_increment_scale"] = float(np.abs(a["first_increment"]).max())
         mpi["F_diff"] = float(np.abs(np.subtract(a["F"], b["F"])).max())
-        mpi["every"] = mpi_every
+        w = mpi[f"2-{e}-worker"]
+        mpi["worker_same_state_stress_diff"] = float(np.abs(np.subtract(
+            a["first"]["stress"], w["first"]["stress"])).max())
+        mpi["worker_F_diff"] = float(np.abs(np.subtract(a["F"], w["F"])).max())
+        mpi["every"] = e
     res["mpi"] = mpi
     # A deforming LAMMPS run with dumps: the error of each method's average F
     log("deforming run with dumps (ours vs OVITO accuracy)")
