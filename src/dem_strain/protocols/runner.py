@@ -409,9 +409,11 @@ class LammpsRun:
         checks for a blow-up, writes the dumps and calls the callback, on rank 0 only, while
         LAMMPS steps on. The frames are the same as in the callback mode. A blow-up or an
         exception in the worker stops the run and is re-raised here with the same message,
-        but it is seen by LAMMPS one or two analysis steps late (the frames in flight), so
-        LAMMPS runs up to ``2 * analyze_every`` steps further than in the callback mode;
-        if LAMMPS itself fails meanwhile, the worker's error is raised instead, from it.
+        but LAMMPS sees it late, at its next analysis step when the worker keeps up, at
+        worst ``slots + 1`` analysis steps after the failing frame (the frames in flight:
+        3 with the default 2 slots), so LAMMPS runs that many ``analyze_every`` further
+        than in the callback mode; if LAMMPS itself fails meanwhile, the worker's error
+        is raised instead, from it.
         run() returns when the worker has finished every frame of the run. With
         ``worker=True`` the worker lives for this run only and the callback (picklable: a
         module-level function or an instance of a module-level class) comes back after the

@@ -11,8 +11,9 @@ contact orientation), the blow-up check, the dumps, the callback. LAMMPS waits o
 every slot is still full (the worker is behind), so frames are never dropped.
 
 Errors found in the worker (a blow-up, an exception in the callback) come back on the pipe
-and are raised by the runner at its next analysis step, so they stop LAMMPS one or two
-analysis steps later than in the callback mode.
+and are raised by the runner at its next analysis step: they stop LAMMPS one analysis step
+after the failing frame when the worker keeps up, ``slots + 1`` at worst (the frames in
+flight), instead of at the failing frame as in the callback mode.
 
 The worker ignores SIGINT: a Ctrl-C reaches the whole process group, and it is the LAMMPS
 process that decides to stop (it still lets the worker finish the frames in flight).
@@ -63,7 +64,6 @@ class AnalysisWorker:
         self._shm: list[shared_memory.SharedMemory | None] = [None] * self.slots
         self._free: deque[int] = deque(range(self.slots))
         self._error: BaseException | None = None
-        self._frames: list = []
 
     # -- life cycle ------------------------------------------------------------------------
     @property
@@ -137,7 +137,6 @@ class AnalysisWorker:
         """A new run: what the worker needs to check blow-ups and write dumps."""
         self.start()
         self._error = None
-        self._frames = []
         self._conn.send(("run", dict(config)))
 
     def submit(self, parts: Sequence[Mapping[str, np.ndarray]], meta: Mapping,
@@ -191,7 +190,7 @@ class AnalysisWorker:
             if kind == "synced":
                 break
             self._handle(kind, payload)
-        frames, self._frames = self._frames + list(payload), []
+        frames = list(payload)
         if self._error is not None:
             err, self._error = self._error, None
             raise err
@@ -204,8 +203,6 @@ class AnalysisWorker:
         elif kind == "error":
             if self._error is None:
                 self._error = _as_error(payload)
-        elif kind == "frames":
-            self._frames.extend(payload)
         else:
             raise LammpsError(f"unexpected message from the analysis worker: {kind!r}")
 
@@ -278,6 +275,7 @@ def _worker_main(conn, callback) -> None:
     attached: dict[int, shared_memory.SharedMemory] = {}
     config: dict = {}
     failed = False
+    kept: list = []  # sent with the answer to "sync": a big send mid-run would block us
     conn.send(("ready", None))
     try:
         while True:
@@ -306,16 +304,17 @@ def _worker_main(conn, callback) -> None:
                         write_dumps(frame, config["dump_dir"])
                     if analyze:
                         if config.get("keep"):
-                            conn.send(("frames", [frame]))
+                            kept.append(frame)
                         if callback is not None:
                             callback(frame)
                 except BaseException as exc:  # noqa: BLE001  (sent to the runner)
                     failed = True
                     conn.send(("error", _error_payload(exc)))
             elif kind == "run":
-                config, failed = msg[1], False
+                config, failed, kept = msg[1], False, []
             elif kind == "sync":
-                conn.send(("synced", []))
+                conn.send(("synced", kept))
+                kept = []
             elif kind == "finish":
                 try:
                     blob = pickle.dumps(callback)
