@@ -746,7 +746,7 @@ def _id_order(ids: np.ndarray) -> np.ndarray:
             order = np.empty(n, np.int64)
             order[ids - lo] = np.arange(n, dtype=np.int64)
             if np.array_equal(ids[order], np.arange(lo, lo + n, dtype=np.int64)):
-                return order  # no duplicates: the sorted order, unique
+                return order  # every id once: this is the sorted order
     return np.argsort(ids, kind="stable")
 
 
