@@ -6,5 +6,7 @@ until a :class:`LammpsRun` is made.
 
 from .decks import DECKS, deck_dir, deck_path
 from .runner import PAIR_FIELDS, Frame, LammpsRun
+from .worker import AnalysisWorker
 
-__all__ = ["DECKS", "PAIR_FIELDS", "Frame", "LammpsRun", "deck_dir", "deck_path"]
+__all__ = ["DECKS", "PAIR_FIELDS", "AnalysisWorker", "Frame", "LammpsRun", "deck_dir",
+           "deck_path"]
