@@ -356,9 +356,10 @@ def markdown(r: dict, figs: list[str], json_name: str) -> str:
             L.append(f"| {x['n_particles']} | {x['n_contacts']} | {x['fast_s']:.3g} | "
                      f"{x['reference_s']:.3g} | {x['speedup']:.0f}x | {x['runs']} | "
                      f"{x['max_polygon_vector_difference']:.1e} |")
-        L.append("\nThe reference at 10^5 takes minutes: it is run once. Both include the "
-                 "same pruning and layout (`build_graph`); the network is the `lattice` "
-                 "scene.\n")
+        slow = max(x["reference_s"] for x in ref)
+        L.append(f"\nThe reference at 10^5 takes {slow:.0f} s: it is run once (`runs`). Both "
+                 "include the same pruning and layout (`build_graph`); the network is the "
+                 "`lattice` scene.\n")
     st = r.get("streaming")
     if st and isinstance(st, list):
         L.append("## Memory of a many-frame analysis\n")
