@@ -65,3 +65,27 @@ def test_fast_path_of_a_connected_network_imports_no_scipy():
                "net = ContactNetwork().compute(snap); identity_residual(net); "
                "print([m for m in sys.modules if m.startswith('scipy')][:3])")
     assert got == "[]"
+
+
+def test_a_wheel_carries_every_deck_and_an_install_finds_them(monkeypatch, tmp_path):
+    # pyproject's data-files put lammps_inputs/ into <prefix>/share/dem-strain/lammps_inputs;
+    # without a checkout beside the package, deck_dir() looks there.
+    import glob
+    import tomllib
+    from pathlib import Path
+
+    import dem_strain.protocols.decks as decks
+    root = Path(__file__).resolve().parents[1]
+    data = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]
+    patterns = data["data-files"]["share/dem-strain/lammps_inputs"]
+    shipped = {Path(f).name for p in patterns for f in glob.glob(str(root / p))}
+    on_disk = {p.name for p in (root / "lammps_inputs").iterdir() if p.suffix == ".in"}
+    assert on_disk <= shipped and {f"{d}.in" for d in decks.DECKS} <= shipped
+    share = tmp_path / "share" / "dem-strain" / "lammps_inputs"
+    share.mkdir(parents=True)
+    (share / "prepare.in").write_text("# deck\n")
+    monkeypatch.delenv("DEM_STRAIN_DECKS", raising=False)
+    monkeypatch.setattr(decks, "__file__", str(tmp_path / "site" / "dem_strain" / "protocols"
+                                               / "decks.py"))
+    monkeypatch.setattr(decks.sys, "prefix", str(tmp_path))
+    assert decks.deck_path("prepare") == share / "prepare.in"

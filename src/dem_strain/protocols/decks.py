@@ -1,12 +1,14 @@
 """Where the shipped LAMMPS decks live.
 
 The decks are in the repository's top-level ``lammps_inputs/`` (plain files, runnable with
-``lmp -in``). ``DEM_STRAIN_DECKS`` overrides the folder (e.g. for an installed package).
+``lmp -in``); an installed wheel carries them to ``<prefix>/share/dem-strain/lammps_inputs``.
+``DEM_STRAIN_DECKS`` overrides the folder.
 """
 
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 from ..errors import LammpsError
@@ -19,8 +21,11 @@ def deck_dir() -> Path:
     env = os.environ.get("DEM_STRAIN_DECKS")
     if env:
         return Path(env)
-    # src/dem_strain/protocols/decks.py -> repository root
-    return Path(__file__).resolve().parents[3] / "lammps_inputs"
+    # a checkout (editable install): src/dem_strain/protocols/decks.py -> repository root
+    checkout = Path(__file__).resolve().parents[3] / "lammps_inputs"
+    if (checkout / "prepare.in").is_file():
+        return checkout
+    return Path(sys.prefix) / "share" / "dem-strain" / "lammps_inputs"  # a wheel's data files
 
 
 def deck_path(name: str) -> Path:
