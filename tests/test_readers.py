@@ -848,3 +848,28 @@ def test_round_trip_property(tmp_path_factory, sizes, xy, chunk, gz, perm_seed):
         np.testing.assert_array_equal(g.image, rows[:, 4:6])
         np.testing.assert_array_equal(g.radii, rows[:, 6] / 2)
         np.testing.assert_allclose(g.cell.matrix, cell.matrix, rtol=1e-15)
+
+
+@pytest.mark.parametrize("gz", [False, True])
+def test_named_pipes_are_read_once(tmp_path, gz):
+    # `--atoms <(zcat atoms.dump.gz)`: a pipe can be read only once, so the reader must not
+    # reopen it to sniff for gzip (it used to hang), nor map or seek it.
+    import threading
+    cell = Cell.from_bounds(0, 10, 0, 10)
+    rows = np.array([[1, 1, 1.5, 2.5, 0.0, 0.5], [2, 1, 3.25, 1.0, 0.0, 0.5]])
+    text = dump_custom_text([(0, cell, rows), (5, cell, rows)],
+                            ["id", "type", "x", "y", "z", "radius"]).encode()
+    data = gzip.compress(text) if gz else text
+    fifo = tmp_path / "atoms.pipe"
+    os.mkfifo(fifo)
+
+    def feed():
+        with open(fifo, "wb") as fh:
+            fh.write(data)
+
+    writer = threading.Thread(target=feed, daemon=True)
+    writer.start()
+    frames = list(read_dump_custom(fifo))
+    writer.join(timeout=10)
+    assert [f.timestep for f in frames] == [0, 5]
+    np.testing.assert_array_equal(frames[1].positions, rows[:, 2:4])

@@ -32,14 +32,16 @@ _LEADING_WS = re.compile(rb"\s*")
 
 
 def open_binary(path: str | os.PathLike) -> BinaryIO:
-    """Open ``path`` for binary reading, transparently gunzipping; InputError if impossible."""
+    """Open ``path`` for binary reading, transparently gunzipping; InputError if impossible.
+
+    The file is opened once and its first bytes peeked, not re-read: a named pipe (``<(zcat
+    f)`` in a shell) can be read only once."""
     name = os.fspath(path)
     try:
-        with open(name, "rb") as probe:
-            magic = probe.read(2)
-        if magic == _GZIP_MAGIC:
-            return gzip.open(name, "rb")
-        return open(name, "rb")
+        fh = open(name, "rb")
+        if fh.peek(2)[:2] == _GZIP_MAGIC:
+            return _GzipReader(fh)
+        return fh
     except FileNotFoundError:
         raise InputError("file not found", file=name) from None
     except IsADirectoryError:
@@ -64,6 +66,20 @@ class FileRows:
         with open(self.path, "rb") as fh:
             fh.seek(self.offset)
             return fh.read()
+
+
+class _GzipReader(gzip.GzipFile):
+    """A gzip stream over an open file that closes the file with itself."""
+
+    def __init__(self, fh: BinaryIO):
+        super().__init__(fileobj=fh, mode="rb")
+        self._file = fh
+
+    def close(self) -> None:
+        try:
+            super().close()
+        finally:
+            self._file.close()
 
 
 class ByteReader:
@@ -131,15 +147,18 @@ class ByteReader:
         if not self._plain or self.line > max_skip or n < 1:
             return None
         raw = self._raw
-        offset = raw.tell() - (len(self._buf) - self._pos)
-        size = os.fstat(raw.fileno()).st_size
-        if size <= offset:
-            return None
-        # searched backwards in the mapped file: no copy; a later frame is found at once
-        with mmap.mmap(raw.fileno(), 0, access=mmap.ACCESS_READ) as view:
-            if view.rfind(marker, offset) >= 0:
+        try:
+            offset = raw.tell() - (len(self._buf) - self._pos)
+            size = os.fstat(raw.fileno()).st_size
+            if size <= offset:
                 return None
-            head = view[offset:min(size, offset + 4096)]
+            # searched backwards in the mapped file: no copy; a later frame is found at once
+            with mmap.mmap(raw.fileno(), 0, access=mmap.ACCESS_READ) as view:
+                if view.rfind(marker, offset) >= 0:
+                    return None
+                head = view[offset:min(size, offset + 4096)]
+        except (OSError, ValueError):  # not a regular file (a pipe, a special file): stream it
+            return None
         if not head.strip():
             return None
         rows = FileRows(self.path, offset, self.line, n, head.split(b"\n", 1)[0])
