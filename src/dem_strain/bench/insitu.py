@@ -27,9 +27,10 @@ from .scenes import cache_dir
 def prepared_restart(n: int, seed: int = 4711, compress_steps: int = 40000,
                      relax_steps: int = 20000) -> Path:
     """A prepared assembly of ``n`` disks (prepare.in via the runner, the deck's default
-    steps), cached. Shorter compressions are not safe at 10^4 disks: the pressure-controlled
-    box oscillates, and stopping at 20000 steps caught it expanded (P ~ 0.05 instead of 10,
-    coordination 0.6: no contact network)."""
+    steps), cached. Above ~1100 disks the deck caps the box-boundary speed and runs the
+    compression for proportionally more steps (x3 at 10^4: 120293). With that, 10^4 disks
+    end jammed at P (within 2 %, 3.0 contacts per disk); ``compress_steps=20000`` also ends
+    jammed there (3.0 contacts per disk) but 9 % below P, so keep the default for P."""
     from ..protocols import LammpsRun, deck_path
     stem = cache_dir() / f"prepared-{n}-{seed}-{compress_steps}-{relax_steps}"
     restart = stem.with_suffix(".restart")
