@@ -381,7 +381,7 @@ def markdown(r: dict, figs: list[str], json_name: str) -> str:
         L.append(f"About {lam['n']} disks: a jammed periodic packing, a triangular lattice "
                  "with 3 % vacancies and diameters 1 + U(5e-4, 2e-3) so that neighbours overlap "
                  "(`dem_strain.bench.insitu.lattice_restart`: `read_data` + `write_restart`, "
-                 "cached; `prepare.in` at 10^4 disks did not end jammed, see the notes), then "
+                 "cached, made in seconds where `prepare.in` takes minutes, see the notes), then "
                  f"`shear.in` and one `run {lam['steps']}` with "
                  "`LammpsRun.run(steps, analyze_every=k, callback=...)`; the callback does "
                  "the full per-frame analysis (network, stress, identity, increment from the "
