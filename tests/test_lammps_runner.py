@@ -133,24 +133,39 @@ def test_pair_local_rows_align_with_property_local_and_p_indices(prepared):
 
 # (b) after read_restart the pair style must be re-issued ----------------------------------
 def test_restart_needs_pair_style_reissued(prepared):
-    run = LammpsRun()
-    run.commands(f"""
-        read_restart {prepared}
-        comm_modify vel yes
-        compute pp all property/local patom1 patom2 cutoff radius
-    """)
-    ids, x, r, f, index = _atoms(run)
-    (xlo, ylo, _), (xhi, yhi, _), *_ = run.lmp.extract_box()
-    touching = _geometric_contacts(x, r, xhi - xlo, yhi - ylo)
-    # The restored style's cutoff is not what was written: measured here, it is either
-    # garbage (about 1 run in 8: "Cannot use neighbor bins - box size << cutoff") or too
-    # short, and the restored style misses contacts (273 of 296 in a 200-disk packing).
-    try:
-        run.command("run 0")
-    except LammpsError as exc:
-        assert "box size << cutoff" in str(exc)
-    else:
-        assert len(_raw_local(run, "pp")) < touching
+    # The restored style's cutoff is not what was written: it is undefined. Measured here,
+    # it is garbage ("Cannot use neighbor bins - box size << cutoff"), too short (193 of 217
+    # contacts found in this packing, about 5 restores in 6) or, now and then, right. So
+    # restore up to six times: at least one restore must be wrong (all six right would have
+    # a chance of ~(1/6)^6), none may find more than the touching pairs, and re-issuing the
+    # pair style always finds them all.
+    def restored():
+        run = LammpsRun()
+        run.commands(f"""
+            read_restart {prepared}
+            comm_modify vel yes
+            compute pp all property/local patom1 patom2 cutoff radius
+        """)
+        ids, x, r, f, index = _atoms(run)
+        (xlo, ylo, _), (xhi, yhi, _), *_ = run.lmp.extract_box()
+        return run, _geometric_contacts(x, r, xhi - xlo, yhi - ylo)
+
+    found = []
+    for _ in range(6):
+        run, touching = restored()
+        try:
+            run.command("run 0")
+            found.append(len(_raw_local(run, "pp")))
+        except LammpsError as exc:
+            assert "box size << cutoff" in str(exc)
+            found.append(None)
+        finally:
+            run.close()
+        assert found[-1] is None or found[-1] <= touching
+        if found[-1] is None or found[-1] < touching:
+            break
+    assert any(n is None or n < touching for n in found), found
+    run, touching = restored()
     run.commands("""
         pair_style granular
         pair_coeff * * hooke 1.0e4 50.0 tangential linear_history 0.5e4 1.0 0.5 damping mass_velocity
