@@ -212,3 +212,17 @@ def test_interrupted_run_keeps_every_finished_frame(tmp_path, restart, monkeypat
     record = json.loads((out / "results.json").read_text())
     assert record["complete"] is False and len(record["micro"]) == 3
     assert len((out / "timeseries.csv").read_text().splitlines()) == 4  # header + 3 frames
+
+
+def test_run_cli_worker_mode_gives_the_callback_mode_numbers(tmp_path, restart):
+    # `dem-strain run --worker`: the analysis in a separate process, the same results.json
+    # (every frame's numbers bit for bit; only the wall time differs)
+    records = []
+    for extra in ([], ["--worker"]):
+        out = tmp_path / ("worker" if extra else "callback")
+        assert main(["--quiet", "run", "shear", "--out", str(out), "--restart", str(restart),
+                     "--strain", "0.001", "--analyze-every", "50"] + extra) == 0
+        record = json.loads((out / "results.json").read_text())
+        record.pop("wall_time_s", None)
+        records.append(record)
+    assert records[0]["micro"] and records[0] == records[1]

@@ -51,6 +51,9 @@ def register(sub, studies) -> None:
     p.add_argument("--restart", default=None, help="start from this prepared restart file")
     p.add_argument("--mu", type=float, default=0.5, help="friction coefficient (0: frictionless, "
                    "rotation not integrated)")
+    p.add_argument("--worker", action="store_true",
+                   help="analyse in a separate process on a spare core while LAMMPS steps on "
+                   "(same numbers; an analysis error stops LAMMPS a frame or two late)")
     p.set_defaults(func=_cmd_run)
 
     v = sub.add_parser("verify", help="micro vs macro on the paper's 1001 disks",
@@ -103,7 +106,8 @@ def _cmd_run(args) -> int:
     try:
         result = run_protocol(args.protocol, restart, strain=args.strain,
                               analyze_every=args.analyze_every, dump_every=args.dump_every,
-                              dump_dir=out, mu=args.mu, on_start=started.append)
+                              dump_dir=out, mu=args.mu, on_start=started.append,
+                              worker=args.worker)
     except KeyboardInterrupt:
         # keep every finished frame, marked as such
         if started and started[0].rows:

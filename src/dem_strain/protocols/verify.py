@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Callable
 
@@ -100,6 +100,11 @@ class ProtocolResult:
     wall_time_s: float = 0.0
     lammps_version: str = ""
     physics: dict = field(default_factory=dict)
+
+    def absorb(self, other: "ProtocolResult") -> None:
+        """Take over what ``other`` measured (the copy an analysis worker filled)."""
+        for f in fields(self):
+            setattr(self, f.name, getattr(other, f.name))
 
     # -- the verification numbers ---------------------------------------------------------
     @property
@@ -219,7 +224,6 @@ class InSituAnalysis:
         self.first: Snapshot | None = None
         self.F_micro = np.eye(2)
         self.additive = np.zeros((2, 2))  # first-order total: plain sum of the increments
-        self.frames: list[Snapshot] = []
 
     def _box(self, snap: Snapshot) -> np.ndarray:
         if snap.walls is not None:
@@ -281,13 +285,17 @@ def run_protocol(protocol: str, restart: str | Path, strain: float = 0.01,
                  analyze_every: int = 100, dump_every: int | None = None,
                  dump_dir: str | Path | None = None, rate: float | None = None,
                  mu: float = 0.5, variables: dict | None = None, comm=None,
-                 on_start: Callable[[ProtocolResult], None] | None = None) -> ProtocolResult:
+                 on_start: Callable[[ProtocolResult], None] | None = None,
+                 worker: bool = False) -> ProtocolResult:
     """Run one shipped protocol from ``restart`` to the given strain with in-situ analysis.
 
     ``strain`` is the engineering strain of the loaded direction (biaxial: y, shear: the tilt
     over the height, walls: the wall gap). Runs under MPI when ``comm`` has several ranks.
     ``on_start(result)`` receives the result before the run fills it frame by frame, so a
-    caller still holds the finished frames if the run is interrupted.
+    caller still holds the finished frames if the run is interrupted. ``worker`` analyses in
+    a process of its own on a spare core (:class:`~dem_strain.protocols.AnalysisWorker`):
+    the same numbers, LAMMPS slowed only by the hand-over; the result is filled when the
+    worker hands its analysis back (at the end, or on an interruption).
     """
     if protocol not in PROTOCOLS:
         raise InputError(f"unknown protocol {protocol!r}; one of {', '.join(PROTOCOLS)}")
@@ -312,9 +320,16 @@ def run_protocol(protocol: str, restart: str | Path, strain: float = 0.01,
         if on_start is not None:
             on_start(result)
         wall_rate = abs(rate) * 2.0 / gap if spec.walls else abs(rate)
-        analysis = InSituAnalysis(result, wall_rate, spec.walls, rank=lmp.rank)
-        lmp.run(steps, analyze_every=analyze_every, callback=analysis, dump_every=dump_every,
-                dump_dir=dump_dir or ".", keep=False)
+        # in worker mode only rank 0's worker sees frames
+        analysis = InSituAnalysis(result, wall_rate, spec.walls, rank=0 if worker else lmp.rank)
+        try:
+            lmp.run(steps, analyze_every=analyze_every, callback=analysis,
+                    dump_every=dump_every, dump_dir=dump_dir or ".", keep=False,
+                    worker=True if worker else None)
+        finally:
+            back = lmp.worker_callback if worker else None
+            if back is not None:
+                result.absorb(back.result)
     result.wall_time_s = time.perf_counter() - t0
     if not result.rows:
         raise LammpsError(f"{protocol}: no frame was analysed")
