@@ -1,8 +1,10 @@
-"""Shared helpers for the tests: deformed copies of synthetic networks."""
+"""Shared helpers for the tests: deformed copies of synthetic networks, and one small
+LAMMPS-prepared assembly shared by the runner tests."""
 
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -37,3 +39,21 @@ def with_zero_images(snap: Snapshot) -> Snapshot:
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+PREPARED_N = 150
+
+
+@pytest.fixture(scope="session")
+def prepared(tmp_path_factory) -> Path:
+    """A small prepared assembly (restart + data) of PREPARED_N disks from prepare.in, made
+    once per test session (LAMMPS is imported only by the tests that ask for it)."""
+    from dem_strain.protocols import LammpsRun, deck_path
+    d = tmp_path_factory.mktemp("prepared")
+    out = d / "p"
+    with LammpsRun(deck_path("prepare"), {"N": PREPARED_N, "seed": 12345,
+                                          "compress_steps": 15000, "relax_steps": 5000,
+                                          "out": out}) as run:
+        assert run.lmp.get_natoms() == PREPARED_N
+    assert (d / "p.restart").is_file() and (d / "p.data").is_file()
+    return d / "p.restart"

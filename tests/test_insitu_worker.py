@@ -22,20 +22,12 @@ except Exception as exc:  # noqa: BLE001
 
 from dem_strain.bench.insitu import _Analysis  # noqa: E402
 from dem_strain.errors import LammpsError  # noqa: E402
+from conftest import PREPARED_N  # noqa: E402
 from dem_strain.protocols import LammpsRun, deck_path  # noqa: E402
 from dem_strain.protocols.worker import AnalysisWorker  # noqa: E402
 
-N = 150
+N = PREPARED_N  # the shared `prepared` fixture (conftest.py)
 SRC = Path(__file__).resolve().parents[1] / "src"
-
-
-@pytest.fixture(scope="module")
-def prepared(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("prepared") / "p"
-    with LammpsRun(deck_path("prepare"), {"N": N, "seed": 12345, "compress_steps": 15000,
-                                          "relax_steps": 5000, "out": out}):
-        pass
-    return Path(f"{out}.restart")
 
 
 def _shear(prepared, **variables) -> LammpsRun:

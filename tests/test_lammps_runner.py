@@ -25,22 +25,11 @@ except Exception as exc:  # noqa: BLE001
     pytest.skip(f"LAMMPS unavailable: {exc}", allow_module_level=True)
 
 from dem_strain.errors import LammpsError  # noqa: E402
+from conftest import PREPARED_N  # noqa: E402
 from dem_strain.protocols import LammpsRun, deck_path  # noqa: E402
 
-N = 150
+N = PREPARED_N  # the shared `prepared` fixture (conftest.py)
 SRC = Path(__file__).resolve().parents[1] / "src"
-
-
-@pytest.fixture(scope="module")
-def prepared(tmp_path_factory) -> Path:
-    """A small prepared assembly (restart + data) from prepare.in."""
-    d = tmp_path_factory.mktemp("prepared")
-    out = d / "p"
-    with LammpsRun(deck_path("prepare"), {"N": N, "seed": 12345, "compress_steps": 15000,
-                                          "relax_steps": 5000, "out": out}) as run:
-        assert run.lmp.get_natoms() == N
-    assert (d / "p.restart").is_file() and (d / "p.data").is_file()
-    return d / "p.restart"
 
 
 def _minimage(d: np.ndarray, lx: float, ly: float, xy: float = 0.0) -> np.ndarray:
