@@ -44,6 +44,15 @@ def rng():
 PREPARED_N = 150
 
 
+def skip_module_without_lammps() -> None:
+    """Call at the top of a LAMMPS test module: skip it whole when the wheel cannot load."""
+    try:
+        from dem_strain.lammps_env import import_lammps
+        import_lammps()
+    except Exception as exc:  # noqa: BLE001
+        pytest.skip(f"LAMMPS unavailable: {exc}", allow_module_level=True)
+
+
 @pytest.fixture(scope="session")
 def prepared(tmp_path_factory) -> Path:
     """A small prepared assembly (restart + data) of PREPARED_N disks from prepare.in, made

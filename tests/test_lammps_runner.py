@@ -18,11 +18,9 @@ import pytest
 
 pytestmark = pytest.mark.lammps
 
-try:
-    from dem_strain.lammps_env import import_lammps
-    import_lammps()
-except Exception as exc:  # noqa: BLE001
-    pytest.skip(f"LAMMPS unavailable: {exc}", allow_module_level=True)
+from conftest import skip_module_without_lammps  # noqa: E402
+
+skip_module_without_lammps()
 
 from dem_strain.errors import LammpsError  # noqa: E402
 from conftest import PREPARED_N  # noqa: E402

@@ -15,11 +15,9 @@ import pytest
 
 pytestmark = pytest.mark.lammps
 
-try:
-    from dem_strain.lammps_env import import_lammps
-    import_lammps()
-except Exception as exc:  # noqa: BLE001
-    pytest.skip(f"LAMMPS unavailable: {exc}", allow_module_level=True)
+from conftest import skip_module_without_lammps  # noqa: E402
+
+skip_module_without_lammps()
 
 from scipy.spatial import cKDTree  # noqa: E402
 

@@ -211,15 +211,21 @@ def tessellate_main_component(graph: NetworkGraph) -> tuple[NetworkGraph, Tessel
     tail, vec = half_edge_tails(graph)
     nxt = next_half_edge(graph, tail, vec)
     n_faces, face = label_cycles(nxt)
+    floating = None
     if graph.n_vertices - graph.n_edges + n_faces <= (0 if graph.periodic else 2):
         try:
             return graph, _faces(graph, tail, vec, nxt, n_faces, face)
         except NetworkError:
-            pass  # a floating cluster whose own contacts cross hides from Euler's formula
+            # a floating cluster whose own contacts cross hides from Euler's formula; with
+            # none, the network itself is at fault and this error stands
+            floating = floating_vertices(graph)
+            if not floating.any():
+                raise
     # Memory: at 10^6 disks each of these is ~100 MB; the graph passed in is dropped below
     # by rebinding (the caller hands over a temporary).
     del tail, vec
-    floating = floating_vertices(graph)
+    if floating is None:
+        floating = floating_vertices(graph)
     if floating.any():
         graph, keep_edge = drop_vertices(graph, floating)
         keep = np.repeat(keep_edge, 2)  # half-edges 2e, 2e + 1
