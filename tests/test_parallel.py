@@ -142,7 +142,7 @@ def test_chunks_overlap_by_one_frame(scene):
     jobs = list(chunk_jobs(plan, Settings(), 3))
     assert [(j.first, j.n_frames, j.emit_first) for j in jobs] == \
         [(0, 4, True), (3, 4, False), (6, 3, False)]
-    assert chunk_size_for(97, 2) == 12 and chunk_size_for(2, 8) == 1
+    assert chunk_size_for(97, 2) == 24 and chunk_size_for(2, 8) == 1
     assert chunk_size_for(10 ** 5, 2) == 32
 
 

@@ -93,7 +93,7 @@ def _add_analyze(sub):
                    help="default: serial for --workers 1, multiprocessing for more, dask "
                    "with --scheduler; mpi under 'mpiexec -n N' (rank 0 writes)")
     g.add_argument("--chunk", type=int, default=None, metavar="K",
-                   help="increments per chunk of work (default: about four chunks per "
+                   help="increments per chunk of work (default: about two chunks per "
                    "worker, at most 32)")
     p.set_defaults(func=_cmd_analyze)
 

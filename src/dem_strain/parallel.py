@@ -46,10 +46,11 @@ from .trajectory import Trajectory, TrajectoryResult
 
 BACKENDS = ("serial", "multiprocessing", "dask", "mpi")
 
-# Chunks are handed out in frame order; several per worker balance a shared or uneven
-# machine and keep what an interruption loses small, at the cost of one more network per
-# chunk. The cap keeps the chunk's work (and its result in transit) small.
-CHUNKS_PER_WORKER = 4
+# Chunks are handed out in frame order. Each costs one more frame (read and tessellated
+# again), so few per worker: two (measured on 2 cores: 4 chunks of a 96-frame dump beat 8),
+# which still lets a worker that finishes early take the next one. The cap keeps a chunk's
+# work, its result in transit and what an interruption loses small on long trajectories.
+CHUNKS_PER_WORKER = 2
 MAX_CHUNK = 32
 # per-contact tables (CSV rows, keep_contacts) come back with the chunk: megabytes per
 # increment at 10^4 disks, so such chunks stay short
@@ -207,23 +208,53 @@ class _Plan:
 
 
 class _IndexedPlan(_Plan):
-    """Uncompressed dumps: frames entered at their byte offsets."""
+    """Uncompressed dumps: frames entered at their byte offsets.
+
+    The index is built as the chunks need it (:meth:`extend_to`), so the workers start on
+    the first chunk while the parent indexes the rest. ``n_frames`` is an estimate (file
+    size over the first frame's bytes) until the index reaches the end; it only sets the
+    chunk size and the bar, never which frames are read."""
 
     def __init__(self, atoms: str, contacts: str):
-        from .readers import index_frames, unpaired_error
+        from .readers import iter_frame_index
         self.atoms, self.contacts = atoms, contacts
-        ia, ic = index_frames(atoms, "ATOMS"), index_frames(contacts, "ENTRIES")
-        for k in range(max(len(ia), len(ic))):
-            ta = ia[k].timestep if k < len(ia) else None
-            tc = ic[k].timestep if k < len(ic) else None
-            if ta != tc:
-                raise unpaired_error(ta, tc, atoms, contacts, k)
-        self.ia, self.ic = ia, ic
-        self.n_frames = len(ia)
+        self._a = iter_frame_index(atoms, "ATOMS")
+        self._c = iter_frame_index(contacts, "ENTRIES")
+        self.ia: list = []
+        self.ic: list = []
+        self.complete = False
+        self.index_s = 0.0
+        self.extend_to(1)
+        self.n_frames = len(self.ia)
+        if not self.complete:
+            size = os.path.getsize(contacts)
+            first = self.ic[1].start.offset - self.ic[0].start.offset
+            self.n_frames = max(len(self.ia), round(size / max(first, 1)))
+
+    def extend_to(self, k: int) -> None:
+        """Index through frame ``k`` (or to the end of the files), pairing by timestep."""
+        from .readers import unpaired_error
+        t0 = time.perf_counter()
+        try:
+            while not self.complete and len(self.ia) <= k:
+                n = len(self.ia)
+                ea, ec = next(self._a, None), next(self._c, None)
+                if ea is None and ec is None:
+                    self.complete = True
+                    self.n_frames = n
+                    break
+                ta = ea.timestep if ea is not None else None
+                tc = ec.timestep if ec is not None else None
+                if ta != tc:
+                    raise unpaired_error(ta, tc, self.atoms, self.contacts, n)
+                self.ia.append(ea)
+                self.ic.append(ec)
+        finally:
+            self.index_s += time.perf_counter() - t0
 
     def segments(self, a: int, b: int) -> tuple[Segment, ...]:
         return (Segment(self.atoms, self.contacts, (self.ia[a].start, self.ic[a].start), a,
-                        b - a + 1, b == self.n_frames - 1),)
+                        b - a + 1, self.complete and b == len(self.ia) - 1),)
 
 
 class _FilesPlan(_Plan):
@@ -303,9 +334,13 @@ def chunk_jobs(plan: _Plan, settings: Settings, size: int) -> Iterator[Job]:
             seg = plan.segment(plan.atoms, plan.contacts, buf, first)
             yield Job(number, first, len(buf), number == 0, (seg,), settings)
         return
-    n = plan.n_frames
     a, number = 0, 0
     while True:
+        if isinstance(plan, _IndexedPlan):
+            plan.extend_to(a + size + 1)  # one frame past the chunk: is it the last?
+            n = len(plan.ia)
+        else:
+            n = plan.n_frames
         b = min(a + size, n - 1)
         yield Job(number, a, b - a + 1, number == 0, plan.segments(a, b), settings)
         if b >= n - 1:
@@ -666,6 +701,8 @@ class ParallelTrajectory:
             limit = pool.n_workers + 2 if plan.n_frames is None else 2 * pool.n_workers + 1
             self._drive(pool, chunk_jobs(plan, settings, size), plan.n_frames, limit)
             self.stats["read_s"] = getattr(plan, "read_s", None)
+            self.stats["index_s"] = getattr(plan, "index_s", None)
+            self.stats["n_frames"] = len(self.result.frames)
         finally:
             if pool is not None:
                 pool.close()

@@ -24,13 +24,13 @@ from ._io import FrameStart
 from .columns import ColumnMap
 from .datafile import DataFile, read_data
 from .dump import AtomsFrame, LocalFrame, TimeOrderError, read_dump_custom, read_dump_local
-from .index import FrameEntry, index_frames, indexable, split_frames
+from .index import FrameEntry, index_frames, indexable, iter_frame_index, split_frames
 from .pairing import read_snapshot, read_snapshots, unpaired_error
 from .walls import WallFixes
 
 __all__ = [
     "AtomsFrame", "ColumnMap", "DataFile", "FrameEntry", "FrameStart", "LocalFrame",
-    "TimeOrderError", "WallFixes", "index_frames", "indexable", "read_data",
+    "TimeOrderError", "WallFixes", "index_frames", "indexable", "iter_frame_index", "read_data",
     "read_dump_custom", "read_dump_local", "read_snapshot", "read_snapshots", "split_frames",
     "unpaired_error",
 ]

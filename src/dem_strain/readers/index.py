@@ -53,16 +53,19 @@ def index_frames(path: str | os.PathLike, kind: str) -> list[FrameEntry]:
     are read (the rows are only searched for the next header); a malformed header raises the
     reader's InputError, malformed rows are found by the worker that parses them.
     """
+    return list(iter_frame_index(path, kind))
+
+
+def iter_frame_index(path: str | os.PathLike, kind: str) -> Iterator[FrameEntry]:
+    """:func:`index_frames` one frame at a time, so that work on the first frames can start
+    while the rest of the file is indexed. An empty file raises at the first ``next``."""
     name = os.fspath(path)
     if not indexable(name):
         raise InputError("cannot index a gzipped file or a pipe (read it with "
                          "split_frames)", file=name)
-    entries: list[FrameEntry] = []
     with open(name, "rb") as fh:
         fd = fh.fileno()
         size = os.fstat(fd).st_size
-        if size == 0:
-            raise InputError("file is empty (no dump frames)", file=name)
         offset, line, frame = 0, 0, 0
         while offset < size:
             start = FrameStart(frame=frame, line=line, offset=offset)
@@ -73,7 +76,7 @@ def index_frames(path: str | os.PathLike, kind: str) -> list[FrameEntry]:
                 if h is None:  # only blank lines left
                     break
                 end = offset + r.tell()
-            entries.append(FrameEntry(h.timestep, h.count, start))
+            yield FrameEntry(h.timestep, h.count, start)
             if h.count == 0:
                 nxt = end
             else:
@@ -83,9 +86,8 @@ def index_frames(path: str | os.PathLike, kind: str) -> list[FrameEntry]:
             line = h.first_line - 1 + h.count
             offset = nxt
             frame += 1
-    if not entries:
+    if frame == 0:
         raise InputError("file is empty (no dump frames)", file=name)
-    return entries
 
 
 def _next_item_line(fd: int, pos: int, size: int) -> int:
@@ -151,4 +153,4 @@ def split_frames(path: str | os.PathLike, kind: str) -> Iterator[tuple[int, Fram
             frame += 1
 
 
-__all__ = ["FrameEntry", "indexable", "index_frames", "split_frames"]
+__all__ = ["FrameEntry", "indexable", "index_frames", "iter_frame_index", "split_frames"]
