@@ -12,7 +12,7 @@ def register(sub, studies) -> None:
 
     Each parser sets ``func=callable(args) -> int``; bad input raises DemStrainError.
     """
-    from .runner import SECTIONS
+    from . import SECTIONS
     p = sub.add_parser("bench", help="benchmarks: time and memory vs N, vs pandas, OVITO, "
                        "the reference path, in-situ LAMMPS and MPI",
                        description="Run the benchmarks (each in a child process) and write "

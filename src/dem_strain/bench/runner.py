@@ -22,6 +22,7 @@ from typing import Callable
 
 import numpy as np
 
+from . import SECTIONS
 from .scenes import cache_dir
 
 PY = sys.executable
@@ -582,7 +583,6 @@ QUICK = dict(sizes=[1000, 10000, 100000], delaunay_sizes=[1000, 10000], repeat=3
              files_n=20000, reference_sizes=[3000], stream_n=5000, stream_frames=[2, 8],
              lammps_n=1000, lammps_steps=200, everies=[100, 10, 1], mpi_every=10,
              strain_steps=400, strain_dump=100, parallel_n=5000, parallel_frames=24)
-SECTIONS = ("scale", "files", "ovito", "reference", "streaming", "lammps", "parallel")
 
 
 def run_all(quick: bool = False, sections=SECTIONS, previous: dict | None = None) -> dict:
