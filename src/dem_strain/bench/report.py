@@ -85,9 +85,12 @@ def _targets(r: dict) -> list[dict]:
             f"{mpi['speedup_worker_vs_serial_callback']:.2f}x")
     par = r.get("parallel", {})
     p2 = par.get("processes-2", {})
+    paired = p2.get("paired_speedups") or []
     add(f"analyze --workers 2 vs serial, {par.get('frames', 96)} frames of "
-        f"{par.get('n', 20000)} disks, whole process (median of 3)", p2.get("speedup"), 1.6,
-        ">=", "x", f"efficiency {p2['efficiency']:.2f}; load {_load(par)}"
+        f"{par.get('n', 20000)} disks, whole process (median of {p2.get('runs', 3)}, "
+        "interleaved)", p2.get("speedup"), 1.6,
+        ">=", "x", (f"efficiency {p2['efficiency']:.2f}; each run against the serial run "
+                    f"before it: {', '.join(f'{x:.2f}' for x in paired)}; load {_load(par)}")
         if "efficiency" in p2 else "")
     return out
 
@@ -101,7 +104,9 @@ def _parallel_section(par: dict) -> list[str]:
     L = ["## Trajectories in parallel\n"]
     L.append(f"`dem-strain analyze` of one uncompressed dump pair of {par['frames']} frames of "
              f"{par['n']} disks ({par['files_mb']:.0f} MB), whole process (start, imports, "
-             "index, analysis, JSON), median of the runs; CPU is the process tree's (workers "
+             "index, analysis, JSON), median of the runs, which are interleaved (serial, "
+             "then each backend, repeated: the machine's speed drifts between minutes); CPU "
+             "is the process tree's (workers "
              "included). Speed-up and efficiency against the serial run; overhead = extra "
              "core-seconds per frame, (workers x wall - serial wall) / frames, and the same "
              "in CPU. Every output was compared with the serial JSON (frames, increments, "

@@ -83,7 +83,11 @@ def task(*args: str, env: dict | None = None) -> dict:
 
 def repeated(fn: Callable[[], dict], repeat: int) -> dict:
     """Run ``fn`` ``repeat`` times; medians of every numeric field, and all the runs."""
-    runs = [fn() for _ in range(repeat)]
+    return summarized([fn() for _ in range(repeat)])
+
+
+def summarized(runs: list[dict]) -> dict:
+    """Medians of every numeric field of ``runs``, and the list of each run's times."""
     med = {}
     for key, val in runs[0].items():
         if isinstance(val, (int, float)) and not isinstance(val, bool):
@@ -472,37 +476,57 @@ def bench_parallel(n, frames, repeat) -> dict:
     res: dict = {"n": n, "frames": frames, "load_at_start": os.getloadavg(),
                  "files_mb": (atoms.stat().st_size + contacts.stat().st_size) / 1e6}
     keys = ("frames", "increments", "total")
-    ref = None
-    for name, (cmd, workers) in variants.items():
-        log(f"parallel: {name}")
-        same: list[bool] = []
-        loads: list[float] = []
+    ref: dict | None = None
+    runs: dict = {name: [] for name in variants}
+    same: dict = {name: [] for name in variants}
+    loads: dict = {name: [] for name in variants}
+    failed: dict = {}
 
-        def once() -> dict:
-            if out.exists():
-                out.unlink()
-            loads.append(os.getloadavg()[0])
-            r = child(cmd)
-            d = json.loads(out.read_text())
-            r["internal_wall_s"] = d["wall_time_s"]
-            # the pool's start (processes forked, a LocalCluster started) and the index
-            r.update({k: v for k, v in (d.get("parallel") or {}).items()
-                      if k in ("start_s", "plan_s") and v is not None})
-            if ref is not None:
-                same.append(all(d[k] == ref[k] for k in keys))
-            return r
-        try:
-            runs = repeated(once, repeat)
-        except ChildError as exc:
-            log(f"parallel {name} failed: {exc}")
-            res[name] = {"error": str(exc)[-1500:], "workers": workers}
-            continue
+    def once(name: str) -> None:
+        nonlocal ref
+        cmd, _ = variants[name]
+        if out.exists():
+            out.unlink()
+        loads[name].append(os.getloadavg()[0])
+        r = child(cmd)
+        d = json.loads(out.read_text())
+        r["internal_wall_s"] = d["wall_time_s"]
+        # the pool's start (processes forked, a LocalCluster started) and the index
+        r.update({k: v for k, v in (d.get("parallel") or {}).items()
+                  if k in ("start_s", "plan_s") and v is not None})
         if ref is None:
-            d = json.loads(out.read_text())
             ref = {k: d[k] for k in keys}
-        runs.update(workers=workers, same_as_serial=all(same) if same else None,
-                    load_1min=loads)
-        res[name] = runs
+        else:
+            same[name].append(all(d[k] == ref[k] for k in keys))
+        runs[name].append(r)
+
+    # Interleaved (serial, then each backend, repeated): this machine's speed drifts by
+    # 30 % over minutes (other tenants of the host), and a drift must not fall on one
+    # variant's runs alone.
+    for rep in range(repeat):
+        for name in variants:
+            if name in failed:
+                continue
+            log(f"parallel: {name} (run {rep + 1} of {repeat})")
+            try:
+                once(name)
+            except ChildError as exc:
+                log(f"parallel {name} failed: {exc}")
+                failed[name] = str(exc)[-1500:]
+    for name, (cmd, workers) in variants.items():
+        if name in failed:
+            res[name] = {"error": failed[name], "workers": workers}
+            continue
+        r = summarized(runs[name])
+        r.update(workers=workers, same_as_serial=all(same[name]) if same[name] else None,
+                 load_1min=loads[name])
+        res[name] = r
+    # each run against the serial run just before it: the speed-up net of the drift
+    serial_runs = runs.get("serial", [])
+    for name in variants:
+        if name != "serial" and name not in failed and len(runs[name]) == len(serial_runs):
+            res[name]["paired_speedups"] = [a["process_wall_s"] / b["process_wall_s"]
+                                            for a, b in zip(serial_runs, runs[name])]
     serial = res.get("serial", {})
     t1, c1 = serial.get("process_wall_s"), serial.get("process_cpu_s")
     for name, r in res.items():
@@ -578,11 +602,13 @@ FULL = dict(sizes=[1000, 3000, 10000, 30000, 100000, 300000, 1000000],
             delaunay_sizes=[1000, 10000, 100000], repeat=3, files_n=200000,
             reference_sizes=[10000, 100000], stream_n=20000, stream_frames=[2, 8, 32],
             lammps_n=10000, lammps_steps=1000, everies=[100, 10, 1], mpi_every=10,
-            strain_steps=2000, strain_dump=200, parallel_n=20000, parallel_frames=96)
+            strain_steps=2000, strain_dump=200, parallel_n=20000, parallel_frames=96,
+            parallel_repeat=5)
 QUICK = dict(sizes=[1000, 10000, 100000], delaunay_sizes=[1000, 10000], repeat=3,
              files_n=20000, reference_sizes=[3000], stream_n=5000, stream_frames=[2, 8],
              lammps_n=1000, lammps_steps=200, everies=[100, 10, 1], mpi_every=10,
-             strain_steps=400, strain_dump=100, parallel_n=5000, parallel_frames=24)
+             strain_steps=400, strain_dump=100, parallel_n=5000, parallel_frames=24,
+             parallel_repeat=2)
 
 
 def run_all(quick: bool = False, sections=SECTIONS, previous: dict | None = None) -> dict:
@@ -602,7 +628,7 @@ def run_all(quick: bool = False, sections=SECTIONS, previous: dict | None = None
                                        p["repeat"], p["mpi_every"], p["strain_steps"],
                                        p["strain_dump"]),
         "parallel": lambda: bench_parallel(p["parallel_n"], p["parallel_frames"],
-                                           p["repeat"]),
+                                           p.get("parallel_repeat", p["repeat"])),
     }
     for name in sections:
         try:
@@ -615,7 +641,7 @@ def run_all(quick: bool = False, sections=SECTIONS, previous: dict | None = None
     return results
 
 
-__all__ = ["PY", "BIN", "ONE_THREAD", "ChildError", "child", "task", "repeated", "log", "machine",
+__all__ = ["PY", "BIN", "ONE_THREAD", "ChildError", "child", "task", "repeated", "summarized", "log", "machine",
            "scene_dumps", "OVITO_SCRIPT",
            "bench_scale", "dump_pair", "PANDAS_SCRIPT", "API_SCRIPT", "bench_files", "bench_ovito",
            "bench_reference", "bench_streaming", "bench_lammps", "FULL", "QUICK", "SECTIONS",
