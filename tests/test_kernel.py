@@ -93,6 +93,23 @@ def _dump_pair(tmp_path, snap, name="s"):
 
 
 @needs_kernel
+def test_line_end_finds_the_nth_newline_as_python_does():
+    rng = np.random.default_rng(5)
+    for text in (b"", b"\n", b"abc", b"a\nb", b"a\n\nb\n", bytes(rng.choice(
+            np.frombuffer(b"ab \n", np.uint8), 5000))):
+        newlines = [i for i, ch in enumerate(text) if ch == 10]
+        for offset in sorted({0, len(text) // 3, len(text)}):
+            after = [i for i in newlines if i >= offset]
+            for n in (0, 1, 2, len(after), len(after) + 1):
+                end, count = compiled.line_end(bytearray(text), offset, n)
+                assert count == min(n, len(after))
+                assert end == (offset if n == 0 else after[n - 1] + 1 if n <= len(after)
+                               else -1)
+    with pytest.raises(ValueError):
+        compiled.line_end(b"abc", 4, 1)
+
+
+@needs_kernel
 @pytest.mark.parametrize("frames", [1, 3])
 def test_reader_gives_the_same_snapshot_with_and_without_the_kernel(tmp_path, frames):
     snap = random_periodic_network(300, seed=2)

@@ -817,6 +817,38 @@ static PyObject *keep_freed_memory(PyObject *self, PyObject *args)
 #endif
 }
 
+/* line_end(data, offset, n) -> (end, count): end is the offset just past the n-th newline
+ * at or after offset, or -1 when fewer follow; count is how many were found (at most n).
+ * memchr per line, without the GIL: the readers' row counting (bytes.count runs at about
+ * 1 GB/s here, and numpy's nonzero over a mask costs a pass and an array more). */
+static PyObject *line_end(PyObject *self, PyObject *args)
+{
+    Py_buffer db;
+    Py_ssize_t offset, n;
+    if (!PyArg_ParseTuple(args, "y*nn", &db, &offset, &n))
+        return NULL;
+    if (offset < 0 || offset > db.len || n < 0) {
+        PyBuffer_Release(&db);
+        PyErr_SetString(PyExc_ValueError, "line_end: offset or count out of range");
+        return NULL;
+    }
+    Py_ssize_t count = 0, found = -1;
+    const char *base = db.buf, *p = base + offset, *end = base + db.len;
+    Py_BEGIN_ALLOW_THREADS
+    while (count < n && p < end) {
+        const char *q = memchr(p, '\n', (size_t)(end - p));
+        if (!q)
+            break;
+        count++;
+        p = q + 1;
+    }
+    if (count == n)
+        found = p - base;
+    Py_END_ALLOW_THREADS
+    PyBuffer_Release(&db);
+    return Py_BuildValue("nn", found, count);
+}
+
 static PyMethodDef methods[] = {
     {"keep_freed_memory", keep_freed_memory, METH_VARARGS,
      "keep_freed_memory(mmap_threshold, trim_threshold) -> bool"},
@@ -833,6 +865,8 @@ static PyMethodDef methods[] = {
     {"has_duplicate_contacts", has_duplicate_contacts, METH_VARARGS,
      "has_duplicate_contacts(i1, i2, shift, n_particles) -> bool"},
     {"find", find, METH_VARARGS, "find(data, offset, marker) -> position or -1"},
+    {"line_end", line_end, METH_VARARGS,
+     "line_end(data, offset, n) -> (offset past the n-th newline or -1, newlines found)"},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_kernel",

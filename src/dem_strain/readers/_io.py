@@ -234,19 +234,25 @@ class ByteReader:
         block = bytearray()
         need = n
         got = 0
+        compiled = kernel.get()
         while need > 0:
             buf, pos = self._buf, self._pos
             avail = len(buf) - pos
-            # Count newlines in a growing window: a tiny frame must not scan a whole chunk.
-            window = min(avail, max(4096, need * 96))
-            while True:
-                count = buf.count(b"\n", pos, pos + window)
-                if count >= need or window == avail:
-                    break
-                window = min(avail, 2 * window)
+            if compiled is not None:  # one memchr pass, stopping at the n-th newline
+                end, count = compiled.line_end(buf, pos, need)
+            else:
+                # Count newlines in a growing window: a tiny frame must not scan a whole
+                # chunk.
+                window = min(avail, max(4096, need * 96))
+                while True:
+                    count = buf.count(b"\n", pos, pos + window)
+                    if count >= need or window == avail:
+                        break
+                    window = min(avail, 2 * window)
+                if count >= need:
+                    arr = np.frombuffer(buf, np.uint8, count=window, offset=pos)
+                    end = pos + int(np.flatnonzero(arr == 10)[need - 1]) + 1
             if count >= need:
-                arr = np.frombuffer(buf, np.uint8, count=window, offset=pos)
-                end = pos + int(np.flatnonzero(arr == 10)[need - 1]) + 1
                 block += memoryview(buf)[pos:end]
                 self._pos = end
                 got += need
@@ -406,7 +412,7 @@ def _parse_compiled(compiled, block: bytes | bytearray | FileRows,
             return None
     if not block:
         return None
-    rows = block.count(b"\n") + (0 if block.endswith(b"\n") else 1)
+    rows = compiled.line_end(block, 0, len(block))[1] + (0 if block.endswith(b"\n") else 1)
     arr = np.empty((rows, ncols))
     end = compiled.parse_rows(block, 0, rows, ncols, arr)
     return arr if end == len(block) else None
