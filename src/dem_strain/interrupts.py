@@ -145,6 +145,7 @@ def lammps_section(lmp, comm=None) -> Iterator[None]:
             yield
             return
         forced = threading.Event()
+        caught: list[int] = []
 
         def watch() -> None:
             while True:
@@ -154,7 +155,9 @@ def lammps_section(lmp, comm=None) -> Iterator[None]:
                     return
                 if not data or 0 in data:
                     return
-                if any(b in (int(s) for s in SIGNALS) for b in data) and not forced.is_set():
+                ours = [b for b in data if b in (int(s) for s in SIGNALS)]
+                if ours and not forced.is_set():
+                    caught.append(ours[0])
                     forced.set()
                     try:
                         lmp.force_timeout()
@@ -165,6 +168,13 @@ def lammps_section(lmp, comm=None) -> Iterator[None]:
         watcher.start()
         try:
             yield
+        except Exception as exc:
+            if forced.is_set() and caught:
+                # LAMMPS failed after our stop cut its run short (a later command of the deck
+                # met a run of zero steps): the stop, not the error, is what happened. Said
+                # here, not left to the Python-level handler, which may not have run yet.
+                raise Interrupted(caught[0]) from exc
+            raise
         finally:
             signal.set_wakeup_fd(previous_fd)
             try:
