@@ -366,8 +366,10 @@ def test_mpiexec_bad_frame_exits_nonzero_naming_it(scene, tmp_path):
 
 @pytest.fixture(scope="module")
 def long_scene(tmp_path_factory):
-    n = 30
-    atoms, contacts = _write(tmp_path_factory.mktemp("long"), _scene(n, n=100))["plain"]
+    # long enough (about a second on 2 workers) that the stop lands mid-run on a loaded
+    # machine too: the bar is redrawn at most every 0.1 s, so it lags the workers
+    n = 120
+    atoms, contacts = _write(tmp_path_factory.mktemp("long"), _scene(n, n=400))["plain"]
     return n, atoms, contacts, analyze(atoms, contacts).as_dict()
 
 
