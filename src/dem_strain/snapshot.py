@@ -15,6 +15,7 @@ the one convention that spans two snapshots, a box flip, is handled here
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -91,9 +92,12 @@ class Cell:
         """Cell area S = lx * ly."""
         return float(self.matrix[0, 0] * self.matrix[1, 1])
 
-    @property
+    @cached_property
     def inverse(self) -> np.ndarray:
-        return np.linalg.inv(self.matrix)
+        # cached: np.linalg.inv of a 2x2 costs more than a pass over 10^4 rows
+        inv = np.linalg.inv(self.matrix)
+        inv.flags.writeable = False
+        return inv
 
     def fractional(self, x: np.ndarray) -> np.ndarray:
         """Fractional (scaled) coordinates of points ``x`` (N, 2)."""
@@ -110,7 +114,8 @@ class Cell:
     def shift(self, n: np.ndarray) -> np.ndarray:
         """Cartesian vectors ``H n`` of integer image shifts ``n`` (M, 2)."""
         n = np.asarray(n)
-        return _times(self.matrix, n.reshape(-1, 2)).reshape(n.shape)
+        # integers to float in one pass (exact): mixed int-float ufuncs cast in buffers
+        return _times(self.matrix, n.reshape(-1, 2).astype(float)).reshape(n.shape)
 
 
 # Wall index -> name (WallBox, WallContacts.wall).
@@ -371,12 +376,20 @@ class Snapshot:
         ids = np.asarray(ids, dtype=np.int64)
         table = self._id_table()
         if table is not None:
-            # Dense ids (LAMMPS numbers atoms 1..N): one gather, no search.
+            # Dense ids (LAMMPS numbers atoms 1..N): one gather, no search; none when the
+            # ids are lo, lo + 1, ... in row order (tab None)
             lo, tab = table
             k = ids - lo
-            inside = (k >= 0) & (k < len(tab))
-            rows = tab[np.where(inside, k, 0)]
-            bad = ~inside | (rows < 0)
+            if tab is None:
+                bad = k < 0
+                bad |= k >= self.n_particles
+                if not np.any(bad):
+                    return k
+                rows = k
+            else:
+                inside = (k >= 0) & (k < len(tab))
+                rows = tab[np.where(inside, k, 0)]
+                bad = ~inside | (rows < 0)
             if np.any(bad):
                 first = int(ids[np.flatnonzero(bad)[0]])
                 raise self.error(f"{what} names unknown particle id {first} "
@@ -399,12 +412,17 @@ class Snapshot:
 
     def _id_table(self):
         """(min id, row of each id - min id or -1) when the ids are unique and dense (range
-        at most 4N + 1024); None otherwise (index_of then searches the sorted ids)."""
+        at most 4N + 1024), (min id, None) when they are min id, min id + 1, ... in row order
+        (row = id - min id); None otherwise (index_of then searches the sorted ids)."""
         if "id_table" in self._cache:
             return self._cache["id_table"]
         table = None
         n = len(self.ids)
         if n:
+            lo, hi = int(self.ids[0]), int(self.ids[-1])
+            if hi - lo == n - 1 and np.all(np.diff(self.ids) == 1):
+                self._cache["id_table"] = (lo, None)  # sorted, consecutive: unique
+                return self._cache["id_table"]
             lo, hi = int(self.ids.min()), int(self.ids.max())
             if hi - lo < 4 * n + 1024:
                 tab = np.full(hi - lo + 1, -1, np.int64)
@@ -445,15 +463,25 @@ class Snapshot:
             # Column by column (the cell matrices are upper triangular): an (M, 2) @ (2, 2)
             # product is several times slower than these few passes over 10^6 rows.
             rel = sep if branch is None else sep + branch  # sep - target, target = -branch
-            shifts = np.rint(-_times(self.cell.inverse, rel)).astype(np.int64)
+            whole = _times(self.cell.inverse, rel)
+            np.negative(whole, out=whole)
+            np.rint(whole, out=whole)
+            shifts = whole.astype(np.int64)
         lvec = sep
         if self.cell.periodic and m:
-            lvec += _times(self.cell.matrix, shifts)
-        self._cache["branch_vectors"] = lvec.copy() if branch is not None else lvec
+            lvec += _times(self.cell.matrix, whole)  # = H n exactly: whole holds integers
+        self._cache["branch_vectors"] = lvec
         if branch is not None and m:
             scale = max(self.cell.lx, self.cell.ly)
-            lvec += branch
-            err = np.maximum(np.abs(lvec[:, 0]), np.abs(lvec[:, 1]))
+            miss = lvec + branch
+            np.abs(miss, out=miss)
+            # a contact is bad when it misses by more than BRANCH_TOLERANCE of its size plus
+            # 1e-9 of the cell: none is when nothing misses by more than that floor (in situ,
+            # where LAMMPS's branch vectors are the positions' to round-off)
+            if float(miss.max()) <= 1e-9 * scale:
+                self._cache["contact_shifts"] = shifts
+                return shifts
+            err = np.maximum(miss[:, 0], miss[:, 1])
             size = np.maximum(np.abs(branch[:, 0]), np.abs(branch[:, 1]))
             bad = err > BRANCH_TOLERANCE * size + 1e-9 * scale
             if np.any(bad):
@@ -545,6 +573,13 @@ class Snapshot:
     def _check_duplicate_contacts(self) -> None:
         if self.n_contacts < 2:
             return
+        # Contacts in canonical order (id1 < id2, rows sorted by (id1, id2) without a
+        # repeat, as the LAMMPS runner's frames and our dumps are) name every pair once
+        id1, id2 = self.contacts.id1, self.contacts.id2
+        if np.all(id1[1:] >= id1[:-1]) and np.all(id1 < id2):
+            same = id1[1:] == id1[:-1]
+            if not np.any(same & (id2[1:] <= id2[:-1])):
+                return
         i1, i2 = self.contact_indices()
         n = self.contact_shifts()
         compiled = kernel.get()
@@ -604,17 +639,29 @@ def continue_cell(reference: Snapshot, current: Snapshot) -> Snapshot:
         # k needs xy to within lx/2 only: a strided sample of a few thousand particles will do
         r0 = np.arange(0, reference.n_particles, max(1, reference.n_particles // 4096))
         try:
-            r1 = current.index_of(reference.ids[r0])
+            r1 = current.index_of(np.take(reference.ids, r0))
         except InputError:
             return current  # particles missing: Increment.compute names them
         if len(r0) < 3:
             return current
-        a = reference.positions[r0] + c0.shift(reference.image[r0])
-        b = current.positions[r1] + c1.shift(current.image[r1])
-        a = a - a.mean(axis=0)
-        b = b - b.mean(axis=0)
-        fit, *_ = np.linalg.lstsq(a, b, rcond=None)     # b = a @ F^T
-        xy_expected = (fit.T @ c0.matrix)[0, 1]
+        # the first row of the affine fit b = F a (centred unwrapped positions), from its
+        # 2x2 normal equations: xy of the current cell continued is (F H0)_xy
+        a = np.take(reference.positions, r0, axis=0)
+        a += c0.shift(np.take(reference.image, r0, axis=0))
+        b = np.take(current.positions, r1, axis=0)[:, 0]
+        b += c1.shift(np.take(current.image, r1, axis=0))[:, 0]
+        ax, ay, bx = a[:, 0], a[:, 1], b
+        ax -= ax.mean()
+        ay -= ay.mean()
+        bx -= bx.mean()
+        sxx, sxy, syy = float(ax @ ax), float(ax @ ay), float(ay @ ay)
+        rx, ry = float(ax @ bx), float(ay @ bx)
+        det = sxx * syy - sxy * sxy
+        if det > 1e-12 * sxx * syy:
+            f00, f01 = (rx * syy - ry * sxy) / det, (ry * sxx - rx * sxy) / det
+        else:  # the sample lies on a line: the least-squares fit of least norm
+            (f00, f01), *_ = np.linalg.lstsq(np.column_stack([ax, ay]), bx, rcond=None)
+        xy_expected = f00 * c0.matrix[0, 1] + f01 * c0.matrix[1, 1]
     else:
         half = 0.5 * lx * (1 + 1e-9)
         if abs(c1.xy - c0.xy) <= 0.5 * lx or abs(c0.xy) > half or abs(c1.xy) > half:

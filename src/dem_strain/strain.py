@@ -36,12 +36,16 @@ def _unwrapped_pair(ref: Snapshot, cur: Snapshot, rows_ref: np.ndarray):
     more than half a cell, relative to the cell's deformation, between the two snapshots).
     Returns (X0, X1, image0) with X0 = x0 + H0 image0.
     """
-    rows_cur = cur.index_of(ref.ids[rows_ref], "reference network particle (missing now)")
+    rows_cur = cur.index_of(np.take(ref.ids, rows_ref),
+                            "reference network particle (missing now)")
+    # np.take along axis 0: row gathers several times faster than fancy indexing
     x0 = np.take(ref.positions, rows_ref, axis=0)
     x1 = np.take(cur.positions, rows_cur, axis=0)
     if ref.image is not None and cur.image is not None:
-        img0 = ref.image[rows_ref]
-        return x0 + ref.cell.shift(img0), x1 + cur.cell.shift(cur.image[rows_cur]), img0
+        img0 = np.take(ref.image, rows_ref, axis=0)
+        x0 += ref.cell.shift(img0)
+        x1 += cur.cell.shift(np.take(cur.image, rows_cur, axis=0))
+        return x0, x1, img0
     if not ref.cell.periodic:
         return x0, x1, np.zeros_like(x0, dtype=np.int64)
     s0 = ref.cell.fractional(x0)
@@ -106,14 +110,17 @@ class Increment:
         # Each edge keeps its reference image shift, re-expressed for the unwrapped reference
         # positions: the network (and which image a contact sees) is the reference's.
         if img0.any():
-            shift_unwrapped = g.shift + vertex_image[g.tail] - vertex_image[g.head]
+            shift_unwrapped = np.take(vertex_image, g.tail, axis=0)
+            shift_unwrapped -= np.take(vertex_image, g.head, axis=0)
+            shift_unwrapped += g.shift
         else:
             shift_unwrapped = g.shift
         dH = current.cell.matrix - ref.cell.matrix
-        dl = u[g.head] - u[g.tail]
+        dl = np.take(u, g.head, axis=0)
+        dl -= np.take(u, g.tail, axis=0)
         if dH.any():
             crossing = np.flatnonzero((shift_unwrapped[:, 0] != 0) | (shift_unwrapped[:, 1] != 0))
-            dl[crossing] += shift_unwrapped[crossing] @ dH.T
+            dl[crossing] += np.take(shift_unwrapped, crossing, axis=0) @ dH.T
         self._dl = dl
         self._u = u
         self._theta = Tensor2(outer_sum(dl, net.polygon_vectors) / net.area)

@@ -40,7 +40,9 @@ def stress_boundary(snapshot: Snapshot) -> Tensor2:
     forces: zero.
     """
     if snapshot.cell.periodic:
-        total = outer_sum(snapshot.contacts.force, snapshot.cell.shift(snapshot.contact_shifts()))
+        # sum_c f_i (H n)_j = (sum_c f_i n_k) H_jk: one product with the integer shifts
+        total = outer_sum(snapshot.contacts.force,
+                          snapshot.contact_shifts().astype(float)) @ snapshot.cell.matrix.T
     elif snapshot.wall_contacts is not None and len(snapshot.wall_contacts):
         total = outer_sum(snapshot.wall_contacts.force, snapshot.wall_contacts.point)
     else:

@@ -234,26 +234,41 @@ def _orientation_statistics(snapshot: Snapshot) -> dict:
     m = snapshot.n_contacts
     if m < 3:
         return {}
-    l = snapshot.contact_vectors()
-    lx, ly = l[:, 0], l[:, 1]
-    inv = 1.0 / np.sqrt(lx * lx + ly * ly)
-    nx, ny = lx * inv, ly * inv
-    fx, fy = snapshot.contacts.force[:, 0], snapshot.contacts.force[:, 1]
-    basis = np.empty((m, 3))
-    basis[:, 0] = 1.0
-    np.subtract(nx * nx, ny * ny, out=basis[:, 1])       # cos 2 phi
-    np.multiply(2.0 * nx, ny, out=basis[:, 2])           # sin 2 phi
-    sums = basis.T @ basis                                 # M, sum c2, sum s2, ...
-    fab = np.array([[0.5 * (1.0 + sums[0, 1] / m), 0.5 * sums[0, 2] / m],
-                    [0.5 * sums[0, 2] / m, 0.5 * (1.0 - sums[0, 1] / m)]])
-    forces = np.empty((m, 2))
-    np.multiply(fx, nx, out=forces[:, 0])
-    forces[:, 0] += fy * ny
-    forces[:, 0] *= -1.0                                   # fn = -f . n
-    np.multiply(fy, nx, out=forces[:, 1])
-    forces[:, 1] -= fx * ny                                # ft = f . t, t = (-ny, nx)
-    rhs = basis.T @ forces
+    # contiguous 1-D columns and dot products: at 10^4 contacts each numpy call costs more
+    # than its arithmetic, and (M, 3) products go through strided BLAS
+    branch = snapshot.contacts.branch
+    l = snapshot.contact_vectors() if branch is None else None
+    v = branch if branch is not None else l   # l = -branch: the signs cancel in c2, s2
+    vx, vy = np.ascontiguousarray(v[:, 0]), np.ascontiguousarray(v[:, 1])
+    force = snapshot.contacts.force
+    fx, fy = np.ascontiguousarray(force[:, 0]), np.ascontiguousarray(force[:, 1])
+    r2 = vx * vx
+    r2 += vy * vy
+    inv2 = 1.0 / r2
+    c2 = vx * vx
+    c2 -= vy * vy
+    c2 *= inv2                                             # cos 2 phi
+    s2 = vx * vy
+    s2 *= 2.0 * inv2                                       # sin 2 phi
+    inv = np.sqrt(inv2)
+    if branch is not None:
+        inv = -inv                                         # n = l / |l| = -branch / |branch|
+    fn = fx * vx
+    fn += fy * vy
+    fn *= -inv                                             # fn = -f . n
+    ft = fy * vx
+    ft -= fx * vy
+    ft *= inv                                              # ft = f . t, t = (-ny, nx)
+    sc, ss = float(c2.sum()), float(s2.sum())
+    scc, scs, sss = float(c2 @ c2), float(c2 @ s2), float(s2 @ s2)
+    sums = np.array([[m, sc, ss], [sc, scc, scs], [ss, scs, sss]], dtype=float)
+    fab = np.array([[0.5 * (1.0 + sc / m), 0.5 * ss / m],
+                    [0.5 * ss / m, 0.5 * (1.0 - sc / m)]])
+    rhs = np.array([[float(fn.sum()), float(ft.sum())], [float(c2 @ fn), float(c2 @ ft)],
+                    [float(s2 @ fn), float(s2 @ ft)]])
     if not (np.all(np.isfinite(sums)) and np.linalg.cond(sums) < 1e8):
+        if l is None:
+            l = snapshot.contact_vectors()
         return {"fabric": fabric_tensor(l), "anisotropy": anisotropy(snapshot).as_dict()}
     cn = np.linalg.solve(sums, rhs[:, 0])
     ct = np.linalg.solve(sums[1:, 1:], rhs[1:, 1])

@@ -116,8 +116,14 @@ def blowup_reason(frame: Frame, max_overlap: float, kn: float | None) -> str | N
         # the snapshot's dense id table (LAMMPS ids are 1..N): a gather, no search; the
         # analysis reuses the cached indices
         i1, i2 = snap.contact_indices()
-        r1, r2 = snap.radii[i1], snap.radii[i2]
-        ratio = (r1 + r2 - np.hypot(c.branch[:, 0], c.branch[:, 1])) / np.minimum(r1, r2)
+        r1, r2 = np.take(snap.radii, i1), np.take(snap.radii, i2)
+        bx, by = c.branch[:, 0], c.branch[:, 1]
+        dist = bx * bx
+        dist += by * by
+        np.sqrt(dist, out=dist)  # |branch|; hypot's care for overflow costs 10x here
+        ratio = r1 + r2
+        ratio -= dist
+        ratio /= np.minimum(r1, r2)
         worst = float(ratio.max())
         if worst > max_overlap:
             return f"overlap {worst:.3g} of the smaller radius (limit {max_overlap:g})"
@@ -161,20 +167,23 @@ def canonical_contacts(pairs: np.ndarray, forces: np.ndarray) -> Contacts:
     a = pairs[:, 0].astype(np.int64)  # ids come as float64, exact integers
     b = pairs[:, 1].astype(np.int64)
     flip = a > b
-    id1, id2 = np.where(flip, b, a), np.where(flip, a, b)
+    id1, id2 = np.minimum(a, b), np.maximum(a, b)
     # one int64 key. A stable sort (timsort) is ~10x faster than the default here: the rows
     # come in neighbour-list order, long runs of it already sorted. Pairs seen through two
     # images (tiny cells) tie: then sort by the branch too, so the order never depends on
     # the rank layout
-    key = id1 * (int(id2.max()) + 1) + id2
+    key = id1 * (int(id2.max()) + 1)
+    key += id2
     order = np.argsort(key, kind="stable")
-    ks = key[order]
+    ks = np.take(key, order)
     if np.any(ks[1:] == ks[:-1]):
         branch = forces[:, 4:6] * np.where(flip, -1.0, 1.0)[:, None]
         order = np.lexsort((branch[:, 1], branch[:, 0], id2, id1))
     # row gathers by np.take: several times faster than fancy indexing of (M, 6) rows
     f = np.take(forces, order, axis=0)
-    sign = np.where(np.take(flip, order), -1.0, 1.0)
+    sign = np.take(flip, order).astype(float)  # 1 - 2 flip: -1.0 or 1.0 exactly
+    sign *= -2.0
+    sign += 1.0
     # normal + tangential = total force on id1 from id2; the branch x_id1 - x_id2. Column
     # by column: (M, 2) slices of (M, 6) rows take numpy's slow strided path (5x slower)
     m = len(f)
