@@ -23,7 +23,10 @@ def stress_internal(snapshot: Snapshot) -> Tensor2:
     equals the LAMMPS pair virial (sign flipped). Uses the contacts' own branch vectors when
     given (see :meth:`Snapshot.contact_vectors`).
     """
-    total = outer_sum(snapshot.contacts.force, snapshot.contact_vectors())
+    c = snapshot.contacts
+    # l = -branch when the contacts carry it: negate the 2x2 sum, not the (M, 2) rows
+    total = (-outer_sum(c.force, c.branch) if c.branch is not None
+             else outer_sum(c.force, snapshot.contact_vectors()))
     w = snapshot.wall_contacts
     if w is not None and len(w):
         total += outer_sum(w.force, w.point - snapshot.positions[snapshot.wall_indices()])

@@ -41,9 +41,7 @@ def _targets(r: dict) -> list[dict]:
             f"{f['analyze_process']['process_wall_s']:.3g} s vs {f['pandas_fastest_s']:.3g} s;"
             f" CPU {f['ratio_pandas_cpu']:.2f}x" if "ratio_pandas" in f else "")
         add(f"steady: slowest / median of {f['analyze_process']['runs']} `analyze` runs, "
-            f"{kind}", f.get("steady"), 1.2, "<=", "x",
-            "system time max " + f"{max(f['analyze_process']['all_process_sys_s']):.2f} s"
-            if "all_process_sys_s" in f.get("analyze_process", {}) else "")
+            f"{kind}", f.get("steady"), 1.2, "<=", "x", _steady_note(f))
     if not scenes:
         add("`analyze` / OVITO and / pandas, whole processes", None, 1.0, "<=", "x",
             "section not in this run")
@@ -69,7 +67,8 @@ def _targets(r: dict) -> list[dict]:
     lam = r.get("lammps", {})
     ins = lam.get("insitu", {})
     add("in-situ analysis every 10 steps, 10^4 disks: added wall time (in the callback)",
-        100 * ins["10"]["overhead"] if "10" in ins else None, 30.0, "<=", " %")
+        100 * ins["10"]["overhead"] if "10" in ins else None, 30.0, "<=", " %",
+        _insitu_note(ins))
     if "10-worker" in ins:
         add("the same, analysis in the runner's worker process (run(..., worker=...))",
             100 * ins["10-worker"]["overhead"], 30.0, "<=", " %",
@@ -93,6 +92,37 @@ def _targets(r: dict) -> list[dict]:
                     f"before it: {', '.join(f'{x:.2f}' for x in paired)}; load {_load(par)}")
         if "efficiency" in p2 else "")
     return out
+
+
+def _insitu_note(ins: dict) -> str:
+    """The callback mode's added CPU, its extraction alone and the analysis per frame."""
+    k = ins.get("10", {})
+    if "cpu_overhead" not in k:
+        return ""
+    note = f"added CPU {100 * k['cpu_overhead']:.0f} %"
+    if "cpu_overhead" in ins.get("10-extract", {}):
+        note += (f", of which making the frames (LAMMPS computes, frame, blow-up check) "
+                 f"{100 * ins['10-extract']['cpu_overhead']:.0f} %")
+    note += f"; analysis {1e3 * k['analysis_per_frame_s']:.1f} ms per frame"
+    loads = ins.get("0", {}).get("all_load_1min", []) + k.get("all_load_1min", [])
+    if loads:
+        note += f"; 1-min load {min(loads):.1f}-{max(loads):.1f}"
+    return note
+
+
+def _steady_note(f: dict) -> str:
+    """What the steady target's runs spent in the system, their CPU spread and the load."""
+    a = f.get("analyze_process", {})
+    parts = []
+    if "all_process_sys_s" in a:
+        parts.append(f"system time {min(a['all_process_sys_s']):.2f}-"
+                     f"{max(a['all_process_sys_s']):.2f} s")
+    if "steady_cpu" in f:
+        parts.append(f"CPU time slowest / median {f['steady_cpu']:.2f}x")
+    if "all_load_1min" in a:
+        parts.append(f"1-min load {min(a['all_load_1min']):.1f}-"
+                     f"{max(a['all_load_1min']):.1f}")
+    return "; ".join(parts)
 
 
 def _load(par: dict) -> str:

@@ -74,6 +74,8 @@ def child(cmd: list[str], env: dict | None = None, timeout: float = 3600.0,
     data["process_cpu_s"] = ru.ru_utime + ru.ru_stime
     data["process_sys_s"] = ru.ru_stime
     data["process_peak_mb"] = ru.ru_maxrss / 1024.0
+    data["process_minflt"] = ru.ru_minflt
+    data["load_1min"] = os.getloadavg()[0]  # at the end of the run
     return data
 
 
@@ -98,7 +100,8 @@ def summarized(runs: list[dict]) -> dict:
             med[key] = val
     med["runs"] = len(runs)
     med["all_wall_s"] = [r.get("wall_s", r.get("process_wall_s")) for r in runs]
-    for key in ("process_wall_s", "process_cpu_s", "process_sys_s"):
+    for key in ("process_wall_s", "process_cpu_s", "process_sys_s", "process_minflt",
+                "load_1min"):
         if all(key in r for r in runs):
             med[f"all_{key}"] = [r[key] for r in runs]
     return med
@@ -291,7 +294,10 @@ def bench_files(n, repeat, steady_runs=10, cutoff=1.5) -> dict:
                "pandas_fastest_cpu_s": min(pandas_["all_process_cpu_s"]),
                "ratio_pandas": analyze["process_wall_s"] / fastest,
                "ratio_pandas_cpu": analyze["process_cpu_s"] / min(pandas_["all_process_cpu_s"]),
-               "steady": max(walls) / median(walls)}
+               "steady": max(walls) / median(walls),
+               # the same of the process CPU time, which a busy machine inflates less
+               "steady_cpu": max(analyze["all_process_cpu_s"])
+               / median(analyze["all_process_cpu_s"])}
         if ovito:
             try:
                 ov = repeated(lambda: child([PY, "-c", OVITO_SCRIPT, str(atoms), str(cutoff)]),

@@ -63,7 +63,9 @@ def concat_parts(parts: Sequence[Mapping[str, np.ndarray]]) -> dict[str, np.ndar
 def build_frame(raw: Mapping[str, np.ndarray], meta: Mapping) -> Frame:
     """A :class:`Frame` from the raw arrays LAMMPS gave (all ranks joined) and the global
     part of the frame: atoms sorted by id, contacts oriented id1 < id2 and sorted, image
-    flags unpacked. Independent of the rank layout, so 1 and N ranks give the same frame."""
+    flags unpacked. Independent of the rank layout, so 1 and N ranks give the same frame.
+    Every array of the frame is new (the gathers copy), so ``raw`` may hold views into
+    LAMMPS memory."""
     ids = np.asarray(raw["id"], dtype=np.int64)
     order = id_order(ids)
     ids = np.take(ids, order)

@@ -338,7 +338,10 @@ class LammpsRun:
 
     def _extract(self) -> Frame:
         meta = self._frame_meta()
-        frame = build_frame(concat_parts(self._gather(self._raw_local())), meta)
+        # serially build_frame reads the LAMMPS views and copies them (its gathers by id),
+        # before LAMMPS runs on; under MPI the gather pickles copies anyway
+        mpi = self.comm is not None and self.comm.Get_size() > 1
+        frame = build_frame(concat_parts(self._gather(self._raw_local(copy=mpi))), meta)
         self._check_blowup(frame)
         return frame
 
