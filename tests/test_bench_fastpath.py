@@ -170,3 +170,69 @@ def test_orientation_statistics_equal_the_fabric_module(seed):
     ref = anisotropy(s).as_dict()
     for k, v in ref.items():
         assert fast_["anisotropy"][k] == pytest.approx(v, rel=1e-10, abs=1e-12), k
+
+
+def test_orientation_statistics_without_branch_vectors():
+    from dem_strain.fabric import anisotropy, fabric_tensor
+    from dem_strain.trajectory import _orientation_statistics
+    s = scenes.random_loaded_network(300, seed=3).validated()
+    # anisotropic normal and tangential forces, so that every direction is defined
+    l = s.contact_vectors()
+    n = l / np.linalg.norm(l, axis=1)[:, None]
+    phi = np.arctan2(n[:, 1], n[:, 0])
+    force = (-(1.0 + 0.4 * np.cos(2 * (phi - 0.3)))[:, None] * n
+             - (0.2 * np.sin(2 * (phi - 0.1)))[:, None] * np.column_stack([-n[:, 1], n[:, 0]]))
+    s = Snapshot(s.cell, s.ids, s.positions, Contacts(s.contacts.id1, s.contacts.id2, force,
+                                                       s.contacts.branch)).validated()
+    bare = Snapshot(s.cell, s.ids, s.positions, Contacts(s.contacts.id1, s.contacts.id2,
+                                                          force)).validated()
+    fast_ = _orientation_statistics(bare)
+    np.testing.assert_allclose(np.asarray(fast_["fabric"]),
+                               np.asarray(fabric_tensor(bare.contact_vectors())), atol=1e-14)
+    for k, v in anisotropy(bare).as_dict().items():
+        assert fast_["anisotropy"][k] == pytest.approx(v, rel=1e-10, abs=1e-12), k
+    # the same contacts with their branch vectors: the same numbers
+    with_branch = _orientation_statistics(s)
+    for k, v in fast_["anisotropy"].items():
+        assert with_branch["anisotropy"][k] == pytest.approx(v, rel=1e-12, abs=1e-14), k
+
+
+def test_ids_in_row_order_need_no_table_and_name_unknown_ids():
+    cell = Cell((0, 0), ((10, 0), (0, 10)))
+    s = Snapshot(cell, np.arange(5, 15), np.zeros((10, 2)), Contacts.empty())
+    assert s._id_table() == (5, None)
+    assert np.array_equal(s.index_of(np.array([14, 5, 9])), [9, 0, 4])
+    for bad in (4, 15):
+        with pytest.raises(InputError, match=f"unknown particle id {bad}"):
+            s.index_of(np.array([5, bad]))
+    # consecutive but not in row order: the table
+    t = Snapshot(cell, np.array([6, 5, 7]), np.zeros((3, 2)), Contacts.empty())
+    assert t._id_table()[1] is not None
+    assert np.array_equal(t.index_of(np.array([5, 6, 7])), [1, 0, 2])
+
+
+@pytest.mark.parametrize("rows", [[(1, 2), (1, 3), (1, 3), (2, 3)],    # canonical order
+                                  [(1, 3), (2, 3), (1, 2), (3, 1)]])   # any order, reversed
+def test_duplicate_contacts_are_found_in_any_order(rows):
+    cell = Cell((0, 0), ((10, 0), (0, 10)))
+    x = np.array([[1.0, 1.0], [2.0, 1.0], [1.5, 1.8]])
+    id1, id2 = np.array(rows).T
+    snap = Snapshot(cell, np.array([1, 2, 3]), x, Contacts(id1, id2, np.zeros((4, 2))))
+    with pytest.raises(InputError, match="duplicate contact between particles"):
+        snap.validated()
+    ok = Snapshot(cell, np.array([1, 2, 3]), x,
+                  Contacts([1, 1, 2], [2, 3, 3], np.zeros((3, 2)))).validated()
+    assert ok.n_contacts == 3
+
+
+def test_periodic_boundary_stress_is_the_sum_over_crossing_contacts():
+    from dem_strain.stress import stress_boundary
+    s = scenes.random_loaded_network(300, seed=4).validated()
+    s = Snapshot(Cell(s.cell.origin, s.cell.matrix + [[0, 0.3], [0, 0]]), s.ids, s.positions,
+                 Contacts(s.contacts.id1, s.contacts.id2, s.contacts.force)).validated()
+    n = s.contact_shifts()
+    assert np.any(n != 0)
+    f, H = s.contacts.force, s.cell.matrix
+    want = sum(np.outer(f[c], H @ n[c]) for c in range(len(f))) / s.area
+    np.testing.assert_allclose(np.asarray(stress_boundary(s)), want, rtol=0,
+                               atol=1e-13 * np.abs(want).max())
