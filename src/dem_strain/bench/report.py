@@ -104,7 +104,8 @@ def _insitu_note(ins: dict) -> str:
         note += (f", of which making the frames (LAMMPS computes, frame, blow-up check) "
                  f"{100 * ins['10-extract']['cpu_overhead']:.0f} %")
     note += f"; analysis {1e3 * k['analysis_per_frame_s']:.1f} ms per frame"
-    loads = ins.get("0", {}).get("all_load_1min", []) + k.get("all_load_1min", [])
+    loads = (ins.get("0", {}).get("all_load_1min_at_end", [])
+             + k.get("all_load_1min_at_end", []))
     if loads:
         note += f"; 1-min load {min(loads):.1f}-{max(loads):.1f}"
     return note
@@ -119,9 +120,9 @@ def _steady_note(f: dict) -> str:
                      f"{max(a['all_process_sys_s']):.2f} s")
     if "steady_cpu" in f:
         parts.append(f"CPU time slowest / median {f['steady_cpu']:.2f}x")
-    if "all_load_1min" in a:
-        parts.append(f"1-min load {min(a['all_load_1min']):.1f}-"
-                     f"{max(a['all_load_1min']):.1f}")
+    if "all_load_1min_at_end" in a:
+        parts.append(f"1-min load {min(a['all_load_1min_at_end']):.1f}-"
+                     f"{max(a['all_load_1min_at_end']):.1f}")
     return "; ".join(parts)
 
 

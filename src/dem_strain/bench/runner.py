@@ -75,7 +75,7 @@ def child(cmd: list[str], env: dict | None = None, timeout: float = 3600.0,
     data["process_sys_s"] = ru.ru_stime
     data["process_peak_mb"] = ru.ru_maxrss / 1024.0
     data["process_minflt"] = ru.ru_minflt
-    data["load_1min"] = os.getloadavg()[0]  # at the end of the run
+    data["load_1min_at_end"] = os.getloadavg()[0]
     return data
 
 
@@ -101,7 +101,7 @@ def summarized(runs: list[dict]) -> dict:
     med["runs"] = len(runs)
     med["all_wall_s"] = [r.get("wall_s", r.get("process_wall_s")) for r in runs]
     for key in ("process_wall_s", "process_cpu_s", "process_sys_s", "process_minflt",
-                "load_1min"):
+                "load_1min_at_end"):
         if all(key in r for r in runs):
             med[f"all_{key}"] = [r[key] for r in runs]
     return med
