@@ -95,3 +95,21 @@ def test_cli_rotating_lammps_agrees_with_the_linear_solve(tmp_path, lam, seed):
     assert abs(mid["G"] / rad["G"] - 1) > 1e-4
     assert lmp["floppy_modes"] == mid["floppy_modes"] == 0
     assert max(lmp["torque_max_over_r"].values()) < lmp["ftol"]
+
+
+def test_rotating_lammps_default_rtol_holds_one_percent_near_gamma_three(tmp_path):
+    # rotating disks are isostatic at gamma = 3: on the soft network at gamma 3.25 the
+    # solver's default residual with rotations (rtol 1e-6) keeps LAMMPS within 1 % of the
+    # exact solve of its own (midpoint) law; rtol 1e-4, the default without rotations,
+    # does not (measured: 7 % in G)
+    from dem_strain.moduli.rotating_study import rotating_sweep
+    err = {}
+    for rtol in (None, 1e-4):
+        df = rotating_sweep(100, (3.25,), (0.1,), 1, (0.1,), (3.25,), 40000, True,
+                            tmp_path / str(rtol), quiet=True, lammps_rtol=rtol)
+        d = df.set_index("model")
+        assert d.status["lammps"] == d.status["rotating_midpoint"] == "ok"
+        err[rtol] = max(abs(d.K["lammps"] / d.K["rotating_midpoint"] - 1),
+                        abs(d.G["lammps"] / d.G["rotating_midpoint"] - 1))
+    assert err[None] < 1e-2, err
+    assert err[1e-4] > 1e-2, err

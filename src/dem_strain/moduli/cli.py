@@ -39,7 +39,7 @@ def register(sub, studies) -> None:
                    "min(1e-3, max(1e-5, 1.5e-6 lambda / rtol)))")
     p.add_argument("--rtol", type=O.number(0.0, 1.0, lo_open=True), default=None,
                    help="lammps: (range (0, 1]) stop relaxing at max |F| < rtol k_n eps l0 (default 1e-6 "
-                   "for k_t = 0, else 1e-4)")
+                   "for k_t = 0 or with --rotations, else 1e-4)")
     p.add_argument("--steps", type=O.integer(*O.EVERY), default=200000,
                    help=f"lammps: step budget per load {O.span(*O.EVERY)}")
     p.add_argument("--rotations", action="store_true",
@@ -63,6 +63,9 @@ def register(sub, studies) -> None:
                    help="k_t / k_n (range [0, 100]; default: the study's sweep, 0 to 1)")
     s.add_argument("--particles", type=O.integer(10, 100_000), default=400,
                    help="disks per assembly (range [10, 100000])")
+    s.add_argument("--packing-particles", type=O.integer(10, 100_000), default=None,
+                   help="disks per packing of the packing-density table (Fig. 3) "
+                   "(default: --particles)")
     s.add_argument("--seeds", type=O.integer(1, 100), default=2,
                    help="packings per gamma (linear) (range [1, 100])")
     s.add_argument("--lammps-lambdas", type=O.number(0.0, 100.0), nargs="+", default=None,
@@ -95,6 +98,10 @@ def register(sub, studies) -> None:
                    help="gammas also run with LAMMPS (default: the study's subset)")
     r.add_argument("--lammps-steps", type=int, default=40000,
                    help="LAMMPS step budget per load")
+    r.add_argument("--lammps-rtol", type=O.number(0.0, 1.0, lo_open=True), default=None,
+                   help="LAMMPS residual tolerance, in units of k_n e l0 (default: the "
+                   "solver's with rotations, 1e-6; 1e-4 leaves 1 %% to 40 %% in G near "
+                   "gamma = 3)")
     r.add_argument("--no-lammps", action="store_true", help="linear solves only")
     r.add_argument("--out", default=None, help="output folder (default: a new folder "
                    "./moduli-rotating-<UTC date-time>, printed; never the committed docs/)")
@@ -149,6 +156,7 @@ def _cmd_study(args) -> int:
         return run_study(gammas=args.gammas, lambdas=args.lambdas, particles=args.particles,
                          seeds=args.seeds, lammps_lambdas=args.lammps_lambdas,
                          lammps_steps=args.lammps_steps, use_lammps=not args.no_lammps,
+                         packing_particles=args.packing_particles,
                          out=args.out, quiet=getattr(args, "quiet", False),
                          figures=draw_moduli_figures)
     except BaseException:
@@ -172,6 +180,7 @@ def _cmd_rotating_study(args) -> int:
                             lammps_lambdas=args.lammps_lambdas,
                             lammps_gammas=args.lammps_gammas, lammps_steps=args.lammps_steps,
                             use_lammps=not args.no_lammps, out=args.out,
+                            lammps_rtol=args.lammps_rtol,
                             quiet=getattr(args, "quiet", False), replot=args.replot)
     paths = draw_rotating(df, args.out)
     if not getattr(args, "quiet", False):

@@ -93,11 +93,12 @@ def default_dynamics(bn: BondNetwork, radii: np.ndarray, kn: float, kt: float):
     return 0.3 / omega_max, 2.0 * float(m.mean()) * omega_min
 
 
-def default_load(kn: float, kt: float, eps: float | None, rtol: float | None):
+def default_load(kn: float, kt: float, eps: float | None, rtol: float | None,
+                 rotations: bool = False):
     """Strain amplitude and residual tolerance (see :func:`solve_lammps`)."""
     lam = kt / kn
     if rtol is None:
-        rtol = 1e-6 if lam == 0 else 1e-4
+        rtol = 1e-6 if lam == 0 or rotations else 1e-4
     if eps is None:
         eps = 1e-6 if lam == 0 else min(1e-3, max(1e-5, 1.5e-6 * lam / rtol))
     if not (rtol > 0):
@@ -173,7 +174,9 @@ def solve_lammps(source: str | os.PathLike | Snapshot, kn: float, kt: float, *,
     no shear-angle floor, so e = 1e-6 (geometric nonlinearity negligible even next to the
     rigidity threshold, where non-affine motion is large) and rtol = 1e-6; lambda > 0 needs
     the tangential force well above the acos floor Ks r 1.5e-8: e = min(1e-3, max(1e-5,
-    1.5e-6 lambda / rtol)) with rtol = 1e-4.
+    1.5e-6 lambda / rtol)) with rtol = 1e-4, or rtol = 1e-6 with ``rotations``: rotating
+    disks are isostatic at gamma = 3, and their soft networks near it leave 1 % to 40 % in G
+    at rtol 1e-4 (tests/test_moduli_rotating_lammps.py).
 
     ``central``: load each case at +e and at -e and take the moduli from the differences
     of stress and strain (a central difference: the O(e) geometric nonlinearity of the
@@ -188,7 +191,7 @@ def solve_lammps(source: str | os.PathLike | Snapshot, kn: float, kt: float, *,
     from .assemblies import write_snapshot_data
     from .theory import check_stiffness
     kn, kt = check_stiffness(kn, kt)
-    eps, rtol = default_load(kn, kt, eps, rtol)
+    eps, rtol = default_load(kn, kt, eps, rtol, rotations)
     if not (0 < eps < 0.05):
         raise InputError(f"strain amplitude must be in (0, 0.05) (got {eps:g})")
     t0 = time.perf_counter()

@@ -28,18 +28,12 @@ from ..reports import atomic_write_json, atomic_write_text
 from . import theory
 from .assemblies import jammed_packing, make_assembly
 from .linear import BondNetwork, affine_scale, relaxed_rotation_moduli, solve_linear
+from .study import KN, PHI, _fmt, _say, check_sweep   # the same assemblies and helpers
 
 DEFAULT_GAMMAS = (3.0, 3.1, 3.25, 3.5, 3.75, 4.0, 4.25, 4.5, 4.75, 5.0, 5.12, 5.5, 6.0)
 DEFAULT_LAMBDAS = (0.0, 0.05, 0.1, 0.25, 0.5, 0.75, 1.0)
 DEFAULT_LAMMPS_LAMBDAS = (0.1, 0.5, 1.0)
 DEFAULT_LAMMPS_GAMMAS = (3.25, 3.75, 4.25, 5.0, 6.0)
-PHI = 0.86
-KN = 1.0
-
-
-def _say(quiet, *a):
-    if not quiet:
-        print(*a, flush=True)
 
 
 def _theory(bn: BondNetwork, lam: float) -> dict:
@@ -60,7 +54,7 @@ def _theory(bn: BondNetwork, lam: float) -> dict:
 
 def rotating_sweep(n: int, gammas, lambdas, seeds: int, lammps_lambdas, lammps_gammas,
                    lammps_steps: int, use_lammps: bool, workdir: Path | None,
-                   quiet: bool = False):
+                   quiet: bool = False, lammps_rtol: float | None = None):
     """The gamma x lambda sweep with and without rotations (module docstring)."""
     import pandas as pd
     rows = []
@@ -94,7 +88,7 @@ def rotating_sweep(n: int, gammas, lambdas, seeds: int, lammps_lambdas, lammps_g
                 if lmp_here:
                     from .lammps_solver import solve_lammps
                     q = solve_lammps(snap, KN, lam * KN, steps=lammps_steps, workdir=workdir,
-                                     count_floppy=False, rotations=True)
+                                     count_floppy=False, rotations=True, rtol=lammps_rtol)
                     rows.append({**base, "lambda": lam, "model": "lammps", "solver": "lammps",
                                  "K": q.K, "G": q.G, "G_35": np.nan, "status": q.status,
                                  "floppy_modes": np.nan,
@@ -103,10 +97,6 @@ def rotating_sweep(n: int, gammas, lambdas, seeds: int, lammps_lambdas, lammps_g
                     _say(quiet, f"    lammps (rotating): K {q.K:.5g} G {q.G:.5g} {q.status} "
                                 f"steps {q.extra['steps']} ({q.wall_time_s:.1f} s)")
     return pd.DataFrame(rows)
-
-
-def _fmt(x, p=3):
-    return "n/a" if x is None or not np.isfinite(x) else f"{x:.{p}g}"
 
 
 def readme(df, meta: dict) -> str:
@@ -255,19 +245,24 @@ def readme(df, meta: dict) -> str:
               "the contact point at the bond midpoint whatever the radii; no Kr, Ks, Kt, Kb "
               "moves it (the radius-proportional law's energy has a cross term between the "
               "midpoint shear and w_p - w_q that the bending spring Kb cannot make).",
-              "* The LAMMPS residual criterion (default rtol 1e-4 of k_n e l0) limits the "
-              "agreement where the network is soft: near gamma = 3 a residual force moves "
+              "* The LAMMPS residual criterion limits the agreement where the network is "
+              "soft: near gamma = 3 (isostatic for rotating disks) a residual force moves "
               "the soft modes far. Measured on the sweep's gamma 3.25, lambda 0.1 network "
-              "(G 0.10 of the affine modulus): 1.3 % off in G at rtol 1e-4, 1.3e-4 at "
-              "rtol 1e-6 (`solve_lammps(..., rotations=True, rtol=1e-6)`, 3-4 times the "
-              "steps; CLI `--rtol 1e-6`).", ""]
+              "(400 disks, G 0.10 of the affine modulus): 1.3 % off in G at rtol 1e-4 of "
+              "k_n e l0, 1.3e-4 at rtol 1e-6 (3-4 times the steps); on 100 disks, 7 % at "
+              "gamma 3.25 and 40 % at gamma 3.1 at rtol 1e-4, 0.09 % and 0.8 % at 1e-6 "
+              "(tests/test_moduli_rotating_lammps.py). The solver's default with rotations "
+              "is therefore rtol 1e-6; these runs used rtol "
+              f"{meta.get('lammps_rtol', 1e-4):g} (`--lammps-rtol`; CLI `moduli --rtol`).",
+              ""]
     return "\n".join(lines)
 
 
 def run_rotating_study(gammas=None, lambdas=None, particles: int = 400, seeds: int = 1,
                        lammps_lambdas=None, lammps_gammas=None, lammps_steps: int = 40000,
                        use_lammps: bool = True, out: str = "docs/moduli",
-                       quiet: bool = False, replot: bool = False):
+                       quiet: bool = False, replot: bool = False,
+                       lammps_rtol: float | None = None):
     """Run (or, with ``replot``, reload from the CSV) the rotating study under ``out``:
     writes ``rotating_sweep.csv``, ``rotating_study.json`` and ``ROTATING.md``; returns the
     table (the figures are drawn by :func:`dem_strain.plots.moduli_rotating.draw_rotating`,
@@ -292,33 +287,32 @@ def run_rotating_study(gammas=None, lambdas=None, particles: int = 400, seeds: i
                                else lammps_lambdas)
         lammps_gammas = tuple(DEFAULT_LAMMPS_GAMMAS if lammps_gammas is None
                               else lammps_gammas)
-        if particles < 50:
-            raise InputError(f"--particles must be at least 50 (got {particles})")
-        if seeds < 1:
-            raise InputError(f"--seeds must be at least 1 (got {seeds})")
-        bad = [g for g in gammas if not (2.0 < g <= 6.0)]
-        if bad:
-            raise InputError(f"gammas must be in (2, 6] (got {bad[0]:g})")
-        bad = [x for x in lambdas + lammps_lambdas if not x >= 0.0]
-        if bad:
-            raise InputError(f"lambdas must be >= 0 (got {bad[0]:g})")
+        check_sweep(particles, seeds, gammas, lambdas + lammps_lambdas)
+        if lammps_rtol is None:         # the solver's default with rotations
+            from .lammps_solver import default_load
+            lammps_rtol = default_load(KN, KN, None, None, rotations=True)[1]
+        if not lammps_rtol > 0:
+            raise InputError(f"--lammps-rtol must be positive (got {lammps_rtol:g})")
         outdir.mkdir(parents=True, exist_ok=True)
         t0 = time.perf_counter()
         with tempfile.TemporaryDirectory(prefix="dem_strain_rot_") as tmp:
             df = rotating_sweep(particles, gammas, lambdas, seeds, lammps_lambdas,
-                                lammps_gammas, lammps_steps, use_lammps, Path(tmp), quiet)
+                                lammps_gammas, lammps_steps, use_lammps, Path(tmp), quiet,
+                                lammps_rtol)
         atomic_write_text(csv, df.to_csv(index=False, float_format="%.10g"))
         cmd = (f"--particles {particles} --seeds {seeds} --gammas "
                f"{' '.join(map(str, gammas))} --lambdas {' '.join(map(str, lambdas))} "
                f"--lammps-lambdas {' '.join(map(str, lammps_lambdas))} --lammps-gammas "
-               f"{' '.join(map(str, lammps_gammas))} --lammps-steps {lammps_steps}"
+               f"{' '.join(map(str, lammps_gammas))} --lammps-steps {lammps_steps} "
+               f"--lammps-rtol {lammps_rtol:g}"
                + ("" if use_lammps else " --no-lammps"))
         meta = {"cmd": cmd, "wall": time.perf_counter() - t0, "n": particles,
-                "seeds": seeds}
+                "seeds": seeds, "lammps_rtol": lammps_rtol}
         atomic_write_json(meta_path, meta)
     atomic_write_text(outdir / "ROTATING.md", readme(df, meta))
     return df
 
 
 __all__ = ["DEFAULT_GAMMAS", "DEFAULT_LAMBDAS", "DEFAULT_LAMMPS_LAMBDAS", "DEFAULT_LAMMPS_GAMMAS",
+
            "rotating_sweep", "readme", "run_rotating_study"]

@@ -114,16 +114,21 @@ def sweep(n: int, gammas, lambdas, seeds: int, lammps_lambdas, lammps_steps: int
                     "n_bonds": a.n_bonds, "n_rattlers": bn.network.n_rattlers,
                     "packing_density": eta, "anisotropy": a.anisotropy(),
                     "max_gap": a.info["max_gap"]}
+            floppy = {}     # nullity of A is the nullity of C for every k_t > 0
             for lam in lambdas:
                 th = _theory_columns(bn, lam)
-                r = solve_linear(snap, KN, lam * KN, network=bn)
+                r = solve_linear(snap, KN, lam * KN, network=bn,
+                                 count_floppy=(lam > 0) not in floppy)
+                if r.floppy_modes is not None:
+                    floppy[lam > 0] = r.floppy_modes
+                fm = floppy[lam > 0]
                 rows.append({**base, "lambda": lam, "solver": "linear", "K": r.K, "G": r.G,
                              "G_35": r.G_35, "status": r.status,
-                             "floppy_modes": r.floppy_modes, "steps_bulk": np.nan,
+                             "floppy_modes": fm, "steps_bulk": np.nan,
                              "steps_shear": np.nan, "residual": r.extra["residual"],
                              "wall_time_s": r.wall_time_s, **th})
                 _say(quiet, f"seed {seed} gamma {gamma:5.2f} lambda {lam:4.2f} linear: "
-                            f"K {r.K:.5g} G {r.G:.5g} {r.status} floppy {r.floppy_modes} "
+                            f"K {r.K:.5g} G {r.G:.5g} {r.status} floppy {fm} "
                             f"({r.wall_time_s:.2f} s)")
                 if use_lammps and seed == 0 and any(abs(lam - x) < 1e-12
                                                     for x in lammps_lambdas):
@@ -132,7 +137,7 @@ def sweep(n: int, gammas, lambdas, seeds: int, lammps_lambdas, lammps_steps: int
                                      workdir=workdir, count_floppy=False)
                     rows.append({**base, "lambda": lam, "solver": "lammps", "K": q.K,
                                  "G": q.G, "G_35": np.nan, "status": q.status,
-                                 "floppy_modes": r.floppy_modes,
+                                 "floppy_modes": fm,
                                  "steps_bulk": q.extra["steps"]["bulk"],
                                  "steps_shear": q.extra["steps"]["shear"],
                                  "residual": max(q.extra["fmax_lammps"].values())
@@ -378,6 +383,8 @@ def readme(df, pdt, sa, args: dict) -> str:
                      for _, r in d.iterrows()]
             lines.append(f"* gamma {gamma}, lambda {lam}: " + "; ".join(parts) + ".")
     lines += ["", "## Packing density (Fig. 3)", "",
+              f"Packings of N = {args.get('n_packing', args['n'])} disks "
+              "(`packing_density.csv`). "
               "Eq. (43) is for equal disks that touch (l0 = 2r). The figure therefore shows "
               "equal disks only, with the density measured with the overlaps taken out: "
               "every radius scaled by l0 / <r_p + r_q> over the contacts (the disks of the "
@@ -463,16 +470,9 @@ def replot(out: str = "docs/moduli", quiet: bool = False, figures=None) -> int:
     return 0
 
 
-def run_study(gammas=None, lambdas=None, particles: int = 400, seeds: int = 2,
-              lammps_lambdas=None, lammps_steps: int = 40000, use_lammps: bool = True,
-              out: str = "docs/moduli", quiet: bool = False, figures=None) -> int:
-    """Run the sweep and write CSV, README and (with ``figures``, see :func:`draw`) figures
-    under ``out``. Returns 0."""
-    import tempfile
+def check_sweep(particles: int, seeds: int, gammas, lambdas) -> None:
+    """The sweep's arguments (both studies), or InputError naming the first bad one."""
     from ..errors import InputError
-    gammas = tuple(DEFAULT_GAMMAS if gammas is None else gammas)
-    lambdas = tuple(DEFAULT_LAMBDAS if lambdas is None else lambdas)
-    lammps_lambdas = tuple(DEFAULT_LAMMPS_LAMBDAS if lammps_lambdas is None else lammps_lambdas)
     if particles < 50:
         raise InputError(f"--particles must be at least 50 (got {particles})")
     if seeds < 1:
@@ -480,15 +480,32 @@ def run_study(gammas=None, lambdas=None, particles: int = 400, seeds: int = 2,
     bad = [g for g in gammas if not (2.0 < g <= 6.0)]
     if bad:
         raise InputError(f"gammas must be in (2, 6] (got {bad[0]:g})")
-    bad = [x for x in lambdas + lammps_lambdas if not (0.0 <= x)]
+    bad = [x for x in lambdas if not (0.0 <= x)]
     if bad:
         raise InputError(f"lambdas must be >= 0 (got {bad[0]:g})")
+
+
+def run_study(gammas=None, lambdas=None, particles: int = 400, seeds: int = 2,
+              lammps_lambdas=None, lammps_steps: int = 40000, use_lammps: bool = True,
+              out: str = "docs/moduli", quiet: bool = False, figures=None,
+              packing_particles: int | None = None) -> int:
+    """Run the sweep and write CSV, README and (with ``figures``, see :func:`draw`) figures
+    under ``out``. Returns 0."""
+    import tempfile
+    from ..errors import InputError
+    gammas = tuple(DEFAULT_GAMMAS if gammas is None else gammas)
+    lambdas = tuple(DEFAULT_LAMBDAS if lambdas is None else lambdas)
+    lammps_lambdas = tuple(DEFAULT_LAMMPS_LAMBDAS if lammps_lambdas is None else lammps_lambdas)
+    packing_particles = particles if packing_particles is None else packing_particles
+    if packing_particles < 50:
+        raise InputError(f"--packing-particles must be at least 50 (got {packing_particles})")
+    check_sweep(particles, seeds, gammas, lambdas + lammps_lambdas)
     outdir = Path(out)
     outdir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="dem_strain_study_") as tmp:
         work = Path(tmp)
-        pdt = packing_density_table(particles, quiet)
+        pdt = packing_density_table(packing_particles, quiet)
         _write_csv(outdir / "packing_density.csv", pdt)
         df = sweep(particles, gammas, lambdas, seeds, lammps_lambdas, lammps_steps,
                    use_lammps, work, quiet)
@@ -498,8 +515,11 @@ def run_study(gammas=None, lambdas=None, particles: int = 400, seeds: int = 2,
     cmd = (f"--particles {particles} --seeds {seeds} --gammas {' '.join(map(str, gammas))} "
            f"--lambdas {' '.join(map(str, lambdas))} --lammps-lambdas "
            f"{' '.join(map(str, lammps_lambdas))} --lammps-steps {lammps_steps}"
+           + ("" if packing_particles == particles
+              else f" --packing-particles {packing_particles}")
            + ("" if use_lammps else " --no-lammps"))
     meta = {"cmd": cmd, "wall": time.perf_counter() - t0, "n": particles, "seeds": seeds,
+            "n_packing": packing_particles,
             "lammps_steps": lammps_steps, "lambdas": list(lambdas)}
     from ..reports import atomic_write_json
     atomic_write_json(outdir / "study.json", meta)
@@ -509,5 +529,5 @@ def run_study(gammas=None, lambdas=None, particles: int = 400, seeds: int = 2,
 
 
 __all__ = ["DEFAULT_GAMMAS", "DEFAULT_LAMBDAS", "DEFAULT_LAMMPS_LAMBDAS", "PACKING_PHIS", "PHI",
-           "KN", "jammed", "packing_density_table", "sweep", "speed_accuracy", "readme", "draw", "replot",
+           "KN", "check_sweep", "jammed", "packing_density_table", "sweep", "speed_accuracy", "readme", "draw", "replot",
            "run_study"]

@@ -15,12 +15,17 @@ from ..moduli import theory  # noqa: E402
 from ..moduli.study import KN, jammed  # noqa: E402
 
 
+def _sample(meta: dict) -> str:
+    """The sample behind a figure, for its title: disks per assembly and packings."""
+    return f"N = {meta['n']} disks, {meta['seeds']} packing(s), LAMMPS on the first"
+
+
 def _mean_by_gamma(df, col):
     g = df.groupby("gamma_target")
     return g["gamma"].mean().values, g[col].mean().values, g[col].std().fillna(0).values
 
 
-def fig3(pd_table, out: Path):
+def fig3(pd_table, out: Path, n: int | None = None):
     """Eq. (43) against equal disks, density with the overlaps taken out (the premise of
     (43): equal disks that touch); the covered fraction with overlaps as open markers."""
     fig, ax = plt.subplots(figsize=(6, 4.4))
@@ -45,8 +50,8 @@ def fig3(pd_table, out: Path):
                   "excluded; packings with > 10 % rattlers did not jam and are left out)")
     ax.set_ylabel("packing density eta")
     ax.legend(fontsize=7, loc="lower right")
-    ax.set_title("Fig. 3: equal disks vs (43) (labels: mean overlap / (r_p + r_q))",
-                 fontsize=9)
+    ax.set_title("Fig. 3: equal disks vs (43) (labels: mean overlap / (r_p + r_q))"
+                 + (f"\nN = {n} disks per packing" if n else ""), fontsize=9)
     fig.tight_layout()
     fig.savefig(out / "fig3_packing_density.png", dpi=120)
     plt.close(fig)
@@ -90,7 +95,7 @@ def _bounds_figure(df, lam, col, out, name, title):
         ax.plot(x, y, sty, label=lab, lw=1.2)
     ax.set_xlabel("coordination number gamma")
     ax.set_ylabel(f"{col} / k_n")
-    ax.set_title(title)
+    ax.set_title(title, fontsize=9)
     ax.set_ylim(bottom=0)
     ax.legend(fontsize=6)
     fig.tight_layout()
@@ -98,7 +103,7 @@ def _bounds_figure(df, lam, col, out, name, title):
     plt.close(fig)
 
 
-def fig6(df, out: Path, gamma=5.12):
+def fig6(df, out: Path, gamma=5.12, sample: str = ""):
     lin = df[(df.solver == "linear") & np.isclose(df.gamma_target, gamma)]
     lmp = df[(df.solver == "lammps") & np.isclose(df.gamma_target, gamma)]
     if not len(lin):
@@ -122,7 +127,8 @@ def fig6(df, out: Path, gamma=5.12):
         ax.plot(lam, g[c].mean().values, sty, label=lab)
     ax.set_xlabel("lambda = k_t / k_n")
     ax.set_ylabel("G / k_n")
-    ax.set_title(f"Fig. 6: shear modulus vs lambda, gamma = {gamma}")
+    ax.set_title(f"Fig. 6: shear modulus vs lambda, gamma = {gamma}"
+                 + (f"\n{sample}" if sample else ""), fontsize=9)
     ax.legend(fontsize=6)
     fig.tight_layout()
     fig.savefig(out / "fig6_shear_vs_lambda.png", dpi=120)
@@ -159,7 +165,7 @@ def fig78(df, out: Path, col: str, name: str, title: str, lambdas=(0.0, 0.1, 0.2
     ax.plot([], [], "ko", mfc="none", label="measured: linear, mechanism")
     ax.set_xlabel("coordination number gamma")
     ax.set_ylabel(f"{col} / k_n")
-    ax.set_title(title)
+    ax.set_title(title, fontsize=9)
     ax.set_ylim(bottom=0)
     ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
@@ -167,7 +173,7 @@ def fig78(df, out: Path, col: str, name: str, title: str, lambdas=(0.0, 0.1, 0.2
     plt.close(fig)
 
 
-def fig_failure(df, out: Path):
+def fig_failure(df, out: Path, sample: str = ""):
     fig, axes = plt.subplots(1, 3, figsize=(14, 4.3))
     lams = sorted(df["lambda"].unique())
     for k, lam in enumerate(lams):
@@ -202,12 +208,14 @@ def fig_failure(df, out: Path):
         ax.set_xlabel("coordination number gamma")
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7)
+    if sample:
+        fig.suptitle(sample, fontsize=9)
     fig.tight_layout()
     fig.savefig(out / "fig_failure.png", dpi=120)
     plt.close(fig)
 
 
-def fig_speed(sa, out: Path):
+def fig_speed(sa, out: Path, n: int | None = None):
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
     for k, ((gamma, lam), d) in enumerate(sa.groupby(["gamma", "lambda"])):
         c = f"C{k}"
@@ -226,7 +234,7 @@ def fig_speed(sa, out: Path):
     ax.plot([], [], "k*", label="LAMMPS to default residual")
     ax.set_xlabel("wall time (s)")
     ax.set_ylabel("max relative error of K, G vs linear")
-    ax.set_title("speed vs accuracy")
+    ax.set_title("speed vs accuracy" + (f", N = {n} disks" if n else ""))
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(out / "fig_speed_accuracy.png", dpi=120)
@@ -236,18 +244,21 @@ def fig_speed(sa, out: Path):
 def draw_moduli_figures(outdir: Path, df, pdt, sa, meta: dict) -> None:
     """Every figure of the study from its tables (``sweep``, ``packing_density``,
     ``speed_accuracy``) into ``outdir``."""
+    sample = _sample(meta)
     if any(np.isclose(meta["lambdas"], 0.5)):
         _bounds_figure(df, 0.5, "K", outdir, "fig4_bulk_lambda0.5.png",
-                       "Fig. 4: bulk modulus, lambda = 0.5")
+                       f"Fig. 4: bulk modulus, lambda = 0.5\n{sample}")
         _bounds_figure(df, 0.5, "G", outdir, "fig5_shear_lambda0.5.png",
-                       "Fig. 5: shear modulus, lambda = 0.5")
-    fig3(pdt, outdir)
-    fig6(df, outdir)
-    fig78(df, outdir, "K", "fig7_bulk_vs_gamma.png", "Fig. 7: bulk modulus vs gamma")
-    fig78(df, outdir, "G", "fig8_shear_vs_gamma.png", "Fig. 8: shear modulus vs gamma")
-    fig_failure(df, outdir)
+                       f"Fig. 5: shear modulus, lambda = 0.5\n{sample}")
+    fig3(pdt, outdir, n=meta.get("n_packing", meta["n"]))
+    fig6(df, outdir, sample=sample)
+    fig78(df, outdir, "K", "fig7_bulk_vs_gamma.png",
+          f"Fig. 7: bulk modulus vs gamma\n{sample}")
+    fig78(df, outdir, "G", "fig8_shear_vs_gamma.png",
+          f"Fig. 8: shear modulus vs gamma\n{sample}")
+    fig_failure(df, outdir, sample=sample)
     if sa is not None and len(sa):
-        fig_speed(sa, outdir)
+        fig_speed(sa, outdir, n=meta["n"])
 
 
 __all__ = ["draw_moduli_figures", "fig3", "fig6", "fig78", "fig_failure", "fig_speed"]
