@@ -329,17 +329,23 @@ def test_cli_moduli_bad_input_is_one_line(tmp_path, capsys):
 
 
 def test_study_smoke_without_lammps(tmp_path):
+    import json
+
+    import pandas as pd
     from dem_strain.cli import main
     out = tmp_path / "study"
     assert main(["--quiet", "study", "moduli", "--no-lammps", "--particles", "50", "--seeds",
-                 "1", "--gammas", "4.5", "5.12", "--lambdas", "0", "0.5", "--out",
-                 str(out)]) == 0
+                 "1", "--gammas", "4.5", "5.12", "--lambdas", "0", "0.5", "--packing-particles",
+                 "60", "--out", str(out)]) == 0
     for f in ("sweep.csv", "packing_density.csv", "speed_accuracy.csv", "README.md",
               "fig3_packing_density.png", "fig4_bulk_lambda0.5.png", "fig6_shear_vs_lambda.png",
               "fig7_bulk_vs_gamma.png", "fig8_shear_vs_gamma.png", "fig_failure.png",
               "fig_speed_accuracy.png"):
         assert (out / f).is_file(), f
-    assert "Bounds" in (out / "README.md").read_text()
+    text = (out / "README.md").read_text()
+    assert "Bounds" in text and "N = 50," in text and "Packings of N = 60 disks" in text
+    assert "--packing-particles 60" in json.loads((out / "study.json").read_text())["cmd"]
+    assert set(pd.read_csv(out / "packing_density.csv").n) == {60}
     assert main(["--quiet", "study", "moduli", "--replot", "--out", str(out)]) == 0
     assert main(["--quiet", "study", "moduli", "--gammas", "7", "--out", str(out)]) == 2
 
@@ -423,3 +429,8 @@ def test_small_study_bears_out_the_claims():
     assert (ok.K_sig_meas > ok.K).any()
     # (50) ignores the tangential part of h and uses <|h|>^2 <= <|h|^2>
     assert (ok.K_sig_meas >= ok.K_ustress).all()
+    # the sweep counts floppy modes once per network and k_t > 0 (the nullity of
+    # C^T diag(k_n, k_t) C is that of C for every k_t > 0): the count at lambda 1 is its own
+    snap = make_assembly(0, 3.5, packing=jammed_packing(100, phi=0.86, seed=0)).snapshot()
+    row = df[(df.gamma_target == 3.5) & (df["lambda"] == 1.0)]
+    assert row.floppy_modes.item() == solve_linear(snap, 1.0, 1.0).floppy_modes

@@ -314,7 +314,8 @@ def readme(df, pdt, sa, args: dict) -> str:
             f"* **Outside 4 <= gamma <= 6** the heuristic (52)-(55) is an extrapolation: "
             f"{len(neg)} rows of sweep.csv (gamma {neg.gamma_target.min():g} to "
             f"{neg.gamma_target.max():g}) have a negative (55), e.g. G(3.2, lambda 0) = "
-            "-0.173 k_n; the `theory` solver reports status `out-of-range` there.")
+            f"{theory.heuristic_shear_closed(3.2, KN, 0.0):.3f} k_n; the `theory` solver "
+            "reports status `out-of-range` there.")
     # lammps
     both = lin.merge(lmp, on=["seed", "gamma_target", "lambda"], suffixes=("", "_lmp"))
     okb = both[(both.status == "ok") & (both.status_lmp == "ok")]
