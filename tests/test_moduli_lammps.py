@@ -158,7 +158,8 @@ def test_fact_the_bond_virial_is_the_bpm_force_of_every_bond(packing, tmp_path, 
     assert np.abs(want).max() > 1e-4
 
 
-@pytest.mark.parametrize("gamma,lam,seed", [(5.0, 0.5, 1), (4.4, 0.2, 2)])
+# one network here: the study test below covers gamma 4.5, 5.5 at lambda 0.1, 0.5
+@pytest.mark.parametrize("gamma,lam,seed", [(4.4, 0.2, 2)])
 def test_lammps_agrees_with_linear_on_disordered_networks(gamma, lam, seed, tmp_path):
     a = make_assembly(150, gamma, seed=seed)
     path = write_data(tmp_path / "a.data", a, tilt=1.5, origin=(3.0, -4.0))  # triclinic
