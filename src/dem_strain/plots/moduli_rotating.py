@@ -18,6 +18,12 @@ import numpy as np  # noqa: E402
 KN = 1.0
 
 
+def _stamp(fig, df) -> None:
+    """The sample behind the figure: disks per assembly and packings."""
+    fig.text(0.995, 0.005, f"N = {int(df.n_particles.max())} disks, "
+             f"{df.seed.nunique()} packing(s)", ha="right", va="bottom", fontsize=7)
+
+
 def _sel(df, model, lam=None, gamma=None):
     d = df[df.model == model]
     if lam is not None:
@@ -63,6 +69,7 @@ def _vs_gamma(df, col: str, lam: float, path: Path, title: str) -> None:
     ax.set_title(title)
     ax.legend(fontsize=6.5)
     fig.tight_layout()
+    _stamp(fig, df)
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
@@ -94,6 +101,7 @@ def _vs_lambda(df, gamma: float, path: Path) -> None:
     ax.set_title(f"shear modulus vs lambda, gamma = {gamma:g}, with and without rotations")
     ax.legend(fontsize=6.5)
     fig.tight_layout()
+    _stamp(fig, df)
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
@@ -129,6 +137,7 @@ def _families(df, path: Path, lambdas=(0.05, 0.1, 0.25, 0.5, 1.0)) -> None:
         ax.set_ylim(bottom=0)
         ax.legend(fontsize=7)
     fig.tight_layout()
+    _stamp(fig, df)
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
@@ -167,6 +176,7 @@ def _threshold(df, path: Path, lambdas=(0.0, 0.1, 0.5)) -> None:
         ax.set_xlabel("coordination number gamma")
         ax.legend(fontsize=6.5)
     fig.tight_layout()
+    _stamp(fig, df)
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
