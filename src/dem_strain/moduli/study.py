@@ -324,7 +324,9 @@ def readme(df, pdt, sa, args: dict) -> str:
         dg = (okb.G_lmp / okb.G - 1).abs()
         within = ((dk <= 0.01) & (dg <= 0.01)).sum()
         lines.append(
-            f"* **Two solvers.** On the {len(okb)} points where both are ok, LAMMPS "
+            f"* **Two solvers.** LAMMPS ran on the first packing at lambda "
+            f"{', '.join(f'{x:g}' for x in sorted(lmp['lambda'].unique()))}. "
+            f"On the {len(okb)} points where both are ok, LAMMPS "
             f"(bpm/rotational, rotations frozen; {args.get('lammps_stress', VIRIAL)}) "
             f"and the linear solve agree to "
             f"{_fmt(dk.median() * 100, 2)} % / {_fmt(dg.median() * 100, 2)} % (median, K / G), "
