@@ -254,8 +254,10 @@ def readme(df, meta: dict) -> str:
               "gamma 3.25 and 40 % at gamma 3.1 at rtol 1e-4, 0.09 % and 0.8 % at 1e-6 "
               "(tests/test_moduli_rotating_lammps.py). The solver's default with rotations "
               "is therefore rtol 1e-6; these runs used rtol "
-              f"{meta.get('lammps_rtol', 1e-4):g} (`--lammps-rtol`; CLI `moduli --rtol`).",
-              ""]
+              f"{meta.get('lammps_rtol', 1e-4):g} (`--lammps-rtol`; CLI `moduli --rtol`)"
+              + (", the default when they ran, which limits the LAMMPS agreement above "
+                 "near gamma = 3" if meta.get("lammps_rtol", 1e-4) > 1e-6 else "")
+              + ".", ""]
     return "\n".join(lines)
 
 
