@@ -239,6 +239,7 @@ def readme(df, pdt, sa, args: dict) -> str:
              "also with LAMMPS. k_n = 1; moduli in units of k_n; G is the pure-shear modulus "
              "(34) (G_35 from (35) is in the CSV).",
              "",
+             *([args["note"], ""] if args.get("note") else []),
              "Files: `sweep.csv` (every point, every theory value), `packing_density.csv`, "
              "`speed_accuracy.csv`, figures `fig3`-`fig8`, `fig_failure.png`, "
              "`fig_speed_accuracy.png`.",
