@@ -379,7 +379,10 @@ def readme(df, pdt, sa, args: dict) -> str:
               "Error = max relative error of K and G against the linear solve on the same "
               "network; wall time of one solve of both moduli (theory: including the "
               "tessellation that measures m_s, l0, h0). LAMMPS with a fixed number of "
-              "relaxation steps per load, and to its default residual (star in the figure).",
+              "relaxation steps per load, and to its default residual (star in the figure). "
+              f"Networks of N = {args.get('n_speed_accuracy', args['n'])} disks "
+              "(`speed_accuracy.csv`)."
+              + (" " + args["note_speed_accuracy"] if args.get("note_speed_accuracy") else ""),
               ""]
     if sa is not None and len(sa):
         for (gamma, lam), d in sa.groupby(["gamma", "lambda"]):

@@ -258,7 +258,7 @@ def draw_moduli_figures(outdir: Path, df, pdt, sa, meta: dict) -> None:
           f"Fig. 8: shear modulus vs gamma\n{sample}")
     fig_failure(df, outdir, sample=sample)
     if sa is not None and len(sa):
-        fig_speed(sa, outdir, n=meta["n"])
+        fig_speed(sa, outdir, n=meta.get("n_speed_accuracy", meta["n"]))
 
 
 __all__ = ["draw_moduli_figures", "fig3", "fig6", "fig78", "fig_failure", "fig_speed"]
