@@ -235,7 +235,7 @@ def readme(df, pdt, sa, args: dict) -> str:
              f"(N = {args['n']}, radii uniform in [0.8, 1.2] r, packing fraction {PHI}), bonded "
              "to the target gamma by thinning their periodic Delaunay neighbour pairs "
              "(widest gap first, never below 3 bonds per disk for gamma >= 4, 2 below); "
-             f"{args['seeds']} packings per point for the linear solve, the first of them "
+             f"{args['seeds']} packing(s) per point for the linear solve, the first of them "
              "also with LAMMPS. k_n = 1; moduli in units of k_n; G is the pure-shear modulus "
              "(34) (G_35 from (35) is in the CSV).",
              "",
