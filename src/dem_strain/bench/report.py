@@ -278,7 +278,7 @@ def markdown(r: dict, figs: list[str], json_name: str) -> str:
                  "| ---: |")
         for kind in ("lattice", "delaunay"):
             for x in sc.get(kind, []):
-                p = x["parts_s"]
+                p = x.get("parts_cpu_s", x["parts_s"])
                 L.append(f"| {kind} | {x['n_particles']} | {x['n_contacts']} | "
                          f"{x['cpu_s']:.3g} | {x['wall_s']:.3g} | {p['validate']:.3g} | "
                          f"{p['network']:.3g} | {p['stress+identity']:.3g} | "
@@ -290,9 +290,12 @@ def markdown(r: dict, figs: list[str], json_name: str) -> str:
             if fit:
                 L.append(f"- Growth law ({kind}, CPU time, N >= {fit['from_n']}): t = "
                          f"{fit['prefactor']:.3g} N^{fit['exponent']:.2f} s.")
-        L.append("- The process peak includes the interpreter and imports (~90 MB), both "
-                 "snapshots and the previous frame's network, as in a trajectory.")
-        L.append("- Columns after wall: wall seconds of each part. \"stress, identity, "
+        L.append("- Both frames are loaded from the scene cache (`python -m "
+                 "dem_strain.bench.tasks make-scene`), the new one as a reader hands it over "
+                 "(nothing validated or cached), so the process peak is what a trajectory "
+                 "holds: the interpreter and imports (~90 MB), both snapshots, the previous "
+                 "frame's network, and the frame's own work.")
+        L.append("- Columns after wall: CPU seconds of each part. \"stress, identity, "
                  "fabric\" is `analyze_frame` (stress (8), (4), identity (25), fabric and "
                  "anisotropy); at small N it is mostly the one-off import of the fabric "
                  "module (~3 ms).\n")

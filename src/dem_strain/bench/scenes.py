@@ -58,4 +58,24 @@ def scene(kind: str, n: int, seed: int = 0) -> Snapshot:
     return snap
 
 
-__all__ = ["cache_dir", "save", "load", "SCENES", "scene"]
+# The deformation from a scene to its next frame: shear, compression and (on the lattice)
+# non-affine noise. Random points' Delaunay triangles can be thin enough for any noise to
+# flip one, so the Delaunay scene moves affinely.
+NEXT_GRADIENT = [[1e-3, 2e-4], [0.0, -1e-3]]
+
+
+def next_frame(kind: str, n: int, seed: int = 0) -> Snapshot:
+    """The frame after :func:`scene` (same particles and contacts, deformed by
+    ``NEXT_GRADIENT``, no image flags), from the cache if made before. Loaded from the file
+    it is what a reader hands over: nothing validated or cached yet."""
+    path = cache_dir() / f"{kind}-{n}-{seed}-next.npz"
+    if not path.exists():
+        from ..scenes import deformed
+        ref = scene(kind, n, seed).validated()
+        snap = deformed(ref, NEXT_GRADIENT, 0.01 if kind == "lattice" else 0.0, seed=1,
+                        timestep=ref.timestep + 1000, image_flags=False)
+        save(snap, path)
+    return load(path)
+
+
+__all__ = ["cache_dir", "save", "load", "SCENES", "scene", "NEXT_GRADIENT", "next_frame"]

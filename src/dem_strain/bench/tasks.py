@@ -2,10 +2,11 @@
 
 ``python -m dem_strain.bench.tasks TASK [options]`` prints one JSON line. Tasks:
 
-* ``make-scene --kind K --n N``: build (and cache) a scene; no timing.
-* ``snapshot --kind K --n N``: one snapshot from memory: validate, network, stress (8) and (4),
-  identity (25), and the increment (19) from a deformed copy: the steady per-frame work of a
-  trajectory. Times are wall and process CPU seconds of that work alone.
+* ``make-scene --kind K --n N``: build (and cache) a scene and its next frame; no timing.
+* ``snapshot --kind K --n N``: one frame from memory: validate, network, stress (8) and (4),
+  identity (25), and the increment (19) from the scene to its next frame (both loaded from
+  the cache): the steady per-frame work of a trajectory. Times are wall and process CPU
+  seconds of that work alone; the peak memory is the process's.
 * ``reference --kind K --n N``: the fast and the networkx/shapely tessellation of the same
   snapshot, and the largest difference of their polygon vectors.
 * ``pandas --atoms A --contacts C``: plain pandas parsing of the two files (the baseline).
@@ -31,40 +32,43 @@ def _peak_mb() -> float:
 
 
 def task_make_scene(a) -> dict:
-    from .scenes import scene
+    from .scenes import next_frame, scene
     s = scene(a.kind, a.n, a.seed)
+    next_frame(a.kind, a.n, a.seed)
     return {"n_particles": s.n_particles, "n_contacts": s.n_contacts}
 
 
 def task_snapshot(a) -> dict:
+    """One frame of a trajectory from memory. Both frames come from the scene cache (written
+    by ``make-scene``), so the process holds what a trajectory holds when the frame starts
+    (the previous snapshot and its network, the new snapshot as a reader makes it: nothing
+    validated or cached) and its peak memory is that plus the frame's own work."""
+    import numpy as np
     from ..network import ContactNetwork
     from ..strain import Increment
     from ..trajectory import analyze_frame
-    from ..scenes import deformed
-    from .scenes import scene
+    from .scenes import next_frame, scene
     ref = scene(a.kind, a.n, a.seed).validated()
     prev = ContactNetwork().compute(ref)
-    # a fresh snapshot (nothing cached); non-affine noise only on the lattice: random
-    # points' Delaunay triangles can be thin enough for any noise to flip one
-    cur = deformed(ref, [[1e-3, 2e-4], [0.0, -1e-3]], 0.01 if a.kind == "lattice" else 0.0,
-                   seed=1, timestep=ref.timestep + 1000, image_flags=False)
+    cur = next_frame(a.kind, a.n, a.seed)
     base_mb = _peak_mb()
-    t0, c0 = time.perf_counter(), time.process_time()
+    clock = time.perf_counter, time.process_time
+    stamps = [tuple(c() for c in clock)]
     cur = cur.validated()
-    t1 = time.perf_counter()
+    stamps.append(tuple(c() for c in clock))
     net = ContactNetwork().compute(cur)
-    t2 = time.perf_counter()
+    stamps.append(tuple(c() for c in clock))
     frame = analyze_frame(cur, net, 1)
-    t3 = time.perf_counter()
+    stamps.append(tuple(c() for c in clock))
     inc = Increment(prev).compute(cur)
     theta = inc.displacement_gradient
-    t4, c4 = time.perf_counter(), time.process_time()
-    import numpy as np
+    stamps.append(tuple(c() for c in clock))
+    names = ("validate", "network", "stress+identity", "increment")
     err = float(np.abs(np.asarray(theta) - np.asarray(inc.boundary_displacement_gradient)).max())
     return {"n_particles": cur.n_particles, "n_contacts": cur.n_contacts,
-            "wall_s": t4 - t0, "cpu_s": c4 - c0,
-            "parts_s": {"validate": t1 - t0, "network": t2 - t1, "stress+identity": t3 - t2,
-                        "increment": t4 - t3},
+            "wall_s": stamps[-1][0] - stamps[0][0], "cpu_s": stamps[-1][1] - stamps[0][1],
+            "parts_s": {k: stamps[i + 1][0] - stamps[i][0] for i, k in enumerate(names)},
+            "parts_cpu_s": {k: stamps[i + 1][1] - stamps[i][1] for i, k in enumerate(names)},
             "n_rattlers": frame.n_rattlers, "identity_residual": frame.identity_residual,
             "increment_vs_cell": err, "peak_before_mb": base_mb, "peak_mb": _peak_mb()}
 
