@@ -12,7 +12,7 @@ import pytest
 
 from dem_strain import kernel
 from dem_strain.errors import InputError, NetworkError
-from dem_strain.scenes import (LATTICES, lattice, random_periodic_network,
+from dem_strain.scenes import (LATTICES, disordered_lattice, lattice, random_periodic_network,
                                  random_planar_network, retilt, walled_lattice)
 from dem_strain.network import ContactNetwork
 from dem_strain.readers import read_snapshot
@@ -163,6 +163,8 @@ def _scenes():
         snap = lattice(kind, 4, 4)  # whole cell widths added to the tilt: the same lattice
         yield f"{kind} tilted", retilt(snap, snap.cell.xy + snap.cell.lx)
     yield "small torus, multi-edges", lattice("triangular", 2, 2)
+    # rattlers, dangling chains and floating clusters (3 particles) of a sparse lattice
+    yield "disordered lattice", disordered_lattice(1000, seed=1, removed=0.55).validated()
     base = lattice("triangular", 6, 6)  # a floating triangle in a void: Euler's formula
     c = base.contacts
     keep = (c.id1 != 15) & (c.id2 != 15)
@@ -185,6 +187,18 @@ def test_tessellation_by_the_kernel_equals_the_numpy_path(name, snap):
     got = ContactNetwork().compute(snap)
     with kernel.disabled():
         want = ContactNetwork().compute(snap)
+    if name == "disordered lattice":
+        assert want.graph.pruning.n_floating > 0 and want.graph.pruning.n_dangling > 0
+    # the kernel finds floating clusters by union-find, the numpy path by Euler's formula
+    # and a second pass: the same graph
+    for field in ("positions", "vertex_kind", "particle", "wall_of_vertex", "tail", "head",
+                  "edge_vector", "shift", "edge_kind", "contact"):
+        assert np.array_equal(getattr(got.graph, field), getattr(want.graph, field)), field
+    assert np.array_equal(got.graph.pruning.kept, want.graph.pruning.kept)
+    assert (got.graph.pruning.n_rattlers, got.graph.pruning.n_dangling,
+            got.graph.pruning.n_floating) == (want.graph.pruning.n_rattlers,
+                                              want.graph.pruning.n_dangling,
+                                              want.graph.pruning.n_floating)
     g, w = got.tessellation, want.tessellation
     for field in ("left_face", "right_face", "face_size"):
         assert np.array_equal(getattr(g, field), getattr(w, field)), field
@@ -299,3 +313,19 @@ def test_cli_import_does_not_import_pandas():
 def test_the_extension_was_built():
     # the build skips an extension that fails to compile (optional=True): CI says so here
     assert kernel.available()
+
+
+@needs_kernel
+def test_union_find_labels_components_like_scipy():
+    from dem_strain.network.graph import _components
+    rng = np.random.default_rng(7)
+    n = 300
+    i1, i2 = rng.integers(0, n, 250), rng.integers(0, n, 250)  # many small components
+    alive = rng.random(250) < 0.8
+    walls = rng.integers(0, n, 6)
+    wall_alive = np.array([True, True, False, True, False, True])
+    got = _components(i1, i2, alive, walls, wall_alive, n)
+    with kernel.disabled():
+        want = _components(i1, i2, alive, walls, wall_alive, n)
+    assert len(np.unique(want)) > 50
+    assert np.array_equal(got, want)

@@ -12,6 +12,8 @@
  *  polygon_vectors the polygon vectors (20) from the face centroids.
  *  has_duplicate_contacts  whether two contacts join the same pair with the same shift.
  *  find            the first occurrence of a marker (the next frame's 'ITEM:').
+ *  union_edges, component_labels  connected components (union-find), labelled like
+ *                  scipy's connected_components.
  *
  * Arrays come in through the buffer protocol (no numpy headers at build time); the Python
  * side allocates the outputs and checks dtypes and sizes.
@@ -710,6 +712,100 @@ done:
     return ret;
 }
 
+/* ------------------------------------------------------------------------------------ */
+/* connected components                                                                   */
+/* ------------------------------------------------------------------------------------ */
+
+static inline int64_t uf_find(int64_t *parent, int64_t x)
+{
+    while (parent[x] != x) {
+        parent[x] = parent[parent[x]]; /* path halving */
+        x = parent[x];
+    }
+    return x;
+}
+
+/* union_edges(parent int64[n], a int64[m], b int64[m], alive bool[m] or empty): joins the
+ * ends of every (alive) edge in the union-find forest ``parent`` (parent[v] = v for a fresh
+ * one). Each tree's root is its smallest node. */
+static PyObject *union_edges(PyObject *self, PyObject *args)
+{
+    Py_buffer pb, ab, bb, kb;
+    if (!PyArg_ParseTuple(args, "w*y*y*y*", &pb, &ab, &bb, &kb))
+        return NULL;
+    PyObject *ret = NULL;
+    Py_ssize_t n = pb.len / 8, m = ab.len / 8;
+    if (check_buffer(&bb, m, 8, "b") || (kb.len != 0 && check_buffer(&kb, m, 1, "alive")))
+        goto done;
+    int64_t *parent = pb.buf;
+    const int64_t *a = ab.buf, *b = bb.buf;
+    const unsigned char *alive = kb.len ? kb.buf : NULL;
+    for (Py_ssize_t v = 0; v < n; v++) {
+        if (parent[v] < 0 || parent[v] >= n) {
+            PyErr_SetString(PyExc_ValueError, "union_edges: parent out of range");
+            goto done;
+        }
+    }
+    for (Py_ssize_t k = 0; k < m; k++) {
+        if (a[k] < 0 || a[k] >= n || b[k] < 0 || b[k] >= n) {
+            PyErr_SetString(PyExc_ValueError, "union_edges: node out of range");
+            goto done;
+        }
+    }
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t k = 0; k < m; k++) {
+        if (alive && !alive[k])
+            continue;
+        int64_t x = uf_find(parent, a[k]), y = uf_find(parent, b[k]);
+        if (x < y)
+            parent[y] = x;
+        else if (y < x)
+            parent[x] = y;
+    }
+    Py_END_ALLOW_THREADS
+    ret = Py_None;
+    Py_INCREF(ret);
+done:
+    PyBuffer_Release(&pb);
+    PyBuffer_Release(&ab);
+    PyBuffer_Release(&bb);
+    PyBuffer_Release(&kb);
+    return ret;
+}
+
+/* component_labels(parent int64[n], label out int64[n]) -> number of components: labels
+ * numbered in order of each component's smallest node (as scipy's connected_components
+ * numbers them). */
+static PyObject *component_labels(PyObject *self, PyObject *args)
+{
+    Py_buffer pb, lb;
+    if (!PyArg_ParseTuple(args, "w*w*", &pb, &lb))
+        return NULL;
+    PyObject *ret = NULL;
+    Py_ssize_t n = pb.len / 8;
+    if (check_buffer(&lb, n, 8, "label"))
+        goto done;
+    int64_t *parent = pb.buf, *label = lb.buf;
+    for (Py_ssize_t v = 0; v < n; v++) {
+        if (parent[v] < 0 || parent[v] > v) { /* roots are the smallest nodes */
+            PyErr_SetString(PyExc_ValueError, "component_labels: not a union_edges forest");
+            goto done;
+        }
+    }
+    int64_t count = 0;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t v = 0; v < n; v++) {
+        int64_t r = uf_find(parent, v);
+        label[v] = r == v ? count++ : label[r]; /* r < v: labelled already */
+    }
+    Py_END_ALLOW_THREADS
+    ret = PyLong_FromLongLong(count);
+done:
+    PyBuffer_Release(&pb);
+    PyBuffer_Release(&lb);
+    return ret;
+}
+
 /* find(data, offset, marker) -> position of the first marker at or after offset, or -1:
  * memchr for its first byte (rare in numeric rows), then a compare. */
 static PyObject *find(PyObject *self, PyObject *args)
@@ -867,6 +963,9 @@ static PyMethodDef methods[] = {
     {"find", find, METH_VARARGS, "find(data, offset, marker) -> position or -1"},
     {"line_end", line_end, METH_VARARGS,
      "line_end(data, offset, n) -> (offset past the n-th newline or -1, newlines found)"},
+    {"union_edges", union_edges, METH_VARARGS, "union_edges(parent, a, b, alive)"},
+    {"component_labels", component_labels, METH_VARARGS,
+     "component_labels(parent, label) -> number of components"},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_kernel",

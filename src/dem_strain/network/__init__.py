@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import kernel
 from ..computed import computed
 from ..errors import NetworkError
 from ..snapshot import Snapshot
@@ -66,6 +67,10 @@ class ContactNetwork:
 
     def _tessellate(self, snapshot: Snapshot) -> tuple[NetworkGraph, Tessellation]:
         if self.method == "fast":
+            if kernel.get() is not None:
+                # union-find finds the floating clusters at once: one face walk
+                graph = build_graph(snapshot)
+                return graph, fast.tessellate(graph)
             # Floating clusters are found from the rotation system (Euler's formula), so a
             # connected network needs no connected-components pass (nor scipy).
             return fast.tessellate_main_component(build_graph(snapshot, floating=False))

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import kernel
 from ..errors import NetworkError
 from ..snapshot import Snapshot
 
@@ -119,14 +120,8 @@ def prune(snapshot: Snapshot, floating: bool = True) -> Pruning:
     # Floating clusters: connected components other than the main one.
     in_floating = np.zeros(n, bool)
     if floating and alive.any():
-        from scipy.sparse.csgraph import connected_components  # ~0.2 s to import: on demand
-
         wall_node = n  # all walls as one extra node, so walled networks stay one component
-        all_edges = edge_alive.all()
-        rows = np.concatenate([i1 if all_edges else i1[edge_alive], wall_rows[wall_alive]])
-        cols = np.concatenate([i2 if all_edges else i2[edge_alive],
-                               np.full(wall_alive.sum(), wall_node)])
-        _, label = connected_components(_adjacency(rows, cols, n + 1), directed=False)
+        label = _components(i1, i2, edge_alive, wall_rows, wall_alive, wall_node)
         if wall_alive.any():
             main = label[wall_node]
         else:
@@ -136,6 +131,33 @@ def prune(snapshot: Snapshot, floating: bool = True) -> Pruning:
         alive &= ~in_floating
     return Pruning(kept=alive, n_rattlers=int(rattler.sum()), n_dangling=int(dangling.sum()),
                    n_floating=int(in_floating.sum()))
+
+
+def _components(i1, i2, edge_alive, wall_rows, wall_alive, wall_node) -> np.ndarray:
+    """Connected-component label of every row and of the wall node (``wall_node`` + 1
+    nodes), numbered in order of each component's smallest node: union-find in the kernel,
+    else scipy's connected components."""
+    n = wall_node + 1
+    compiled = kernel.get()
+    if compiled is not None:
+        parent = np.arange(n, dtype=np.int64)
+        compiled.union_edges(parent, np.ascontiguousarray(i1, np.int64),
+                             np.ascontiguousarray(i2, np.int64),
+                             np.ascontiguousarray(edge_alive, bool))
+        if len(wall_rows):
+            compiled.union_edges(parent, np.ascontiguousarray(wall_rows, np.int64),
+                                 np.full(len(wall_rows), wall_node, np.int64),
+                                 np.ascontiguousarray(wall_alive, bool))
+        label = np.empty(n, np.int64)
+        compiled.component_labels(parent, label)
+        return label
+    from scipy.sparse.csgraph import connected_components  # ~0.2 s to import: on demand
+    all_edges = edge_alive.all()
+    rows = np.concatenate([i1 if all_edges else i1[edge_alive], wall_rows[wall_alive]])
+    cols = np.concatenate([i2 if all_edges else i2[edge_alive],
+                           np.full(wall_alive.sum(), wall_node)])
+    _, label = connected_components(_adjacency(rows, cols, n), directed=False)
+    return label
 
 
 def floating_vertices(graph: "NetworkGraph") -> np.ndarray:
