@@ -329,3 +329,42 @@ def test_union_find_labels_components_like_scipy():
         want = _components(i1, i2, alive, walls, wall_alive, n)
     assert len(np.unique(want)) > 50
     assert np.array_equal(got, want)
+
+
+@needs_kernel
+@pytest.mark.parametrize("name,snap", list(_scenes()), ids=[n for n, _ in _scenes()])
+def test_validation_by_the_kernel_equals_the_numpy_path(name, snap):
+    got = replace(snap, _cache={}).validated()
+    with kernel.disabled():
+        want = replace(snap, _cache={}).validated()
+    for a, b in zip(got.contact_indices(), want.contact_indices()):
+        assert np.array_equal(a, b)
+    assert np.array_equal(got.contact_shifts(), want.contact_shifts())
+    assert np.array_equal(got.branch_vectors(), want.branch_vectors())  # to the bit
+    assert np.array_equal(got._id_table()[1], want._id_table()[1])
+
+
+def _bad_validations():
+    snap = random_periodic_network(80, seed=4)
+    c = snap.contacts
+    branch = c.branch.copy()
+    branch[7] += 0.3  # another pair's vector
+    yield replace(snap, contacts=Contacts(c.id1, c.id2, c.force, branch), _cache={})
+    id2 = c.id2.copy()
+    id2[[3, 9]] = [999, -5]  # unknown ids, one below the smallest
+    yield replace(snap, contacts=Contacts(c.id1, id2, c.force, c.branch), _cache={})
+    ids = snap.ids.copy()
+    ids[4] = ids[5]  # duplicate particle id
+    yield replace(snap, ids=ids, _cache={})
+
+
+@needs_kernel
+@pytest.mark.parametrize("snap", list(_bad_validations()), ids=["branch", "unknown id",
+                                                                 "duplicate id"])
+def test_bad_snapshots_get_the_same_error_with_and_without_the_kernel(snap):
+    with pytest.raises(InputError) as got:
+        replace(snap, _cache={}).validated()
+    with kernel.disabled():
+        with pytest.raises(InputError) as want:
+            replace(snap, _cache={}).validated()
+    assert str(got.value) == str(want.value)

@@ -14,6 +14,8 @@
  *  find            the first occurrence of a marker (the next frame's 'ITEM:').
  *  union_edges, component_labels  connected components (union-find), labelled like
  *                  scipy's connected_components.
+ *  id_table, rows_of_ids, contact_geometry  Snapshot.validated's id lookups and contact
+ *                  image shifts in one pass each.
  *
  * Arrays come in through the buffer protocol (no numpy headers at build time); the Python
  * side allocates the outputs and checks dtypes and sizes.
@@ -806,6 +808,169 @@ done:
     return ret;
 }
 
+/* ------------------------------------------------------------------------------------ */
+/* snapshot validation                                                                    */
+/* ------------------------------------------------------------------------------------ */
+
+/* id_table(ids int64[n], lo, table out int64[range]) -> whether the ids are unique:
+ * table[id - lo] = row, -1 where no id (the caller checked lo <= ids < lo + range). */
+static PyObject *id_table(PyObject *self, PyObject *args)
+{
+    Py_buffer ib, tb;
+    long long lo;
+    if (!PyArg_ParseTuple(args, "y*Lw*", &ib, &lo, &tb))
+        return NULL;
+    PyObject *ret = NULL;
+    Py_ssize_t n = ib.len / 8, range = tb.len / 8;
+    const int64_t *ids = ib.buf;
+    int64_t *tab = tb.buf;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        if (ids[i] - lo < 0 || ids[i] - lo >= range) {
+            PyErr_SetString(PyExc_ValueError, "id_table: id out of range");
+            goto done;
+        }
+    }
+    int unique = 1;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t k = 0; k < range; k++)
+        tab[k] = -1;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        int64_t *slot = &tab[ids[i] - lo];
+        if (*slot >= 0)
+            unique = 0;
+        *slot = i;
+    }
+    Py_END_ALLOW_THREADS
+    ret = PyBool_FromLong(unique);
+done:
+    PyBuffer_Release(&ib);
+    PyBuffer_Release(&tb);
+    return ret;
+}
+
+/* rows_of_ids(ids int64[m], lo, table int64[range], rows out int64[m]) -> (number of ids
+ * not in the table, index of the first): rows[k] = table[ids[k] - lo] (-1 if unknown). */
+static PyObject *rows_of_ids(PyObject *self, PyObject *args)
+{
+    Py_buffer ib, tb, rb;
+    long long lo;
+    if (!PyArg_ParseTuple(args, "y*Ly*w*", &ib, &lo, &tb, &rb))
+        return NULL;
+    PyObject *ret = NULL;
+    Py_ssize_t m = ib.len / 8, range = tb.len / 8;
+    if (check_buffer(&rb, m, 8, "rows"))
+        goto done;
+    const int64_t *ids = ib.buf, *tab = tb.buf;
+    int64_t *rows = rb.buf;
+    Py_ssize_t bad = 0, first = -1;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t k = 0; k < m; k++) {
+        /* unsigned compare: ids below lo wrap round to huge values */
+        uint64_t j = (uint64_t)ids[k] - (uint64_t)lo;
+        int64_t r = j < (uint64_t)range ? tab[j] : -1;
+        rows[k] = r;
+        if (r < 0) {
+            if (!bad)
+                first = k;
+            bad++;
+        }
+    }
+    Py_END_ALLOW_THREADS
+    ret = Py_BuildValue("nn", bad, first);
+done:
+    PyBuffer_Release(&ib);
+    PyBuffer_Release(&tb);
+    PyBuffer_Release(&rb);
+    return ret;
+}
+
+/* contact_geometry(pos float64[2N], i1 int64[M], i2 int64[M], branch float64[2M] or empty,
+ *                  periodic, H float64[4], Hinv float64[4], shift out int64[2M], l out
+ *                  float64[2M], tolerance, absolute) -> (number of bad branch vectors, first)
+ *
+ * Snapshot.contact_shifts in one pass, with the same operations in the same order (the same
+ * numbers to the bit): sep = x2 - x1; on a periodic cell n = rint(-Hinv (sep + branch))
+ * (sep alone without branch vectors), l = sep + H n; a branch vector is bad when
+ * max|l + branch| > tolerance max|branch| + absolute. */
+static PyObject *contact_geometry(PyObject *self, PyObject *args)
+{
+    Py_buffer pb, ab, bb, brb, Hb, Ib, sb, lb;
+    int periodic;
+    double tol, abs_tol;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*py*y*w*w*dd", &pb, &ab, &bb, &brb, &periodic, &Hb,
+                          &Ib, &sb, &lb, &tol, &abs_tol))
+        return NULL;
+    Py_buffer *all[] = {&pb, &ab, &bb, &brb, &Hb, &Ib, &sb, &lb};
+    PyObject *ret = NULL;
+    Py_ssize_t n = pb.len / 16, m = ab.len / 8;
+    int has_branch = brb.len != 0;
+    if (check_buffer(&bb, m, 8, "i2") || (has_branch && check_buffer(&brb, 2 * m, 8, "branch")) ||
+        check_buffer(&Hb, 4, 8, "H") || check_buffer(&Ib, 4, 8, "Hinv") ||
+        check_buffer(&sb, 2 * m, 8, "shift") || check_buffer(&lb, 2 * m, 8, "l"))
+        goto done;
+    const double *pos = pb.buf, *br = brb.buf, *H = Hb.buf, *Hi = Ib.buf;
+    const int64_t *i1 = ab.buf, *i2 = bb.buf;
+    int64_t *sh = sb.buf;
+    double *l = lb.buf;
+    for (Py_ssize_t k = 0; k < m; k++) {
+        if (i1[k] < 0 || i1[k] >= n || i2[k] < 0 || i2[k] >= n) {
+            PyErr_SetString(PyExc_ValueError, "contact_geometry: row out of range");
+            goto done;
+        }
+    }
+    Py_ssize_t bad = 0, first = -1;
+    Py_BEGIN_ALLOW_THREADS
+    const double ia = Hi[0], ib = Hi[1], ic = Hi[2], id = Hi[3];
+    const double ha = H[0], hb = H[1], hc = H[2], hd = H[3];
+    for (Py_ssize_t k = 0; k < m; k++) {
+        double sx = pos[2 * i2[k]] - pos[2 * i1[k]];
+        double sy = pos[2 * i2[k] + 1] - pos[2 * i1[k] + 1];
+        int64_t nx = 0, ny = 0;
+        double lx = sx, ly = sy;
+        if (periodic) {
+            double rx = sx, ry = sy;
+            if (has_branch) {
+                rx = sx + br[2 * k];
+                ry = sy + br[2 * k + 1];
+            }
+            /* as snapshot._times: x a + b y; y d (+ c x when c != 0) */
+            double fx = rx * ia + ib * ry;
+            double fy = ry * id;
+            if (ic != 0.0)
+                fy += ic * rx;
+            nx = (int64_t)nearbyint(-fx);
+            ny = (int64_t)nearbyint(-fy);
+            double tx = (double)nx * ha + hb * (double)ny;
+            double ty = (double)ny * hd;
+            if (hc != 0.0)
+                ty += hc * (double)nx;
+            lx = sx + tx;
+            ly = sy + ty;
+        }
+        sh[2 * k] = nx;
+        sh[2 * k + 1] = ny;
+        l[2 * k] = lx;
+        l[2 * k + 1] = ly;
+        if (has_branch) {
+            double ex = fabs(lx + br[2 * k]), ey = fabs(ly + br[2 * k + 1]);
+            double err = ex > ey ? ex : ey;
+            double bx = fabs(br[2 * k]), by = fabs(br[2 * k + 1]);
+            double size = bx > by ? bx : by;
+            if (err > tol * size + abs_tol) {
+                if (!bad)
+                    first = k;
+                bad++;
+            }
+        }
+    }
+    Py_END_ALLOW_THREADS
+    ret = Py_BuildValue("nn", bad, first);
+done:
+    for (size_t i = 0; i < sizeof all / sizeof all[0]; i++)
+        PyBuffer_Release(all[i]);
+    return ret;
+}
+
 /* find(data, offset, marker) -> position of the first marker at or after offset, or -1:
  * memchr for its first byte (rare in numeric rows), then a compare. */
 static PyObject *find(PyObject *self, PyObject *args)
@@ -964,6 +1129,12 @@ static PyMethodDef methods[] = {
     {"line_end", line_end, METH_VARARGS,
      "line_end(data, offset, n) -> (offset past the n-th newline or -1, newlines found)"},
     {"union_edges", union_edges, METH_VARARGS, "union_edges(parent, a, b, alive)"},
+    {"id_table", id_table, METH_VARARGS, "id_table(ids, lo, table) -> unique"},
+    {"rows_of_ids", rows_of_ids, METH_VARARGS,
+     "rows_of_ids(ids, lo, table, rows) -> (number unknown, first unknown)"},
+    {"contact_geometry", contact_geometry, METH_VARARGS,
+     "contact_geometry(pos, i1, i2, branch, periodic, H, Hinv, shift, l, tolerance, "
+     "absolute) -> (number of bad branch vectors, first)"},
     {"component_labels", component_labels, METH_VARARGS,
      "component_labels(parent, label) -> number of components"},
     {NULL, NULL, 0, NULL}};

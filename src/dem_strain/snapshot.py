@@ -379,6 +379,15 @@ class Snapshot:
             # Dense ids (LAMMPS numbers atoms 1..N): one gather, no search; none when the
             # ids are lo, lo + 1, ... in row order (tab None)
             lo, tab = table
+            compiled = kernel.get()
+            if compiled is not None:
+                ids = np.ascontiguousarray(ids)
+                rows = np.empty(len(ids), np.int64)
+                n_bad, first = compiled.rows_of_ids(ids, lo, tab, rows)
+                if n_bad:
+                    raise self.error(f"{what} names unknown particle id {int(ids[first])} "
+                                     f"({n_bad} such rows)")
+                return rows
             k = ids - lo
             if tab is None:
                 bad = k < 0
@@ -424,7 +433,12 @@ class Snapshot:
                 self._cache["id_table"] = (lo, None)  # sorted, consecutive: unique
                 return self._cache["id_table"]
             lo, hi = int(self.ids.min()), int(self.ids.max())
-            if hi - lo < 4 * n + 1024:
+            compiled = kernel.get()
+            if hi - lo < 4 * n + 1024 and compiled is not None:
+                tab = np.empty(hi - lo + 1, np.int64)
+                if compiled.id_table(np.ascontiguousarray(self.ids), lo, tab):
+                    table = (lo, tab)
+            elif hi - lo < 4 * n + 1024:
                 tab = np.full(hi - lo + 1, -1, np.int64)
                 rows = np.arange(n, dtype=np.int64)
                 tab[self.ids - lo] = rows
@@ -452,6 +466,9 @@ class Snapshot:
         if cached is not None:
             return cached
         i1, i2 = self.contact_indices()
+        compiled = kernel.get()
+        if compiled is not None:
+            return self._contact_shifts_compiled(compiled, i1, i2)
         # np.take along axis 0: row gathers ~6x faster than fancy indexing
         sep = np.take(self.positions, i2, axis=0)
         sep -= np.take(self.positions, i1, axis=0)
@@ -490,6 +507,31 @@ class Snapshot:
                     f"branch vector of contact {int(self.contacts.id1[c])}-"
                     f"{int(self.contacts.id2[c])} does not match the positions (off by "
                     f"{err[c]:.3g}; {int(bad.sum())} such contacts)")
+        self._cache["contact_shifts"] = shifts
+        return shifts
+
+    def _contact_shifts_compiled(self, compiled, i1: np.ndarray, i2: np.ndarray) -> np.ndarray:
+        """:meth:`contact_shifts` (and the branch vectors) in one pass of the kernel: the
+        same operations in the same order, so the same numbers."""
+        m = len(i1)
+        branch = self.contacts.branch
+        shifts = np.empty((m, 2), np.int64)
+        lvec = np.empty((m, 2))
+        scale = max(self.cell.lx, self.cell.ly)
+        n_bad, c = compiled.contact_geometry(
+            np.ascontiguousarray(self.positions, np.float64), np.ascontiguousarray(i1, np.int64),
+            np.ascontiguousarray(i2, np.int64),
+            b"" if branch is None else np.ascontiguousarray(branch, np.float64),
+            bool(self.cell.periodic), np.ascontiguousarray(self.cell.matrix),
+            np.ascontiguousarray(self.cell.inverse), shifts, lvec, BRANCH_TOLERANCE,
+            1e-9 * scale)
+        if n_bad:
+            err = float(np.abs(lvec[c] + branch[c]).max())
+            raise self.error(
+                f"branch vector of contact {int(self.contacts.id1[c])}-"
+                f"{int(self.contacts.id2[c])} does not match the positions (off by "
+                f"{err:.3g}; {n_bad} such contacts)")
+        self._cache["branch_vectors"] = lvec
         self._cache["contact_shifts"] = shifts
         return shifts
 
