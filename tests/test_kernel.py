@@ -368,3 +368,39 @@ def test_bad_snapshots_get_the_same_error_with_and_without_the_kernel(snap):
         with pytest.raises(InputError) as want:
             replace(snap, _cache={}).validated()
     assert str(got.value) == str(want.value)
+
+
+@needs_kernel
+@pytest.mark.parametrize("name,snap", list(_scenes()), ids=[n for n, _ in _scenes()])
+def test_frame_sums_by_the_kernel_equal_the_numpy_path(name, snap):
+    """Stress (8), (4), identity (25), fabric and anisotropy: the kernel's one pass over the
+    contacts against numpy's products (the same terms, summed in another order)."""
+    from dem_strain.trajectory import analyze_frame
+    snap = replace(snap, _cache={}).validated()
+    got = analyze_frame(snap, ContactNetwork().compute(snap), 0).as_dict()
+    with kernel.disabled():
+        snap = replace(snap, _cache={}).validated()
+        want = analyze_frame(snap, ContactNetwork().compute(snap), 0).as_dict()
+    assert got.keys() == want.keys()
+    for key in ("stress", "stress_boundary", "fabric"):
+        scale = max(np.abs(want[key]).max(), 1e-300)
+        assert np.abs(np.subtract(got[key], want[key])).max() <= 1e-12 * scale, key
+    for key, value in want["anisotropy"].items():
+        if value is None or not np.isfinite(value):
+            assert got["anisotropy"][key] == value
+        else:
+            assert abs(got["anisotropy"][key] - value) <= 1e-12 * max(abs(value), 1.0), key
+    assert got["identity_residual"] < 1e-12 and want["identity_residual"] < 1e-12
+
+
+@needs_kernel
+def test_outer_sum_by_the_kernel_equals_blas():
+    from dem_strain.tensor2 import outer_sum
+    rng = np.random.default_rng(3)
+    a, b = rng.standard_normal((50_000, 2)), rng.standard_normal((50_000, 2)) * 1e3
+    got = outer_sum(a, b)
+    with kernel.disabled():
+        want = outer_sum(a, b)
+    assert not np.array_equal(got, np.zeros((2, 2)))
+    # round-off of a sum: relative to the sum of the terms' magnitudes
+    assert np.all(np.abs(got - want) <= 1e-12 * (np.abs(a).T @ np.abs(b)))

@@ -16,6 +16,8 @@
  *                  scipy's connected_components.
  *  id_table, rows_of_ids, contact_geometry  Snapshot.validated's id lookups and contact
  *                  image shifts in one pass each.
+ *  contact_sums, edge_sums  the sums of the stress (8), (4), the orientation statistics,
+ *                  the identity (25) and the increment (19) in one pass each.
  *
  * Arrays come in through the buffer protocol (no numpy headers at build time); the Python
  * side allocates the outputs and checks dtypes and sizes.
@@ -971,6 +973,134 @@ done:
     return ret;
 }
 
+/* ------------------------------------------------------------------------------------ */
+/* sums over the contacts                                                                 */
+/* ------------------------------------------------------------------------------------ */
+
+#define N_CONTACT_SUMS 20
+#define SUM_BLOCK 256
+
+/* contact_sums(force float64[2M], l float64[2M], l_sign, shift int64[2M] or empty, H
+ * float64[4], out float64[20]): the sums over contacts of the stress (8), sum f_i l_j
+ * (out[0:4], l = l_sign * the given l), of the periodic boundary stress (4), sum f_i (H n)_j
+ * (out[4:8], zero without shifts), and of the orientation statistics with n = l / |l|,
+ * c = nx^2 - ny^2, s = 2 nx ny, fn = -f.n, ft = fy nx - fx ny: out[8:14] = M, sum c,
+ * sum s, sum c c, sum c s, sum s s; out[14:20] = sum fn, sum c fn, sum s fn, sum ft,
+ * sum c ft, sum s ft. The terms from n = l / |l| (the numpy path rounds them its own way),
+ * summed by blocks: the two paths agree to round-off. */
+static PyObject *contact_sums(PyObject *self, PyObject *args)
+{
+    Py_buffer fb, lb, sb, Hb, ob;
+    double sign;
+    if (!PyArg_ParseTuple(args, "y*y*dy*y*w*", &fb, &lb, &sign, &sb, &Hb, &ob))
+        return NULL;
+    Py_buffer *all[] = {&fb, &lb, &sb, &Hb, &ob};
+    PyObject *ret = NULL;
+    Py_ssize_t m = fb.len / 16;
+    int has_shift = sb.len != 0;
+    if (check_buffer(&lb, 2 * m, 8, "l") || (has_shift && check_buffer(&sb, 2 * m, 8, "shift")) ||
+        check_buffer(&Hb, 4, 8, "H") || check_buffer(&ob, N_CONTACT_SUMS, 8, "out"))
+        goto done;
+    const double *f = fb.buf, *lv = lb.buf, *H = Hb.buf;
+    const int64_t *sh = sb.buf;
+    double *out = ob.buf;
+    Py_BEGIN_ALLOW_THREADS
+    double total[N_CONTACT_SUMS] = {0};
+    const double ha = H[0], hb = H[1], hc = H[2], hd = H[3];
+    for (Py_ssize_t lo = 0; lo < m; lo += SUM_BLOCK) {
+        Py_ssize_t hi = lo + SUM_BLOCK < m ? lo + SUM_BLOCK : m;
+        double b[N_CONTACT_SUMS] = {0};
+        for (Py_ssize_t k = lo; k < hi; k++) {
+            double fx = f[2 * k], fy = f[2 * k + 1];
+            double lx = sign * lv[2 * k], ly = sign * lv[2 * k + 1];
+            b[0] += fx * lx;
+            b[1] += fx * ly;
+            b[2] += fy * lx;
+            b[3] += fy * ly;
+            if (has_shift) {
+                double nxs = (double)sh[2 * k], nys = (double)sh[2 * k + 1];
+                double tx = nxs * ha + hb * nys, ty = nys * hd;
+                if (hc != 0.0)
+                    ty += hc * nxs;
+                b[4] += fx * tx;
+                b[5] += fx * ty;
+                b[6] += fy * tx;
+                b[7] += fy * ty;
+            }
+            double inv = 1.0 / sqrt(lx * lx + ly * ly);
+            double nx = lx * inv, ny = ly * inv;
+            double c = nx * nx - ny * ny, s = 2.0 * nx * ny;
+            double fn = -(fx * nx + fy * ny), ft = fy * nx - fx * ny;
+            b[9] += c;
+            b[10] += s;
+            b[11] += c * c;
+            b[12] += c * s;
+            b[13] += s * s;
+            b[14] += fn;
+            b[15] += c * fn;
+            b[16] += s * fn;
+            b[17] += ft;
+            b[18] += c * ft;
+            b[19] += s * ft;
+        }
+        b[8] = (double)(hi - lo);
+        for (int i = 0; i < N_CONTACT_SUMS; i++)
+            total[i] += b[i];
+    }
+    for (int i = 0; i < N_CONTACT_SUMS; i++)
+        out[i] = total[i];
+    Py_END_ALLOW_THREADS
+    ret = Py_None;
+    Py_INCREF(ret);
+done:
+    for (size_t i = 0; i < sizeof all / sizeof all[0]; i++)
+        PyBuffer_Release(all[i]);
+    return ret;
+}
+
+/* edge_sums(a float64[2E], b float64[2E], out float64[4]): sum a_i b_j over the rows (the
+ * sums of (19) and (25)), by blocks. */
+static PyObject *edge_sums(PyObject *self, PyObject *args)
+{
+    Py_buffer ab, bb, ob;
+    if (!PyArg_ParseTuple(args, "y*y*w*", &ab, &bb, &ob))
+        return NULL;
+    PyObject *ret = NULL;
+    Py_ssize_t m = ab.len / 16;
+    if (check_buffer(&bb, 2 * m, 8, "b") || check_buffer(&ob, 4, 8, "out"))
+        goto done;
+    const double *a = ab.buf, *b = bb.buf;
+    double *out = ob.buf;
+    Py_BEGIN_ALLOW_THREADS
+    double t0 = 0, t1 = 0, t2 = 0, t3 = 0;
+    for (Py_ssize_t lo = 0; lo < m; lo += SUM_BLOCK) {
+        Py_ssize_t hi = lo + SUM_BLOCK < m ? lo + SUM_BLOCK : m;
+        double s0 = 0, s1 = 0, s2 = 0, s3 = 0;
+        for (Py_ssize_t k = lo; k < hi; k++) {
+            s0 += a[2 * k] * b[2 * k];
+            s1 += a[2 * k] * b[2 * k + 1];
+            s2 += a[2 * k + 1] * b[2 * k];
+            s3 += a[2 * k + 1] * b[2 * k + 1];
+        }
+        t0 += s0;
+        t1 += s1;
+        t2 += s2;
+        t3 += s3;
+    }
+    out[0] = t0;
+    out[1] = t1;
+    out[2] = t2;
+    out[3] = t3;
+    Py_END_ALLOW_THREADS
+    ret = Py_None;
+    Py_INCREF(ret);
+done:
+    PyBuffer_Release(&ab);
+    PyBuffer_Release(&bb);
+    PyBuffer_Release(&ob);
+    return ret;
+}
+
 /* find(data, offset, marker) -> position of the first marker at or after offset, or -1:
  * memchr for its first byte (rare in numeric rows), then a compare. */
 static PyObject *find(PyObject *self, PyObject *args)
@@ -1130,6 +1260,9 @@ static PyMethodDef methods[] = {
      "line_end(data, offset, n) -> (offset past the n-th newline or -1, newlines found)"},
     {"union_edges", union_edges, METH_VARARGS, "union_edges(parent, a, b, alive)"},
     {"id_table", id_table, METH_VARARGS, "id_table(ids, lo, table) -> unique"},
+    {"contact_sums", contact_sums, METH_VARARGS,
+     "contact_sums(force, l, l_sign, shift, H, out[20])"},
+    {"edge_sums", edge_sums, METH_VARARGS, "edge_sums(a, b, out[4])"},
     {"rows_of_ids", rows_of_ids, METH_VARARGS,
      "rows_of_ids(ids, lo, table, rows) -> (number unknown, first unknown)"},
     {"contact_geometry", contact_geometry, METH_VARARGS,

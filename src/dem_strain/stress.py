@@ -10,9 +10,38 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import kernel
 from .network import CONTACT, WALL, ContactNetwork
 from .snapshot import Snapshot
 from .tensor2 import Tensor2, outer_sum
+
+
+def contact_sums(snapshot: Snapshot) -> np.ndarray | None:
+    """The sums over the particle contacts behind (8), (4) and the orientation statistics,
+    in one pass of the compiled kernel (cached on the snapshot); None without the kernel
+    or the contacts. out[0:4]: sum f_i l_j (8); out[4:8]: sum f_i (H n)_j (4), periodic;
+    out[8:14]: M, sum c, sum s, sum c c, sum c s, sum s s with c = cos 2 phi, s = sin 2 phi
+    of l; out[14:20]: sum fn, sum c fn, sum s fn, sum ft, sum c ft, sum s ft, with
+    fn = -f.n, ft = f.t (see :func:`dem_strain.trajectory.analyze_frame`)."""
+    compiled = kernel.get()
+    if compiled is None or snapshot.n_contacts == 0:
+        return None
+    cached = snapshot._cache.get("contact_sums")
+    if cached is None:
+        c = snapshot.contacts
+        if c.branch is not None:  # l = -branch, as contact_vectors()
+            l, sign = c.branch, -1.0
+        else:
+            l, sign = snapshot.branch_vectors(), 1.0
+        shift = snapshot.contact_shifts() if snapshot.cell.periodic else np.zeros((0, 2), np.int64)
+        cached = np.empty(20)
+        compiled.contact_sums(np.ascontiguousarray(c.force, np.float64),
+                              np.ascontiguousarray(l, np.float64), sign,
+                              np.ascontiguousarray(shift, np.int64),
+                              np.ascontiguousarray(snapshot.cell.matrix), cached)
+        cached.setflags(write=False)
+        snapshot._cache["contact_sums"] = cached
+    return cached
 
 
 def stress_internal(snapshot: Snapshot) -> Tensor2:
@@ -23,10 +52,14 @@ def stress_internal(snapshot: Snapshot) -> Tensor2:
     equals the LAMMPS pair virial (sign flipped). Uses the contacts' own branch vectors when
     given (see :meth:`Snapshot.contact_vectors`).
     """
+    sums = contact_sums(snapshot)
     c = snapshot.contacts
-    # l = -branch when the contacts carry it: negate the 2x2 sum, not the (M, 2) rows
-    total = (-outer_sum(c.force, c.branch) if c.branch is not None
-             else outer_sum(c.force, snapshot.contact_vectors()))
+    if sums is not None:
+        total = sums[0:4].reshape(2, 2).copy()
+    else:
+        # l = -branch when the contacts carry it: negate the 2x2 sum, not the (M, 2) rows
+        total = (-outer_sum(c.force, c.branch) if c.branch is not None
+                 else outer_sum(c.force, snapshot.contact_vectors()))
     w = snapshot.wall_contacts
     if w is not None and len(w):
         total += outer_sum(w.force, w.point - snapshot.positions[snapshot.wall_indices()])
@@ -43,9 +76,13 @@ def stress_boundary(snapshot: Snapshot) -> Tensor2:
     forces: zero.
     """
     if snapshot.cell.periodic:
-        # sum_c f_i (H n)_j = (sum_c f_i n_k) H_jk: one product with the integer shifts
-        total = outer_sum(snapshot.contacts.force,
-                          snapshot.contact_shifts().astype(float)) @ snapshot.cell.matrix.T
+        sums = contact_sums(snapshot)
+        if sums is not None:
+            total = sums[4:8].reshape(2, 2).copy()
+        else:
+            # sum_c f_i (H n)_j = (sum_c f_i n_k) H_jk: one product with the integer shifts
+            total = outer_sum(snapshot.contacts.force,
+                              snapshot.contact_shifts().astype(float)) @ snapshot.cell.matrix.T
     elif snapshot.wall_contacts is not None and len(snapshot.wall_contacts):
         total = outer_sum(snapshot.wall_contacts.force, snapshot.wall_contacts.point)
     else:
@@ -93,5 +130,5 @@ def non_uniform_forces(network: ContactNetwork) -> np.ndarray:
     return f - uniform_stress_forces(network, sigma)
 
 
-__all__ = ["stress_internal", "stress_boundary", "stress_equilibrium_gap",
+__all__ = ["contact_sums", "stress_internal", "stress_boundary", "stress_equilibrium_gap",
            "uniform_stress_forces", "network_contact_forces", "non_uniform_forces"]

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import kernel
+
 
 class Tensor2:
     """A 2D second-order tensor, ``t[i][j]``; read-only.
@@ -82,7 +84,17 @@ class Tensor2:
 
 def outer_sum(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """sum_c a_i^c b_j^c over the rows of two (M, 2) arrays: the sums of eqs. (8) and (19)."""
+    if len(a) >= _KERNEL_ROWS and a.dtype == b.dtype == np.float64 and a.shape == b.shape \
+            and a.flags.c_contiguous and b.flags.c_contiguous:
+        compiled = kernel.get()
+        if compiled is not None:  # one pass; BLAS reads strided columns
+            out = np.empty((2, 2))
+            compiled.edge_sums(a, b, out)
+            return out
     return a.T @ b if len(a) else np.zeros((2, 2))  # BLAS: 10x einsum at 10^6 rows
+
+
+_KERNEL_ROWS = 4096  # below, the call costs more than it saves
 
 
 __all__ = ["Tensor2", "outer_sum"]

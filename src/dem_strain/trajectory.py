@@ -18,7 +18,7 @@ from .network import ContactNetwork
 from .snapshot import Snapshot
 from .tensor2 import Tensor2
 from .strain import Increment, identity_residual
-from .stress import stress_boundary, stress_internal
+from .stress import contact_sums, stress_boundary, stress_internal
 
 
 INCREMENT_COLUMNS = ["from", "to", "t_xx", "t_xy", "t_yx", "t_yy", "tb_xx", "tb_xy", "tb_yx",
@@ -228,12 +228,18 @@ def _orientation_statistics(snapshot: Snapshot) -> dict:
     :func:`dem_strain.fabric.anisotropy` (which define them), by closed forms that cost a
     few passes over the contacts: cos 2 phi = nx^2 - ny^2, sin 2 phi = 2 nx ny instead of
     atan2 and cos/sin, and the least-squares fits by their 3x3 / 2x2 normal equations
-    instead of an SVD of the (M, 3) basis. Degenerate fits go to the fabric module.
+    instead of an SVD of the (M, 3) basis (the sums in one pass of the compiled kernel when
+    there is one, :func:`dem_strain.stress.contact_sums`). Degenerate fits go to the fabric
+    module.
     """
-    from .fabric import Anisotropy, second_harmonic, anisotropy, fabric_tensor
     m = snapshot.n_contacts
     if m < 3:
         return {}
+    k = contact_sums(snapshot)  # the compiled kernel: one pass over the contacts
+    if k is not None:
+        sums = np.array([[k[8], k[9], k[10]], [k[9], k[11], k[12]], [k[10], k[12], k[13]]])
+        rhs = np.array([[k[14], k[17]], [k[15], k[18]], [k[16], k[19]]])
+        return _orientation_from_sums(snapshot, m, sums, rhs)
     # contiguous 1-D columns and dot products: at 10^4 contacts each numpy call costs more
     # than its arithmetic, and (M, 3) products go through strided BLAS
     branch = snapshot.contacts.branch
@@ -262,14 +268,21 @@ def _orientation_statistics(snapshot: Snapshot) -> dict:
     sc, ss = float(c2.sum()), float(s2.sum())
     scc, scs, sss = float(c2 @ c2), float(c2 @ s2), float(s2 @ s2)
     sums = np.array([[m, sc, ss], [sc, scc, scs], [ss, scs, sss]], dtype=float)
-    fab = np.array([[0.5 * (1.0 + sc / m), 0.5 * ss / m],
-                    [0.5 * ss / m, 0.5 * (1.0 - sc / m)]])
     rhs = np.array([[float(fn.sum()), float(ft.sum())], [float(c2 @ fn), float(c2 @ ft)],
                     [float(s2 @ fn), float(s2 @ ft)]])
+    return _orientation_from_sums(snapshot, m, sums, rhs)
+
+
+def _orientation_from_sums(snapshot: Snapshot, m: int, sums: np.ndarray,
+                           rhs: np.ndarray) -> dict:
+    """Fabric and anisotropy from the normal equations: ``sums`` = B^T B and ``rhs`` =
+    B^T [fn ft] for the basis B = [1, cos 2 phi, sin 2 phi] of the contacts."""
+    from .fabric import Anisotropy, second_harmonic, anisotropy, fabric_tensor
+    fab = np.array([[0.5 * (1.0 + sums[0, 1] / m), 0.5 * sums[0, 2] / m],
+                    [0.5 * sums[0, 2] / m, 0.5 * (1.0 - sums[0, 1] / m)]])
     if not (np.all(np.isfinite(sums)) and np.linalg.cond(sums) < 1e8):
-        if l is None:
-            l = snapshot.contact_vectors()
-        return {"fabric": fabric_tensor(l), "anisotropy": anisotropy(snapshot).as_dict()}
+        return {"fabric": fabric_tensor(snapshot.contact_vectors()),
+                "anisotropy": anisotropy(snapshot).as_dict()}
     cn = np.linalg.solve(sums, rhs[:, 0])
     ct = np.linalg.solve(sums[1:, 1:], rhs[1:, 1])
     a, theta_a = second_harmonic(2 * (fab[0, 0] - fab[1, 1]), 4 * fab[0, 1])
