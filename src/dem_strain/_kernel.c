@@ -8,8 +8,8 @@
  *                  and by angle at the vertex, then next(u -> v) = the half-edge before
  *                  v -> u counter-clockwise at v.
  *  walk_faces      the cycles of that permutation (the faces), numbered in order of their
- *                  smallest half-edge, each walked once from it: root, size, area, moments.
- *  polygon_vectors the polygon vectors (20) from the face centroids.
+ *                  smallest half-edge, each walked from it: root, size, area, moments,
+ *                  centroid, and the polygon vectors (20).
  *  has_duplicate_contacts  whether two contacts join the same pair with the same shift.
  *  find            the first occurrence of a marker (the next frame's 'ITEM:').
  *  union_edges, component_labels  connected components (union-find), labelled like
@@ -529,34 +529,41 @@ done:
 
 /* walk_faces(etail, ehead, evec float64[2E], eshift int64[2E], nxt int64[2E], pos
  *            float64[2V], H float64[4] (row-major), face out int64[2E], root out, size out
- *            (int64[2E], the first F used), rel out float64[4E], twice_area out float64[2E],
- *            moment out float64[4E]) -> (F, number of faces that wrap around the cell).
+ *            (int64[2E], the first F used), twice_area out float64[2E], moment out,
+ *            centroid_rel out (float64[4E], the first 2F used), h out float64[2E])
+ *   -> (F, number of faces that wrap around the cell).
  *
  * The cycles of next are the faces, numbered in order of their smallest half-edge (the
- * root). Each is walked once from its root: the tail of every half-edge in the root's image
+ * root). Each is walked from its root: the tail of every half-edge in the root's image
  * (rel = x_tail + H m - x_root, m the image shifts passed so far), the shoelace sum of
- * twice its area and the first moments (2 rel + l)(rel x l) of its triangles. A face
- * wraps if its image shifts do not sum to zero. */
+ * twice its area and the first moments (2 rel + l)(rel x l) of its triangles, the centroid
+ * moment / (6 area) relative to the root's tail; then walked again (in cache) for the
+ * polygon vectors (20), h = -e g with g from the centroid of the left face (holding 2e) to
+ * that of the right face (holding 2e + 1). A face of non-positive area is the outer face
+ * of a planar network (any other is an error the caller reports): its side of a boundary
+ * edge is the edge's midpoint (eq. (17)). A face wraps if its image shifts do not sum to
+ * zero. */
 static PyObject *walk_faces(PyObject *self, PyObject *args)
 {
-    Py_buffer tb, hb_, vb, sb, nb, pb, Hb, fb, rb, zb, relb, ab, mb;
-    if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*y*w*w*w*w*w*w*", &tb, &hb_, &vb, &sb, &nb,
-                          &pb, &Hb, &fb, &rb, &zb, &relb, &ab, &mb))
+    Py_buffer tb, hb_, vb, sb, nb, pb, Hb, fb, rb, zb, ab, mb, cb, gb;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*y*w*w*w*w*w*w*w*", &tb, &hb_, &vb, &sb, &nb,
+                          &pb, &Hb, &fb, &rb, &zb, &ab, &mb, &cb, &gb))
         return NULL;
-    Py_buffer *all[] = {&tb, &hb_, &vb, &sb, &nb, &pb, &Hb, &fb, &rb, &zb, &relb, &ab, &mb};
+    Py_buffer *all[] = {&tb, &hb_, &vb, &sb, &nb, &pb, &Hb, &fb, &rb, &zb, &ab, &mb, &cb, &gb};
     PyObject *ret = NULL;
+    double *tl = NULL;
     Py_ssize_t ne = tb.len / 8, n = 2 * ne, nv = pb.len / 16;
     if (check_buffer(&hb_, ne, 8, "head") || check_buffer(&vb, 2 * ne, 8, "vec") ||
         check_buffer(&sb, 2 * ne, 8, "shift") || check_buffer(&nb, n, 8, "nxt") ||
         check_buffer(&Hb, 4, 8, "H") || check_buffer(&fb, n, 8, "face") ||
         check_buffer(&rb, n, 8, "root") || check_buffer(&zb, n, 8, "size") ||
-        check_buffer(&relb, 2 * n, 8, "rel") || check_buffer(&ab, n, 8, "twice_area") ||
-        check_buffer(&mb, 2 * n, 8, "moment"))
+        check_buffer(&ab, n, 8, "twice_area") || check_buffer(&mb, 2 * n, 8, "moment") ||
+        check_buffer(&cb, 2 * n, 8, "centroid_rel") || check_buffer(&gb, 2 * ne, 8, "h"))
         goto done;
     const int64_t *etail = tb.buf, *ehead = hb_.buf, *es = sb.buf, *nxt = nb.buf;
     const double *vec = vb.buf, *pos = pb.buf, *H = Hb.buf;
     int64_t *face = fb.buf, *root = rb.buf, *size = zb.buf;
-    double *rel = relb.buf, *area2 = ab.buf, *moment = mb.buf;
+    double *area2 = ab.buf, *moment = mb.buf, *cen = cb.buf, *hout = gb.buf;
     for (Py_ssize_t e = 0; e < ne; e++) {
         if (etail[e] < 0 || etail[e] >= nv || ehead[e] < 0 || ehead[e] >= nv) {
             PyErr_SetString(PyExc_ValueError, "walk_faces: vertex out of range");
@@ -568,6 +575,11 @@ static PyObject *walk_faces(PyObject *self, PyObject *args)
             PyErr_SetString(PyExc_ValueError, "walk_faces: next out of range");
             goto done;
         }
+    }
+    tl = scratch(sizeof(double) * 2 * (size_t)(ne ? ne : 1), 0);
+    if (!tl) {
+        PyErr_NoMemory();
+        goto done;
     }
     Py_ssize_t nf = 0, wraps = 0;
     int bad = 0;
@@ -592,8 +604,6 @@ static PyObject *walk_faces(PyObject *self, PyObject *args)
                 x += (double)mx * H[0] + (double)my * H[1];
                 y += (double)mx * H[2] + (double)my * H[3];
             }
-            rel[2 * g] = x;
-            rel[2 * g + 1] = y;
             double sign = HE_SIGN(g);
             double lx = sign * vec[2 * e], ly = sign * vec[2 * e + 1];
             double cross = x * ly - y * lx;
@@ -610,13 +620,60 @@ static PyObject *walk_faces(PyObject *self, PyObject *args)
             g = nxt[g];
             k++;
         } while (g != r);
+        if (bad)
+            break;
         root[nf] = r;
         size[nf] = k;
         area2[nf] = a;
         moment[2 * nf] = sx;
         moment[2 * nf + 1] = sy;
         wraps += (mx | my) != 0;
+        /* centroid as numpy's moment / (6.0 * area), area = 0.5 * twice_area */
+        const double denom = 6.0 * (0.5 * a);
+        const double cx = sx / denom, cy = sy / denom;
+        const int outer = 0.5 * a <= 0.0;
+        cen[2 * nf] = cx;
+        cen[2 * nf + 1] = cy;
+        /* again round the face: its side of each edge's g, as polygon_vectors did */
+        mx = my = 0;
+        g = r;
+        do {
+            int64_t t = HE_TAIL(g), e = g >> 1;
+            double lx = vec[2 * e], ly = vec[2 * e + 1]; /* along 2e; 2e + 1 runs along -l */
+            double tx, ty;
+            if (outer) {
+                tx = 0.5 * ((g & 1) ? -lx : lx);
+                ty = 0.5 * ((g & 1) ? -ly : ly);
+            } else {
+                double x = pos[2 * t] - rx, y = pos[2 * t + 1] - ry;
+                if (mx | my) {
+                    x += (double)mx * H[0] + (double)my * H[1];
+                    y += (double)mx * H[2] + (double)my * H[3];
+                }
+                tx = cx - x;
+                ty = cy - y;
+            }
+            if (g & 1) { /* right face: g = (to its centroid + l) - to the left centroid */
+                hout[2 * e] = tx + lx;
+                hout[2 * e + 1] = ty + ly;
+                mx -= es[2 * e];
+                my -= es[2 * e + 1];
+            } else {
+                tl[2 * e] = tx;
+                tl[2 * e + 1] = ty;
+                mx += es[2 * e];
+                my += es[2 * e + 1];
+            }
+            g = nxt[g];
+        } while (g != r);
         nf++;
+    }
+    if (!bad) {
+        for (Py_ssize_t e = 0; e < ne; e++) { /* h = -e g, eq. (20) */
+            double gx = hout[2 * e] - tl[2 * e], gy = hout[2 * e + 1] - tl[2 * e + 1];
+            hout[2 * e] = -gy;
+            hout[2 * e + 1] = gx;
+        }
     }
     Py_END_ALLOW_THREADS
     if (bad) {
@@ -625,6 +682,7 @@ static PyObject *walk_faces(PyObject *self, PyObject *args)
     }
     ret = Py_BuildValue("nn", nf, wraps);
 done:
+    free(tl);
     for (size_t i = 0; i < sizeof all / sizeof all[0]; i++)
         PyBuffer_Release(all[i]);
     return ret;
@@ -1131,65 +1189,6 @@ static PyObject *find(PyObject *self, PyObject *args)
     return PyLong_FromSsize_t(found);
 }
 
-/* polygon_vectors(face int64[2E], rel float64[4E], evec float64[2E], centroid_rel
- * float64[2F], outer, h out float64[2E]): h = -e g (eq. (20) of Kruyt & Rothenburg 1996)
- * with g from the centroid of the left face (holding 2e) to that of the right face
- * (holding 2e + 1); the outer face's side of a boundary edge is its midpoint (eq. (17)). */
-static PyObject *polygon_vectors(PyObject *self, PyObject *args)
-{
-    Py_buffer fb, relb, vb, cb, hb;
-    Py_ssize_t outer;
-    if (!PyArg_ParseTuple(args, "y*y*y*y*nw*", &fb, &relb, &vb, &cb, &outer, &hb))
-        return NULL;
-    Py_buffer *all[] = {&fb, &relb, &vb, &cb, &hb};
-    PyObject *ret = NULL;
-    Py_ssize_t n = fb.len / 8, nf = cb.len / 16;
-    if (check_buffer(&relb, 2 * n, 8, "rel") || check_buffer(&vb, n, 8, "evec") ||
-        check_buffer(&hb, n, 8, "h") || (n & 1))
-        goto done;
-    const int64_t *face = fb.buf;
-    const double *rel = relb.buf, *vec = vb.buf, *cen = cb.buf;
-    double *h = hb.buf;
-    for (Py_ssize_t k = 0; k < n; k++) {
-        if (face[k] < 0 || face[k] >= nf) {
-            PyErr_SetString(PyExc_ValueError, "polygon_vectors: face out of range");
-            goto done;
-        }
-    }
-    Py_BEGIN_ALLOW_THREADS
-    for (Py_ssize_t e = 0; e < n / 2; e++) {
-        Py_ssize_t l = 2 * e, r = 2 * e + 1;
-        double tlx, tly, trx, try_;
-        double lx = vec[2 * e], ly = vec[2 * e + 1]; /* along half-edge 2e; 2e + 1: -l */
-        if (face[l] == outer) {
-            tlx = 0.5 * lx;
-            tly = 0.5 * ly;
-        } else {
-            tlx = cen[2 * face[l]] - rel[2 * l];
-            tly = cen[2 * face[l] + 1] - rel[2 * l + 1];
-        }
-        if (face[r] == outer) {
-            trx = 0.5 * -lx;
-            try_ = 0.5 * -ly;
-        } else {
-            trx = cen[2 * face[r]] - rel[2 * r];
-            try_ = cen[2 * face[r] + 1] - rel[2 * r + 1];
-        }
-        double gx = trx + lx, gy = try_ + ly;
-        gx -= tlx;
-        gy -= tly;
-        h[2 * e] = -gy;
-        h[2 * e + 1] = gx;
-    }
-    Py_END_ALLOW_THREADS
-    ret = Py_None;
-    Py_INCREF(ret);
-done:
-    for (size_t i = 0; i < sizeof all / sizeof all[0]; i++)
-        PyBuffer_Release(all[i]);
-    return ret;
-}
-
 /* keep_freed_memory(mmap_threshold, trim_threshold) -> bool: glibc malloc serves blocks
  * below mmap_threshold from the heap and keeps up to trim_threshold of free heap instead of
  * returning it to the system, so arrays freed and allocated again frame after frame are not
@@ -1249,10 +1248,8 @@ static PyMethodDef methods[] = {
     {"next_half_edges", next_half_edges, METH_VARARGS,
      "next_half_edges(tail, head, vec, n_vertices, nxt) -> -1 or a vertex with a tie"},
     {"walk_faces", walk_faces, METH_VARARGS,
-     "walk_faces(tail, head, vec, shift, nxt, pos, H, face, root, size, rel, twice_area, "
-     "moment) -> (number of faces, number wrapping)"},
-    {"polygon_vectors", polygon_vectors, METH_VARARGS,
-     "polygon_vectors(face, rel, vec, centroid_rel, outer, h)"},
+     "walk_faces(tail, head, vec, shift, nxt, pos, H, face, root, size, twice_area, "
+     "moment, centroid_rel, h) -> (number of faces, number wrapping)"},
     {"has_duplicate_contacts", has_duplicate_contacts, METH_VARARGS,
      "has_duplicate_contacts(i1, i2, shift, n_particles) -> bool"},
     {"find", find, METH_VARARGS, "find(data, offset, marker) -> position or -1"},
