@@ -405,7 +405,7 @@ static int check_buffer(Py_buffer *b, Py_ssize_t items, Py_ssize_t size, const c
 #define HE_SIGN(h) (((h) & 1) ? -1.0 : 1.0)
 
 /* next_half_edges(etail int64[E], ehead int64[E], evec float64[2E], n_vertices, nxt out
- * int64[2E]) -> -1, or the smallest vertex that two half-edges leave in exactly the same
+ * int32[2E]) -> -1, or the smallest vertex that two half-edges leave in exactly the same
  * direction. */
 static PyObject *next_half_edges(PyObject *self, PyObject *args)
 {
@@ -415,14 +415,19 @@ static PyObject *next_half_edges(PyObject *self, PyObject *args)
         return NULL;
     Py_ssize_t ne = et_b.len / 8, n = 2 * ne;
     PyObject *ret = NULL;
-    int64_t *start = NULL, *sorted = NULL;
+    int64_t *start = NULL;
+    int32_t *sorted = NULL;
     double *angle = NULL;
     if (check_buffer(&eh_b, ne, 8, "head") || check_buffer(&vec_b, 2 * ne, 8, "vec") ||
-        check_buffer(&nxt_b, n, 8, "nxt") || nv < 0)
+        check_buffer(&nxt_b, n, 4, "nxt") || nv < 0)
         goto done;
+    if (n >= INT32_MAX) {
+        PyErr_SetString(PyExc_OverflowError, "next_half_edges: too many half-edges for int32");
+        goto done;
+    }
     const int64_t *etail = et_b.buf, *ehead = eh_b.buf;
     const double *vec = vec_b.buf;
-    int64_t *nxt = nxt_b.buf;
+    int32_t *nxt = nxt_b.buf;
     for (Py_ssize_t e = 0; e < ne; e++) {
         if (etail[e] < 0 || etail[e] >= nv || ehead[e] < 0 || ehead[e] >= nv) {
             PyErr_SetString(PyExc_ValueError, "next_half_edges: vertex out of range");
@@ -430,7 +435,7 @@ static PyObject *next_half_edges(PyObject *self, PyObject *args)
         }
     }
     start = scratch(((size_t)nv + 1) * sizeof(int64_t), 1);
-    sorted = scratch(sizeof(int64_t) * (size_t)n, 0);
+    sorted = scratch(sizeof(int32_t) * (size_t)n, 0);
     angle = scratch(sizeof(double) * (size_t)n, 0);
     if (!start || !sorted || !angle) {
         PyErr_NoMemory();
@@ -449,10 +454,10 @@ static PyObject *next_half_edges(PyObject *self, PyObject *args)
     for (Py_ssize_t e = 0; e < ne; e++) {
         double x = vec[2 * e], y = vec[2 * e + 1];
         int64_t k = start[etail[e]]++;
-        sorted[k] = 2 * e;
+        sorted[k] = (int32_t)(2 * e);
         angle[k] = pseudo_angle(x, y);
         k = start[ehead[e]]++;
-        sorted[k] = 2 * e + 1;
+        sorted[k] = (int32_t)(2 * e + 1);
         angle[k] = pseudo_angle(-x, -y);
     }
     /* start[v] is now the end of v's run; runs sorted by angle, ties reported */
@@ -478,12 +483,13 @@ static PyObject *next_half_edges(PyObject *self, PyObject *args)
             qsort(slots, (size_t)d, sizeof(Slot), slot_cmp);
             for (int64_t i = 0; i < d; i++) {
                 angle[lo + i] = slots[i].angle;
-                sorted[lo + i] = slots[i].he;
+                sorted[lo + i] = (int32_t)slots[i].he;
             }
         } else {
             for (int64_t i = lo + 1; i < hi; i++) { /* insertion sort: degrees are small */
                 double a = angle[i];
-                int64_t h = sorted[i], j = i - 1;
+                int32_t h = sorted[i];
+                int64_t j = i - 1;
                 while (j >= lo && angle[j] > a) {
                     angle[j + 1] = angle[j];
                     sorted[j + 1] = sorted[j];
@@ -504,7 +510,7 @@ static PyObject *next_half_edges(PyObject *self, PyObject *args)
         /* prev of the run's k-th is its (k-1)-th, of the first the last; next(h) is the
          * prev of h's twin h ^ 1 */
         for (int64_t i = lo; i < hi; i++) {
-            int64_t prev = sorted[i == lo ? hi - 1 : i - 1];
+            int32_t prev = sorted[i == lo ? hi - 1 : i - 1];
             nxt[sorted[i] ^ 1] = prev;
         }
         lo = hi;
@@ -527,8 +533,8 @@ done:
     return ret;
 }
 
-/* walk_faces(etail, ehead, evec float64[2E], eshift int64[2E], nxt int64[2E], pos
- *            float64[2V], H float64[4] (row-major), face out int64[2E], root out, size out
+/* walk_faces(etail, ehead, evec float64[2E], eshift int64[2E], nxt int32[2E], pos
+ *            float64[2V], H float64[4] (row-major), face out int32[2E], root out, size out
  *            (int64[2E], the first F used), twice_area out float64[2E], moment out,
  *            centroid_rel out (float64[4E], the first 2F used), h out float64[2E])
  *   -> (F, number of faces that wrap around the cell).
@@ -554,15 +560,21 @@ static PyObject *walk_faces(PyObject *self, PyObject *args)
     double *tl = NULL;
     Py_ssize_t ne = tb.len / 8, n = 2 * ne, nv = pb.len / 16;
     if (check_buffer(&hb_, ne, 8, "head") || check_buffer(&vb, 2 * ne, 8, "vec") ||
-        check_buffer(&sb, 2 * ne, 8, "shift") || check_buffer(&nb, n, 8, "nxt") ||
-        check_buffer(&Hb, 4, 8, "H") || check_buffer(&fb, n, 8, "face") ||
+        check_buffer(&sb, 2 * ne, 8, "shift") || check_buffer(&nb, n, 4, "nxt") ||
+        check_buffer(&Hb, 4, 8, "H") || check_buffer(&fb, n, 4, "face") ||
         check_buffer(&rb, n, 8, "root") || check_buffer(&zb, n, 8, "size") ||
         check_buffer(&ab, n, 8, "twice_area") || check_buffer(&mb, 2 * n, 8, "moment") ||
         check_buffer(&cb, 2 * n, 8, "centroid_rel") || check_buffer(&gb, 2 * ne, 8, "h"))
         goto done;
-    const int64_t *etail = tb.buf, *ehead = hb_.buf, *es = sb.buf, *nxt = nb.buf;
+    if (n >= INT32_MAX) {
+        PyErr_SetString(PyExc_OverflowError, "walk_faces: too many half-edges for int32");
+        goto done;
+    }
+    const int64_t *etail = tb.buf, *ehead = hb_.buf, *es = sb.buf;
+    const int32_t *nxt = nb.buf;
     const double *vec = vb.buf, *pos = pb.buf, *H = Hb.buf;
-    int64_t *face = fb.buf, *root = rb.buf, *size = zb.buf;
+    int32_t *face = fb.buf;
+    int64_t *root = rb.buf, *size = zb.buf;
     double *area2 = ab.buf, *moment = mb.buf, *cen = cb.buf, *hout = gb.buf;
     for (Py_ssize_t e = 0; e < ne; e++) {
         if (etail[e] < 0 || etail[e] >= nv || ehead[e] < 0 || ehead[e] >= nv) {
@@ -597,7 +609,7 @@ static PyObject *walk_faces(PyObject *self, PyObject *args)
                 bad = 1;
                 break;
             }
-            face[g] = nf;
+            face[g] = (int32_t)nf;
             int64_t t = HE_TAIL(g), e = g >> 1;
             double x = pos[2 * t] - rx, y = pos[2 * t + 1] - ry;
             if (mx | my) {

@@ -49,10 +49,12 @@ def _unwrapped_pair(ref: Snapshot, cur: Snapshot, rows_ref: np.ndarray):
     if not ref.cell.periodic:
         return x0, x1, np.zeros_like(x0, dtype=np.int64)
     s0 = ref.cell.fractional(x0)
-    s1 = cur.cell.fractional(x1)
-    ds = s1 - s0
+    ds = cur.cell.fractional(x1)
+    del x1
+    ds -= s0                  # in place: (N, 2) temporaries cost memory at 10^6 disks
     ds -= np.rint(ds)
-    return x0, cur.cell.cartesian(s0 + ds), np.zeros((len(x0), 2), np.int64)
+    s0 += ds
+    return x0, cur.cell.cartesian(s0), np.zeros((len(x0), 2), np.int64)
 
 
 class Increment:
@@ -116,7 +118,7 @@ class Increment:
         else:
             shift_unwrapped = g.shift
         dH = current.cell.matrix - ref.cell.matrix
-        dl = np.take(u, g.head, axis=0)
+        dl = np.take(u, g.head, axis=0)  # u[head] - u[tail] with one temporary, not two
         dl -= np.take(u, g.tail, axis=0)
         if dH.any():
             crossing = np.flatnonzero((shift_unwrapped[:, 0] != 0) | (shift_unwrapped[:, 1] != 0))

@@ -193,9 +193,14 @@ def face_roots(face: np.ndarray, n_faces: int) -> np.ndarray:
     return root
 
 
+def _kernel_for(graph: NetworkGraph):
+    """The compiled kernel, if there is one and the half-edges fit its int32 indices."""
+    return kernel.get() if 2 * graph.n_edges < 2 ** 31 - 1 else None
+
+
 def tessellate(graph: NetworkGraph) -> Tessellation:
     """Faces, areas, centroids and polygon vectors (20) of the network, vectorised."""
-    compiled = kernel.get()
+    compiled = _kernel_for(graph)
     if compiled is not None:
         return _faces_compiled(compiled, graph, _walk_compiled(compiled, graph))
     tail, vec = half_edge_tails(graph)  # shifts: only where faces cross the cell (below)
@@ -215,7 +220,7 @@ def tessellate_main_component(graph: NetworkGraph) -> tuple[NetworkGraph, Tessel
     ones' vertices, edges and faces dropped from the rotation system already built: the
     faces of the main component do not change.
     """
-    compiled = kernel.get()
+    compiled = _kernel_for(graph)
     if compiled is not None:
         return _main_component_compiled(compiled, graph)
     tail, vec = half_edge_tails(graph)
@@ -296,11 +301,11 @@ def _walk_compiled(compiled, graph: NetworkGraph) -> _Walk:
     head = np.ascontiguousarray(graph.head, np.int64)
     vec = np.ascontiguousarray(graph.edge_vector, np.float64)
     n = 2 * len(tail)
-    nxt = np.empty(n, np.int64)
+    nxt = np.empty(n, np.int32)  # int32: half the memory (the caller checked the size)
     tie = compiled.next_half_edges(tail, head, vec, graph.n_vertices, nxt)
     if tie >= 0:
         raise _same_direction(tie)
-    face, root, size = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.int64)
+    face, root, size = np.empty(n, np.int32), np.empty(n, np.int64), np.empty(n, np.int64)
     # per face: only the first n_faces rows are written (and so take memory)
     twice_area, moment, centroid_rel = np.empty(n), np.empty((n, 2)), np.empty((n, 2))
     h = np.empty((len(tail), 2))

@@ -245,13 +245,18 @@ def build_graph(snapshot: Snapshot, floating: bool = True) -> NetworkGraph:
     # compress/take along axis 0: ~5x faster than boolean or fancy row indexing
     vec = np.compress(keep_c, snapshot.branch_vectors(), axis=0)
     shift = np.compress(keep_c, snapshot.contact_shifts(), axis=0)
+    if snapshot.contacts.branch is not None:
+        # the graph holds its copy and the stress uses the contacts' own branch vectors:
+        # let the snapshot recompute them if asked again (an (M, 2) array less to hold)
+        snapshot._cache.pop("branch_vectors", None)
 
     positions = [np.take(snapshot.positions, rows, axis=0)]
-    vertex_kind = [np.full(len(rows), PARTICLE)]
+    # kinds and wall indices are small: int8 (8x less memory than the default int64)
+    vertex_kind = [np.full(len(rows), PARTICLE, np.int8)]
     particle = [rows]
-    wall_of_vertex = [np.full(len(rows), -1)]
+    wall_of_vertex = [np.full(len(rows), -1, np.int8)]
     tails, heads, vecs, shifts = [tail], [head], [vec], [shift]
-    kinds, contacts = [np.full(len(tail), CONTACT)], [contact_rows]
+    kinds, contacts = [np.full(len(tail), CONTACT, np.int8)], [contact_rows]
 
     if snapshot.walls is not None:
         walls = snapshot.walls
@@ -267,16 +272,16 @@ def build_graph(snapshot: Snapshot, floating: bool = True) -> NetworkGraph:
         wall_vertices = base + np.arange(n_pts)
         corner_vertices = base + n_pts + np.arange(4)
         positions += [points, walls.corners]
-        vertex_kind += [np.full(n_pts, WALL_POINT), np.full(4, CORNER)]
+        vertex_kind += [np.full(n_pts, WALL_POINT, np.int8), np.full(4, CORNER, np.int8)]
         particle += [np.full(n_pts + 4, -1)]
-        wall_of_vertex += [wall_index, np.full(4, -1)]
+        wall_of_vertex += [wall_index.astype(np.int8), np.full(4, -1, np.int8)]
         # particle -> wall point edges
         p_vertices = vertex_of_row[wall_rows[wc_rows]]
         tails.append(p_vertices)
         heads.append(wall_vertices)
         vecs.append(points - snapshot.positions[wall_rows[wc_rows]])
         shifts.append(np.zeros((n_pts, 2), np.int64))
-        kinds.append(np.full(n_pts, WALL))
+        kinds.append(np.full(n_pts, WALL, np.int8))
         contacts.append(wc_rows)
         # boundary sides, counter-clockwise: bottom (y=ylo) left->right, right wall upwards,
         # top right->left, left wall downwards; corners close each wall.
@@ -296,7 +301,7 @@ def build_graph(snapshot: Snapshot, floating: bool = True) -> NetworkGraph:
         heads.append(base + side_h)
         vecs.append(all_pos[side_h] - all_pos[side_t])
         shifts.append(np.zeros((len(side_t), 2), np.int64))
-        kinds.append(np.full(len(side_t), SIDE))
+        kinds.append(np.full(len(side_t), SIDE, np.int8))
         contacts.append(np.full(len(side_t), -1))
 
     def cat(parts, dtype=None):
@@ -305,11 +310,11 @@ def build_graph(snapshot: Snapshot, floating: bool = True) -> NetworkGraph:
         return out if dtype is None else out.astype(dtype, copy=False)
 
     return NetworkGraph(
-        positions=cat(positions), vertex_kind=cat(vertex_kind),
-        particle=cat(particle), wall_of_vertex=cat(wall_of_vertex),
+        positions=cat(positions), vertex_kind=cat(vertex_kind, np.int8),
+        particle=cat(particle), wall_of_vertex=cat(wall_of_vertex, np.int8),
         tail=cat(tails, np.int64), head=cat(heads, np.int64),
         edge_vector=cat(vecs), shift=cat(shifts, np.int64),
-        edge_kind=cat(kinds), contact=cat(contacts, np.int64),
+        edge_kind=cat(kinds, np.int8), contact=cat(contacts, np.int64),
         periodic=snapshot.cell.periodic, cell_matrix=snapshot.cell.matrix, pruning=pruning)
 
 
