@@ -404,3 +404,21 @@ def test_outer_sum_by_the_kernel_equals_blas():
     assert not np.array_equal(got, np.zeros((2, 2)))
     # round-off of a sum: relative to the sum of the terms' magnitudes
     assert np.all(np.abs(got - want) <= 1e-12 * (np.abs(a).T @ np.abs(b)))
+
+
+@needs_kernel
+@pytest.mark.parametrize("images", [False, True])
+@pytest.mark.parametrize("name", ["random torus", "triangular tilted", "disordered lattice"])
+def test_increment_by_the_kernel_equals_the_numpy_path(name, images):
+    from dem_strain.scenes import deformed
+    from dem_strain.strain import Increment
+    snap = dict(_scenes())[name]
+    cur = deformed(snap, [[2e-3, 5e-4], [0.0, -1e-3]], 0.0, seed=2, image_flags=images)
+    cur = replace(cur, timestep=cur.timestep, _cache={})
+    got = Increment(ContactNetwork().compute(snap)).compute(replace(cur, _cache={}))
+    with kernel.disabled():
+        want = Increment(ContactNetwork().compute(replace(snap, _cache={}))).compute(
+            replace(cur, _cache={}))
+    assert np.array_equal(got.relative_displacements, want.relative_displacements)  # bits
+    theta = np.asarray(want.displacement_gradient)
+    assert np.abs(np.asarray(got.displacement_gradient) - theta).max() <= 1e-12 * np.abs(theta).max()

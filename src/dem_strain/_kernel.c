@@ -18,6 +18,8 @@
  *                  image shifts in one pass each.
  *  contact_sums, edge_sums  the sums of the stress (8), (4), the orientation statistics,
  *                  the identity (25) and the increment (19) in one pass each.
+ *  periodic_displacements, edge_differences  the increment's displacements (nearest image)
+ *                  and relative displacements in one pass each.
  *
  * Arrays come in through the buffer protocol (no numpy headers at build time); the Python
  * side allocates the outputs and checks dtypes and sizes.
@@ -1171,6 +1173,115 @@ done:
     return ret;
 }
 
+/* ------------------------------------------------------------------------------------ */
+/* the increment                                                                          */
+/* ------------------------------------------------------------------------------------ */
+
+/* periodic_displacements(pos0 float64[2N0], rows0 int64[n], o0 float64[2], Hinv0 float64[4],
+ *                        pos1 float64[2N1], rows1 int64[n], o1 float64[2], Hinv1
+ *                        float64[4], H1 float64[4], u out float64[2n]): the displacement
+ * X1 - x0 of each particle (rows0 at the reference time, rows1 now) to its image nearest
+ * the affinely mapped reference position, as strain._unwrapped_pair computes it without
+ * image flags, operation for operation: s0 = Hinv0 (x0 - o0), ds = Hinv1 (x1 - o1) - s0,
+ * ds -= rint(ds), X1 = H1 (s0 + ds) + o1. */
+static void times2(const double *M, double x, double y, double *ox, double *oy)
+{
+    /* snapshot._times: x a + b y; y d (+ c x when c != 0) */
+    *ox = x * M[0] + M[1] * y;
+    double t = y * M[3];
+    if (M[2] != 0.0)
+        t += M[2] * x;
+    *oy = t;
+}
+
+static PyObject *periodic_displacements(PyObject *self, PyObject *args)
+{
+    Py_buffer p0b, r0b, o0b, i0b, p1b, r1b, o1b, i1b, h1b, ub;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*y*y*y*w*", &p0b, &r0b, &o0b, &i0b, &p1b, &r1b,
+                          &o1b, &i1b, &h1b, &ub))
+        return NULL;
+    Py_buffer *all[] = {&p0b, &r0b, &o0b, &i0b, &p1b, &r1b, &o1b, &i1b, &h1b, &ub};
+    PyObject *ret = NULL;
+    Py_ssize_t n = r0b.len / 8, n0 = p0b.len / 16, n1 = p1b.len / 16;
+    if (check_buffer(&r1b, n, 8, "rows1") || check_buffer(&o0b, 2, 8, "o0") ||
+        check_buffer(&o1b, 2, 8, "o1") || check_buffer(&i0b, 4, 8, "Hinv0") ||
+        check_buffer(&i1b, 4, 8, "Hinv1") || check_buffer(&h1b, 4, 8, "H1") ||
+        check_buffer(&ub, 2 * n, 8, "u"))
+        goto done;
+    const double *p0 = p0b.buf, *p1 = p1b.buf, *o0 = o0b.buf, *o1 = o1b.buf;
+    const double *I0 = i0b.buf, *I1 = i1b.buf, *H1 = h1b.buf;
+    const int64_t *r0 = r0b.buf, *r1 = r1b.buf;
+    double *u = ub.buf;
+    for (Py_ssize_t k = 0; k < n; k++) {
+        if (r0[k] < 0 || r0[k] >= n0 || r1[k] < 0 || r1[k] >= n1) {
+            PyErr_SetString(PyExc_ValueError, "periodic_displacements: row out of range");
+            goto done;
+        }
+    }
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t k = 0; k < n; k++) {
+        double x0 = p0[2 * r0[k]], y0 = p0[2 * r0[k] + 1];
+        double x1 = p1[2 * r1[k]], y1 = p1[2 * r1[k] + 1];
+        double s0x, s0y, dx, dy, X, Y;
+        times2(I0, x0 - o0[0], y0 - o0[1], &s0x, &s0y);
+        times2(I1, x1 - o1[0], y1 - o1[1], &dx, &dy);
+        dx -= s0x;
+        dy -= s0y;
+        dx -= nearbyint(dx);
+        dy -= nearbyint(dy);
+        s0x += dx;
+        s0y += dy;
+        times2(H1, s0x, s0y, &X, &Y);
+        X += o1[0];
+        Y += o1[1];
+        u[2 * k] = X - x0;
+        u[2 * k + 1] = Y - y0;
+    }
+    Py_END_ALLOW_THREADS
+    ret = Py_None;
+    Py_INCREF(ret);
+done:
+    for (size_t i = 0; i < sizeof all / sizeof all[0]; i++)
+        PyBuffer_Release(all[i]);
+    return ret;
+}
+
+/* edge_differences(u float64[2V], tail int64[E], head int64[E], out float64[2E]):
+ * out[e] = u[head[e]] - u[tail[e]], the relative displacements Delta l of (19). */
+static PyObject *edge_differences(PyObject *self, PyObject *args)
+{
+    Py_buffer ub, tb, hb, ob;
+    if (!PyArg_ParseTuple(args, "y*y*y*w*", &ub, &tb, &hb, &ob))
+        return NULL;
+    PyObject *ret = NULL;
+    Py_ssize_t nv = ub.len / 16, ne = tb.len / 8;
+    if (check_buffer(&hb, ne, 8, "head") || check_buffer(&ob, 2 * ne, 8, "out"))
+        goto done;
+    const double *u = ub.buf;
+    const int64_t *t = tb.buf, *h = hb.buf;
+    double *out = ob.buf;
+    for (Py_ssize_t e = 0; e < ne; e++) {
+        if (t[e] < 0 || t[e] >= nv || h[e] < 0 || h[e] >= nv) {
+            PyErr_SetString(PyExc_ValueError, "edge_differences: vertex out of range");
+            goto done;
+        }
+    }
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t e = 0; e < ne; e++) {
+        out[2 * e] = u[2 * h[e]] - u[2 * t[e]];
+        out[2 * e + 1] = u[2 * h[e] + 1] - u[2 * t[e] + 1];
+    }
+    Py_END_ALLOW_THREADS
+    ret = Py_None;
+    Py_INCREF(ret);
+done:
+    PyBuffer_Release(&ub);
+    PyBuffer_Release(&tb);
+    PyBuffer_Release(&hb);
+    PyBuffer_Release(&ob);
+    return ret;
+}
+
 /* find(data, offset, marker) -> position of the first marker at or after offset, or -1:
  * memchr for its first byte (rare in numeric rows), then a compare. */
 static PyObject *find(PyObject *self, PyObject *args)
@@ -1272,6 +1383,10 @@ static PyMethodDef methods[] = {
     {"contact_sums", contact_sums, METH_VARARGS,
      "contact_sums(force, l, l_sign, shift, H, out[20])"},
     {"edge_sums", edge_sums, METH_VARARGS, "edge_sums(a, b, out[4])"},
+    {"periodic_displacements", periodic_displacements, METH_VARARGS,
+     "periodic_displacements(pos0, rows0, o0, Hinv0, pos1, rows1, o1, Hinv1, H1, u)"},
+    {"edge_differences", edge_differences, METH_VARARGS,
+     "edge_differences(u, tail, head, out)"},
     {"rows_of_ids", rows_of_ids, METH_VARARGS,
      "rows_of_ids(ids, lo, table, rows) -> (number unknown, first unknown)"},
     {"contact_geometry", contact_geometry, METH_VARARGS,

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import kernel
 from .boundary import boundary_displacements, check_kinematics
 from .computed import computed
 from .network import PARTICLE, ContactNetwork
@@ -57,6 +58,25 @@ def _unwrapped_pair(ref: Snapshot, cur: Snapshot, rows_ref: np.ndarray):
     return x0, cur.cell.cartesian(s0), np.zeros((len(x0), 2), np.int64)
 
 
+def _periodic_displacements(ref: Snapshot, cur: Snapshot, rows_ref: np.ndarray):
+    """The displacements X1 - X0 of :func:`_unwrapped_pair` on a periodic cell without
+    image flags, in one pass of the compiled kernel (the same operations, the same
+    numbers); None where that function takes another route or there is no kernel."""
+    compiled = kernel.get()
+    if compiled is None or not ref.cell.periodic or (ref.image is not None
+                                                     and cur.image is not None):
+        return None
+    rows_cur = cur.index_of(ref.ids[rows_ref], "reference network particle (missing now)")
+    u = np.empty((len(rows_ref), 2))
+    compiled.periodic_displacements(
+        np.ascontiguousarray(ref.positions, np.float64), np.ascontiguousarray(rows_ref, np.int64),
+        ref.cell.origin, np.ascontiguousarray(ref.cell.inverse),
+        np.ascontiguousarray(cur.positions, np.float64), np.ascontiguousarray(rows_cur, np.int64),
+        cur.cell.origin, np.ascontiguousarray(cur.cell.inverse),
+        np.ascontiguousarray(cur.cell.matrix), u)
+    return u
+
+
 class Increment:
     """Displacement gradient between a reference snapshot (its network) and a current one.
 
@@ -94,12 +114,18 @@ class Increment:
         current = continue_cell(ref, current)  # a LAMMPS box flip is a change of description
         is_particle = g.vertex_kind == PARTICLE
         rows_ref = g.particle[is_particle]
-        X0, X1, img0 = _unwrapped_pair(ref, current, rows_ref)
-        if len(rows_ref) == g.n_vertices:  # no boundary vertices (periodic cell)
+        # no boundary vertices (periodic cell): the kernel's one pass, where it applies
+        u = (_periodic_displacements(ref, current, rows_ref)
+             if len(rows_ref) == g.n_vertices else None)
+        if u is not None:
+            img0 = vertex_image = np.zeros((len(rows_ref), 2), np.int64)
+        elif len(rows_ref) == g.n_vertices:
+            X0, X1, img0 = _unwrapped_pair(ref, current, rows_ref)
             u = X1
             u -= X0
             vertex_image = img0
         else:
+            X0, X1, img0 = _unwrapped_pair(ref, current, rows_ref)
             u = np.zeros((g.n_vertices, 2))
             u[is_particle] = X1 - X0
             vertex_image = np.zeros((g.n_vertices, 2), np.int64)
@@ -118,8 +144,14 @@ class Increment:
         else:
             shift_unwrapped = g.shift
         dH = current.cell.matrix - ref.cell.matrix
-        dl = np.take(u, g.head, axis=0)  # u[head] - u[tail] with one temporary, not two
-        dl -= np.take(u, g.tail, axis=0)
+        compiled = kernel.get()
+        if compiled is not None:
+            dl = np.empty((g.n_edges, 2))
+            compiled.edge_differences(u, np.ascontiguousarray(g.tail, np.int64),
+                                      np.ascontiguousarray(g.head, np.int64), dl)
+        else:
+            dl = np.take(u, g.head, axis=0)  # u[head] - u[tail], one temporary, not two
+            dl -= np.take(u, g.tail, axis=0)
         if dH.any():
             crossing = np.flatnonzero((shift_unwrapped[:, 0] != 0) | (shift_unwrapped[:, 1] != 0))
             dl[crossing] += np.take(shift_unwrapped, crossing, axis=0) @ dH.T
