@@ -422,3 +422,45 @@ def test_increment_by_the_kernel_equals_the_numpy_path(name, images):
     assert np.array_equal(got.relative_displacements, want.relative_displacements)  # bits
     theta = np.asarray(want.displacement_gradient)
     assert np.abs(np.asarray(got.displacement_gradient) - theta).max() <= 1e-12 * np.abs(theta).max()
+
+
+@needs_kernel
+def test_image_shifts_round_half_to_even_like_numpy():
+    from dem_strain.snapshot import Cell
+    offsets = np.array([0.5, 1.5, 2.5, -0.5, -1.5, -2.5, 0.49999999999999994, 3.0, -7.25])
+    n = len(offsets)
+    pos = np.zeros((n + 1, 2))
+    pos[1:, 0] = offsets  # particle 0 at the origin, the others at half-cell offsets
+    snap = Snapshot(cell=Cell((0.0, 0.0), ((1.0, 0.0), (0.0, 1.0))), ids=np.arange(1, n + 2),
+                    positions=pos, contacts=Contacts(np.ones(n, np.int64), np.arange(2, n + 2),
+                                                     np.zeros((n, 2))))
+    got = replace(snap, _cache={}).contact_shifts()
+    with kernel.disabled():
+        want = replace(snap, _cache={}).contact_shifts()
+    assert np.array_equal(got, want)
+    assert np.array_equal(want[:, 0], np.rint(-offsets).astype(np.int64))
+
+
+@needs_kernel
+def test_pruning_by_the_kernel_equals_the_numpy_passes():
+    """Rattlers, dangling chains (also ones hanging from a wall) and floating clusters: the
+    kernel's queue of leaves against numpy's passes, on a walled assembly made sparse."""
+    from dem_strain.network.graph import prune
+    snap = walled_lattice(9, jitter=0.1, seed=3)
+    c, w = snap.contacts, snap.wall_contacts
+    rng = np.random.default_rng(11)
+    keep = rng.random(len(c)) < 0.6
+    keep_w = rng.random(len(w.particle)) < 0.7
+    sparse = replace(snap, contacts=Contacts(c.id1[keep], c.id2[keep], c.force[keep],
+                                             c.branch[keep]),
+                     wall_contacts=replace(w, particle=w.particle[keep_w],
+                                           point=w.point[keep_w], force=w.force[keep_w],
+                                           wall=None if w.wall is None else w.wall[keep_w]),
+                     _cache={})
+    got = prune(sparse)
+    with kernel.disabled():
+        want = prune(replace(sparse, _cache={}))
+    assert want.n_dangling > 5 and want.n_rattlers > 0
+    assert np.array_equal(got.kept, want.kept)
+    assert (got.n_rattlers, got.n_dangling, got.n_floating) == (
+        want.n_rattlers, want.n_dangling, want.n_floating)

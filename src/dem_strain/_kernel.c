@@ -12,6 +12,7 @@
  *                  centroid, and the polygon vectors (20).
  *  has_duplicate_contacts  whether two contacts join the same pair with the same shift.
  *  find            the first occurrence of a marker (the next frame's 'ITEM:').
+ *  two_core        the pruning of rattlers and dangling chains (a queue of leaves).
  *  union_edges, component_labels  connected components (union-find), labelled like
  *                  scipy's connected_components.
  *  id_table, rows_of_ids, contact_geometry  Snapshot.validated's id lookups and contact
@@ -789,6 +790,102 @@ done:
 }
 
 /* ------------------------------------------------------------------------------------ */
+/* pruning                                                                                */
+/* ------------------------------------------------------------------------------------ */
+
+/* two_core(i1 int64[m], i2 int64[m], wall_rows int64[w], alive out bool[n], edge_alive out
+ * bool[m], wall_alive out bool[w]) -> None: the particles left when those of degree < 2
+ * are removed over and over (wall contacts count; the wall is never removed), i.e. the
+ * 2-core, which does not depend on the order of removal: the same sets as graph.prune's
+ * passes. Rattlers (degree 0) are not alive either. A queue of leaves over the incidence
+ * lists (one counting sort): linear in the size of the network. */
+static PyObject *two_core(PyObject *self, PyObject *args)
+{
+    Py_buffer ab, bb, wb, lb, eb, fb;
+    if (!PyArg_ParseTuple(args, "y*y*y*w*w*w*", &ab, &bb, &wb, &lb, &eb, &fb))
+        return NULL;
+    Py_buffer *all[] = {&ab, &bb, &wb, &lb, &eb, &fb};
+    PyObject *ret = NULL;
+    Py_ssize_t m = ab.len / 8, nw = wb.len / 8, n = lb.len;
+    int64_t *start = NULL, *deg = NULL;
+    int64_t *inc = NULL, *queue = NULL;
+    if (check_buffer(&bb, m, 8, "i2") || check_buffer(&eb, m, 1, "edge_alive") ||
+        check_buffer(&fb, nw, 1, "wall_alive"))
+        goto done;
+    const int64_t *i1 = ab.buf, *i2 = bb.buf, *wr = wb.buf;
+    unsigned char *alive = lb.buf, *ealive = eb.buf, *walive = fb.buf;
+    for (Py_ssize_t k = 0; k < m; k++) {
+        if (i1[k] < 0 || i1[k] >= n || i2[k] < 0 || i2[k] >= n) {
+            PyErr_SetString(PyExc_ValueError, "two_core: row out of range");
+            goto done;
+        }
+    }
+    for (Py_ssize_t k = 0; k < nw; k++) {
+        if (wr[k] < 0 || wr[k] >= n) {
+            PyErr_SetString(PyExc_ValueError, "two_core: wall row out of range");
+            goto done;
+        }
+    }
+    start = scratch(((size_t)n + 1) * sizeof(int64_t), 1);
+    deg = scratch(((size_t)n + 1) * sizeof(int64_t), 1);
+    inc = scratch(sizeof(int64_t) * (size_t)(2 * m + 1), 0);
+    queue = scratch(sizeof(int64_t) * (size_t)(n + 1), 0);
+    if (!start || !deg || !inc || !queue) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t k = 0; k < m; k++) {
+        start[i1[k] + 1]++;
+        start[i2[k] + 1]++;
+    }
+    for (Py_ssize_t v = 0; v < n; v++) {
+        deg[v] = start[v + 1];
+        start[v + 1] += start[v];
+    }
+    for (Py_ssize_t k = 0; k < nw; k++)
+        deg[wr[k]]++;
+    for (Py_ssize_t k = 0; k < m; k++) { /* incidence lists; start[v] becomes v's end */
+        inc[start[i1[k]]++] = k;
+        inc[start[i2[k]]++] = k;
+    }
+    Py_ssize_t head = 0, tail = 0;
+    for (Py_ssize_t v = 0; v < n; v++) {
+        alive[v] = deg[v] > 0;
+        if (deg[v] == 1)
+            queue[tail++] = v; /* removed once, when first a leaf */
+    }
+    for (Py_ssize_t k = 0; k < m; k++)
+        ealive[k] = 1;
+    while (head < tail) {
+        int64_t v = queue[head++];
+        alive[v] = 0;
+        for (int64_t j = v ? start[v - 1] : 0; j < start[v]; j++) {
+            int64_t k = inc[j];
+            if (!ealive[k])
+                continue;
+            ealive[k] = 0;
+            int64_t w = i1[k] == v ? i2[k] : i1[k];
+            if (alive[w] && --deg[w] == 1) /* (from 1 to 0: queued already) */
+                queue[tail++] = w;
+        }
+    }
+    for (Py_ssize_t k = 0; k < nw; k++)
+        walive[k] = alive[wr[k]];
+    Py_END_ALLOW_THREADS
+    ret = Py_None;
+    Py_INCREF(ret);
+done:
+    free(start);
+    free(deg);
+    free(inc);
+    free(queue);
+    for (size_t i = 0; i < sizeof all / sizeof all[0]; i++)
+        PyBuffer_Release(all[i]);
+    return ret;
+}
+
+/* ------------------------------------------------------------------------------------ */
 /* connected components                                                                   */
 /* ------------------------------------------------------------------------------------ */
 
@@ -958,6 +1055,16 @@ done:
     return ret;
 }
 
+/* rint to an integer (ties to even, as numpy's rint): adding and subtracting 1.5 * 2^52
+ * rounds any |x| < 2^51 in the default rounding mode, without a libm call per value. */
+static inline int64_t round_to_int(double x)
+{
+    const double big = 6755399441055744.0; /* 1.5 * 2^52 */
+    if (fabs(x) < 2251799813685248.0)      /* 2^51 */
+        return (int64_t)((x + big) - big);
+    return (int64_t)nearbyint(x);
+}
+
 /* contact_geometry(pos float64[2N], i1 int64[M], i2 int64[M], branch float64[2M] or empty,
  *                  periodic, H float64[4], Hinv float64[4], shift out int64[2M], l out
  *                  float64[2M], tolerance, absolute) -> (number of bad branch vectors, first)
@@ -1012,8 +1119,8 @@ static PyObject *contact_geometry(PyObject *self, PyObject *args)
             double fy = ry * id;
             if (ic != 0.0)
                 fy += ic * rx;
-            nx = (int64_t)nearbyint(-fx);
-            ny = (int64_t)nearbyint(-fy);
+            nx = round_to_int(-fx);
+            ny = round_to_int(-fy);
             double tx = (double)nx * ha + hb * (double)ny;
             double ty = (double)ny * hd;
             if (hc != 0.0)
@@ -1379,6 +1486,8 @@ static PyMethodDef methods[] = {
     {"line_end", line_end, METH_VARARGS,
      "line_end(data, offset, n) -> (offset past the n-th newline or -1, newlines found)"},
     {"union_edges", union_edges, METH_VARARGS, "union_edges(parent, a, b, alive)"},
+    {"two_core", two_core, METH_VARARGS,
+     "two_core(i1, i2, wall_rows, alive, edge_alive, wall_alive)"},
     {"id_table", id_table, METH_VARARGS, "id_table(ids, lo, table) -> unique"},
     {"contact_sums", contact_sums, METH_VARARGS,
      "contact_sums(force, l, l_sign, shift, H, out[20])"},

@@ -55,8 +55,10 @@ def _targets(r: dict) -> list[dict]:
         if row["n_particles"] >= 900000:
             big = row
     if big:
+        parts = big.get("parts_cpu_s", big["parts_s"])
         add("10^6 disks from memory, one core: CPU time", big["cpu_s"], 0.5, "<=", " s",
-            f"wall {big['wall_s']:.2f} s on the shared machine")
+            f"wall {big['wall_s']:.2f} s on the shared machine; "
+            + ", ".join(f"{k} {v:.2f} s" for k, v in parts.items()))
         add("10^6 disks from memory: peak memory of the process", big["process_peak_mb"] / 1024,
             1.0, "<=", " GB")
     else:

@@ -97,12 +97,22 @@ def prune(snapshot: Snapshot, floating: bool = True) -> Pruning:
     degree = (np.bincount(i1, minlength=n) + np.bincount(i2, minlength=n)
               + np.bincount(wall_rows, minlength=n))
     rattler = degree == 0
-    alive = ~rattler
-    edge_alive = np.ones(len(i1), bool)
-    wall_alive = np.ones(len(wall_rows), bool)
+    compiled = kernel.get()
+    if compiled is not None:
+        # the 2-core does not depend on the order of removal: a queue of leaves instead
+        alive = np.empty(n, bool)
+        edge_alive = np.empty(len(i1), bool)
+        wall_alive = np.empty(len(wall_rows), bool)
+        compiled.two_core(np.ascontiguousarray(i1, np.int64), np.ascontiguousarray(i2, np.int64),
+                          np.ascontiguousarray(wall_rows, np.int64), alive, edge_alive,
+                          wall_alive)
+    else:
+        alive = ~rattler
+        edge_alive = np.ones(len(i1), bool)
+        wall_alive = np.ones(len(wall_rows), bool)
     # Each pass removes the current leaves; a chain of length L needs L passes. Degrees are
     # updated from the edges that die (few), not recounted.
-    while True:
+    while compiled is None:
         leaves = np.flatnonzero(alive & (degree < 2))
         if not len(leaves):
             break
