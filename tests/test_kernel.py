@@ -443,8 +443,8 @@ def test_image_shifts_round_half_to_even_like_numpy():
 
 @needs_kernel
 def test_pruning_by_the_kernel_equals_the_numpy_passes():
-    """Rattlers, dangling chains (also ones hanging from a wall) and floating clusters: the
-    kernel's queue of leaves against numpy's passes, on a walled assembly made sparse."""
+    """Rattlers and dangling chains (wall contacts count towards the degree): the kernel's
+    queue of leaves against numpy's passes, on a walled assembly made sparse."""
     from dem_strain.network.graph import prune
     snap = walled_lattice(9, jitter=0.1, seed=3)
     c, w = snap.contacts, snap.wall_contacts
