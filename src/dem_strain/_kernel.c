@@ -13,6 +13,7 @@
  *  has_duplicate_contacts  whether two contacts join the same pair with the same shift.
  *  find            the first occurrence of a marker (the next frame's 'ITEM:').
  *  two_core        the pruning of rattlers and dangling chains (a queue of leaves).
+ *  network_edges   the contacts between kept particles as the network's edges, one pass.
  *  union_edges, component_labels  connected components (union-find), labelled like
  *                  scipy's connected_components.
  *  id_table, rows_of_ids, contact_geometry  Snapshot.validated's id lookups and contact
@@ -885,6 +886,58 @@ done:
     return ret;
 }
 
+/* network_edges(i1 int64[m], i2 int64[m], vertex_of_row int64[n], l float64[2m], shift
+ *               int64[2m], tail out int64[m], head out int64[m], vec out float64[2m],
+ *               eshift out int64[2m], contact out int64[m]) -> E: the contacts between two
+ * kept particles (vertex_of_row >= 0), in order, as edges of the network: their vertices,
+ * vectors, shifts and contact rows in the first E rows of the outputs. */
+static PyObject *network_edges(PyObject *self, PyObject *args)
+{
+    Py_buffer ab, bb, vb, lb, sb, tb, hb, ob, eb, cb;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*w*w*w*w*w*", &ab, &bb, &vb, &lb, &sb, &tb, &hb,
+                          &ob, &eb, &cb))
+        return NULL;
+    Py_buffer *all[] = {&ab, &bb, &vb, &lb, &sb, &tb, &hb, &ob, &eb, &cb};
+    PyObject *ret = NULL;
+    Py_ssize_t m = ab.len / 8, n = vb.len / 8;
+    if (check_buffer(&bb, m, 8, "i2") || check_buffer(&lb, 2 * m, 8, "l") ||
+        check_buffer(&sb, 2 * m, 8, "shift") || check_buffer(&tb, m, 8, "tail") ||
+        check_buffer(&hb, m, 8, "head") || check_buffer(&ob, 2 * m, 8, "vec") ||
+        check_buffer(&eb, 2 * m, 8, "eshift") || check_buffer(&cb, m, 8, "contact"))
+        goto done;
+    const int64_t *i1 = ab.buf, *i2 = bb.buf, *vr = vb.buf, *sh = sb.buf;
+    const double *l = lb.buf;
+    int64_t *tail = tb.buf, *head = hb.buf, *es = eb.buf, *contact = cb.buf;
+    double *vec = ob.buf;
+    for (Py_ssize_t k = 0; k < m; k++) {
+        if (i1[k] < 0 || i1[k] >= n || i2[k] < 0 || i2[k] >= n) {
+            PyErr_SetString(PyExc_ValueError, "network_edges: row out of range");
+            goto done;
+        }
+    }
+    Py_ssize_t e = 0;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t k = 0; k < m; k++) {
+        int64_t a = vr[i1[k]], b = vr[i2[k]];
+        if (a < 0 || b < 0)
+            continue;
+        tail[e] = a;
+        head[e] = b;
+        vec[2 * e] = l[2 * k];
+        vec[2 * e + 1] = l[2 * k + 1];
+        es[2 * e] = sh[2 * k];
+        es[2 * e + 1] = sh[2 * k + 1];
+        contact[e] = k;
+        e++;
+    }
+    Py_END_ALLOW_THREADS
+    ret = PyLong_FromSsize_t(e);
+done:
+    for (size_t i = 0; i < sizeof all / sizeof all[0]; i++)
+        PyBuffer_Release(all[i]);
+    return ret;
+}
+
 /* ------------------------------------------------------------------------------------ */
 /* connected components                                                                   */
 /* ------------------------------------------------------------------------------------ */
@@ -1486,6 +1539,8 @@ static PyMethodDef methods[] = {
     {"line_end", line_end, METH_VARARGS,
      "line_end(data, offset, n) -> (offset past the n-th newline or -1, newlines found)"},
     {"union_edges", union_edges, METH_VARARGS, "union_edges(parent, a, b, alive)"},
+    {"network_edges", network_edges, METH_VARARGS,
+     "network_edges(i1, i2, vertex_of_row, l, shift, tail, head, vec, eshift, contact) -> E"},
     {"two_core", two_core, METH_VARARGS,
      "two_core(i1, i2, wall_rows, alive, edge_alive, wall_alive)"},
     {"id_table", id_table, METH_VARARGS, "id_table(ids, lo, table) -> unique"},

@@ -248,13 +248,26 @@ def build_graph(snapshot: Snapshot, floating: bool = True) -> NetworkGraph:
     vertex_of_row[rows] = np.arange(len(rows))
 
     i1, i2 = snapshot.contact_indices()
-    keep_c = kept[i1] & kept[i2]
-    contact_rows = np.flatnonzero(keep_c)
-    tail = vertex_of_row[i1[keep_c]]
-    head = vertex_of_row[i2[keep_c]]
-    # compress/take along axis 0: ~5x faster than boolean or fancy row indexing
-    vec = np.compress(keep_c, snapshot.branch_vectors(), axis=0)
-    shift = np.compress(keep_c, snapshot.contact_shifts(), axis=0)
+    compiled = kernel.get()
+    if compiled is not None:  # one pass; the rows past the edges are never touched
+        m = len(i1)
+        tail, head, contact_rows = (np.empty(m, np.int64) for _ in range(3))
+        vec, shift = np.empty((m, 2)), np.empty((m, 2), np.int64)
+        n_edges = compiled.network_edges(
+            np.ascontiguousarray(i1, np.int64), np.ascontiguousarray(i2, np.int64),
+            vertex_of_row, np.ascontiguousarray(snapshot.branch_vectors(), np.float64),
+            np.ascontiguousarray(snapshot.contact_shifts(), np.int64), tail, head, vec, shift,
+            contact_rows)
+        tail, head, contact_rows = tail[:n_edges], head[:n_edges], contact_rows[:n_edges]
+        vec, shift = vec[:n_edges], shift[:n_edges]
+    else:
+        keep_c = kept[i1] & kept[i2]
+        contact_rows = np.flatnonzero(keep_c)
+        tail = vertex_of_row[i1[keep_c]]
+        head = vertex_of_row[i2[keep_c]]
+        # compress/take along axis 0: ~5x faster than boolean or fancy row indexing
+        vec = np.compress(keep_c, snapshot.branch_vectors(), axis=0)
+        shift = np.compress(keep_c, snapshot.contact_shifts(), axis=0)
     if snapshot.contacts.branch is not None:
         # the graph holds its copy and the stress uses the contacts' own branch vectors:
         # let the snapshot recompute them if asked again (an (M, 2) array less to hold)
