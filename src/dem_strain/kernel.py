@@ -9,10 +9,23 @@ compare them). The kernels and what they replace:
 * ``parse_rows``: the numeric body of a dump frame in LAMMPS's one-space layout, correctly
   rounded (Clinger's fast path, the Eisel-Lemire algorithm of Lemire, Softw. Pract. Exper.
   51 (2021) 1700, strtod for the rest), without importing pandas;
-* ``next_half_edges``, ``label_faces``: the rotation system and the face walk of
+* ``next_half_edges``, ``walk_faces``: the rotation system and the face walk of
   :mod:`dem_strain.network.fast` (one counting sort and one walk instead of an argsort and
-  pointer jumping);
-* ``has_duplicate_contacts``: the duplicate-contact check of :meth:`Snapshot.validated`.
+  pointer jumping), the walk also giving the centroids and polygon vectors (20);
+* ``two_core``, ``union_edges``, ``component_labels``, ``network_edges``: the pruning of
+  :mod:`dem_strain.network.graph` (rattlers and dangling chains by a queue of leaves,
+  floating clusters by union-find instead of Euler's formula and a second walk) and the
+  network's edges;
+* ``id_table``, ``rows_of_ids``, ``contact_geometry``, ``has_duplicate_contacts``: the
+  id lookups, contact image shifts and branch vectors, and the duplicate-contact check of
+  :meth:`Snapshot.validated`;
+* ``contact_sums``, ``edge_sums``, ``periodic_displacements``, ``edge_differences``: the
+  sums of the stress (8), (4), the fabric and anisotropy, the identity (25) and the
+  increment (19), and the increment's displacements, one pass each.
+
+Where a kernel does what numpy does element by element it does the same operations in the
+same order (the same numbers to the bit); the sums are summed in another order than numpy's
+BLAS products (round-off).
 """
 
 from __future__ import annotations
