@@ -464,3 +464,15 @@ def test_pruning_by_the_kernel_equals_the_numpy_passes():
     assert np.array_equal(got.kept, want.kept)
     assert (got.n_rattlers, got.n_dangling, got.n_floating) == (
         want.n_rattlers, want.n_dangling, want.n_floating)
+
+
+@needs_kernel
+def test_duplicate_check_keys_and_what_does_not_fit_them():
+    i1, i2 = np.array([0, 1, 2, 2]), np.array([1, 2, 0, 0])
+    shift = np.array([[0, 0], [0, 0], [1, 0], [0, 1]])
+    assert not compiled.has_duplicate_contacts(i1, i2, shift, 3)
+    # 2-0 with shift (0, 1) is 0-2 with shift (0, -1): the same contact listed twice
+    assert compiled.has_duplicate_contacts(np.r_[i1, 0], np.r_[i2, 2],
+                                           np.vstack([shift, [0, -1]]), 3)
+    # a shift beyond the int32 keys: "maybe", the exact numpy check decides
+    assert compiled.has_duplicate_contacts(i1, i2, np.vstack([shift[:3], [2 ** 40, 0]]), 3)

@@ -710,7 +710,7 @@ done:
 
 static int cmp3(const void *x, const void *y)
 {
-    const int64_t *p = x, *q = y;
+    const int32_t *p = x, *q = y;
     for (int i = 0; i < 3; i++) {
         if (p[i] != q[i])
             return (p[i] > q[i]) - (p[i] < q[i]);
@@ -719,9 +719,12 @@ static int cmp3(const void *x, const void *y)
 }
 
 /* has_duplicate_contacts(i1 int64[m], i2 int64[m], shift int64[2m], n) -> bool: whether
- * two contacts join the same pair of particles with the same image shift (oriented from
- * the lower row to the higher). Bucketed by the lower row (counting sort), compared inside
- * a bucket: linear for the bounded degrees of a contact network. */
+ * two contacts may join the same pair of particles with the same image shift (oriented
+ * from the lower row to the higher). Bucketed by the lower row (counting sort), compared
+ * inside a bucket: linear for the bounded degrees of a contact network. Keys are three
+ * int32 (12 bytes a contact: the buffer stays under glibc's mmap threshold, so it is reused
+ * frame after frame); rows or shifts beyond int32 answer True, and the caller's exact
+ * check decides. */
 static PyObject *has_duplicate_contacts(PyObject *self, PyObject *args)
 {
     Py_buffer ab, bb, sb;
@@ -730,7 +733,7 @@ static PyObject *has_duplicate_contacts(PyObject *self, PyObject *args)
         return NULL;
     Py_ssize_t m = ab.len / 8;
     PyObject *ret = NULL;
-    int64_t *start = NULL, (*key)[3] = NULL;
+    int32_t *start = NULL, (*key)[3] = NULL;
     if (check_buffer(&bb, m, 8, "i2") || check_buffer(&sb, 2 * m, 8, "shift") || na < 0)
         goto done;
     const int64_t *i1 = ab.buf, *i2 = bb.buf, *sh = sb.buf;
@@ -740,8 +743,15 @@ static PyObject *has_duplicate_contacts(PyObject *self, PyObject *args)
             goto done;
         }
     }
-    start = scratch(((size_t)na + 1) * sizeof(int64_t), 1);
-    key = scratch(sizeof(int64_t[3]) * (size_t)m, 0);
+    int fits = na < INT32_MAX && m < INT32_MAX;
+    for (Py_ssize_t k = 0; k < 2 * m && fits; k++)
+        fits = sh[k] > -INT32_MAX && sh[k] < INT32_MAX; /* so is -sh[k] */
+    if (!fits) {
+        ret = PyBool_FromLong(1);
+        goto done;
+    }
+    start = scratch(((size_t)na + 1) * sizeof(int32_t), 1);
+    key = scratch(sizeof(int32_t[3]) * (size_t)(m ? m : 1), 0);
     if (!start || !key) {
         PyErr_NoMemory();
         goto done;
@@ -754,21 +764,21 @@ static PyObject *has_duplicate_contacts(PyObject *self, PyObject *args)
         start[v + 1] += start[v];
     for (Py_ssize_t k = 0; k < m; k++) {
         int forward = i1[k] <= i2[k];
-        int64_t j = start[forward ? i1[k] : i2[k]]++;
-        key[j][0] = forward ? i2[k] : i1[k];
-        key[j][1] = forward ? sh[2 * k] : -sh[2 * k];
-        key[j][2] = forward ? sh[2 * k + 1] : -sh[2 * k + 1];
+        int32_t j = start[forward ? i1[k] : i2[k]]++;
+        key[j][0] = (int32_t)(forward ? i2[k] : i1[k]);
+        key[j][1] = (int32_t)(forward ? sh[2 * k] : -sh[2 * k]);
+        key[j][2] = (int32_t)(forward ? sh[2 * k + 1] : -sh[2 * k + 1]);
     }
-    int64_t lo = 0;
+    int32_t lo = 0;
     for (Py_ssize_t v = 0; v < na && !dup; v++) {
-        int64_t hi = start[v];
+        int32_t hi = start[v];
         if (hi - lo > 32) { /* a hub: sort its keys so that equal ones are adjacent */
-            qsort(key + lo, (size_t)(hi - lo), sizeof(int64_t[3]), cmp3);
-            for (int64_t i = lo + 1; i < hi && !dup; i++)
-                dup = memcmp(key[i], key[i - 1], sizeof(int64_t[3])) == 0;
+            qsort(key + lo, (size_t)(hi - lo), sizeof(int32_t[3]), cmp3);
+            for (int32_t i = lo + 1; i < hi && !dup; i++)
+                dup = memcmp(key[i], key[i - 1], sizeof(int32_t[3])) == 0;
         } else {
-            for (int64_t i = lo + 1; i < hi && !dup; i++) {
-                for (int64_t j = lo; j < i; j++) {
+            for (int32_t i = lo + 1; i < hi && !dup; i++) {
+                for (int32_t j = lo; j < i; j++) {
                     if (key[i][0] == key[j][0] && key[i][1] == key[j][1] &&
                         key[i][2] == key[j][2]) {
                         dup = 1;
