@@ -10,7 +10,8 @@
  *  walk_faces      the cycles of that permutation (the faces), numbered in order of their
  *                  smallest half-edge, each walked from it: root, size, area, moments,
  *                  centroid, and the polygon vectors (20).
- *  has_duplicate_contacts  whether two contacts join the same pair with the same shift.
+ *  has_duplicate_contacts  whether two contacts may join the same pair with the same
+ *                  shift (the caller's exact check decides a yes).
  *  find            the first occurrence of a marker (the next frame's 'ITEM:').
  *  two_core        the pruning of rattlers and dangling chains (a queue of leaves).
  *  network_edges   the contacts between kept particles as the network's edges, one pass.
