@@ -367,8 +367,9 @@ def test_mpiexec_bad_frame_exits_nonzero_naming_it(scene, tmp_path):
 @pytest.fixture(scope="module")
 def long_scene(tmp_path_factory):
     # long enough (about a second on 2 workers) that the stop lands mid-run on a loaded
-    # machine too: the bar is redrawn at most every 0.1 s, so it lags the workers
-    n = 120
+    # machine too: the bar is redrawn at most every 0.1 s, so it lags the workers (with the
+    # compiled kernel a 400-disk frame takes ~6 ms: 120 frames ended before SIGINT at load 3)
+    n = 300
     atoms, contacts = _write(tmp_path_factory.mktemp("long"), _scene(n, n=400))["plain"]
     return n, atoms, contacts, analyze(atoms, contacts).as_dict()
 
