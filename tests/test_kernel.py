@@ -385,9 +385,13 @@ def test_frame_sums_by_the_kernel_equal_the_numpy_path(name, snap):
     for key in ("stress", "stress_boundary", "fabric"):
         scale = max(np.abs(want[key]).max(), 1e-300)
         assert np.abs(np.subtract(got[key], want[key])).max() <= 1e-12 * scale, key
+    amplitude = {"theta_a": "a", "theta_n": "a_n", "theta_t": "a_t"}
     for key, value in want["anisotropy"].items():
         if value is None or not np.isfinite(value):
             assert got["anisotropy"][key] == value
+        elif key in amplitude and (want["anisotropy"][amplitude[key]] is None
+                                   or abs(want["anisotropy"][amplitude[key]]) < 1e-12):
+            continue  # a harmonic of zero amplitude (round-off; no forces) has no direction
         else:
             assert abs(got["anisotropy"][key] - value) <= 1e-12 * max(abs(value), 1.0), key
     assert got["identity_residual"] < 1e-12 and want["identity_residual"] < 1e-12

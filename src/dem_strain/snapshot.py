@@ -380,7 +380,7 @@ class Snapshot:
             # ids are lo, lo + 1, ... in row order (tab None)
             lo, tab = table
             compiled = kernel.get()
-            if compiled is not None:
+            if compiled is not None and tab is not None:
                 ids = np.ascontiguousarray(ids)
                 rows = np.empty(len(ids), np.int64)
                 n_bad, first = compiled.rows_of_ids(ids, lo, tab, rows)
