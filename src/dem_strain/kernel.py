@@ -8,7 +8,9 @@ compare them). The kernels and what they replace:
 
 * ``parse_rows``: the numeric body of a dump frame in LAMMPS's one-space layout, correctly
   rounded (Clinger's fast path, the Eisel-Lemire algorithm of Lemire, Softw. Pract. Exper.
-  51 (2021) 1700, strtod for the rest), without importing pandas;
+  51 (2021) 1700, strtod for the rest), without importing pandas; ``line_end`` and
+  ``find``: the readers' row counting and frame-header search (memchr, no GIL) instead of
+  ``bytes.count`` and a numpy mask;
 * ``next_half_edges``, ``walk_faces``: the rotation system and the face walk of
   :mod:`dem_strain.network.fast` (one counting sort and one walk instead of an argsort and
   pointer jumping), the walk also giving the centroids and polygon vectors (20);
