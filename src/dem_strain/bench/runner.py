@@ -617,9 +617,25 @@ QUICK = dict(sizes=[1000, 10000, 100000], delaunay_sizes=[1000, 10000], repeat=3
              parallel_repeat=2)
 
 
+def compile_package() -> int:
+    """Byte-compile dem_strain's modules before any whole-process timing, as ``pip install``
+    does for the packages we are timed against: with an editable install under
+    ``PYTHONDONTWRITEBYTECODE`` (set on the machines this was measured on) every child would
+    otherwise compile each changed module afresh (~0.27 s per process, measured). Returns
+    the number of modules compiled."""
+    import compileall
+    import py_compile
+    root = Path(__file__).resolve().parents[1]
+    n = sum(1 for _ in root.rglob("*.py"))
+    compileall.compile_dir(str(root), quiet=1, force=False,
+                           invalidation_mode=py_compile.PycInvalidationMode.TIMESTAMP)
+    return n
+
+
 def run_all(quick: bool = False, sections=SECTIONS, previous: dict | None = None) -> dict:
     p = QUICK if quick else FULL
     results = dict(previous or {})
+    results["compiled_modules"] = compile_package()
     results["machine"] = machine()
     results["quick"] = quick
     results["params"] = p
@@ -647,7 +663,7 @@ def run_all(quick: bool = False, sections=SECTIONS, previous: dict | None = None
     return results
 
 
-__all__ = ["PY", "BIN", "ONE_THREAD", "ChildError", "child", "task", "repeated", "summarized", "log", "machine",
+__all__ = ["PY", "BIN", "ONE_THREAD", "ChildError", "child", "task", "repeated", "summarized", "log", "compile_package", "machine",
            "scene_dumps", "OVITO_SCRIPT",
            "bench_scale", "dump_pair", "PANDAS_SCRIPT", "API_SCRIPT", "bench_files", "bench_ovito",
            "bench_reference", "bench_streaming", "bench_lammps", "FULL", "QUICK", "SECTIONS",
