@@ -199,12 +199,10 @@ def frame_files(spec) -> list[str] | None:
 
 
 class _Plan:
-    """The frames of a trajectory and how a chunk of them is handed to a worker."""
+    """The frames of a trajectory and how a chunk of them is handed to a worker
+    (:func:`chunk_jobs` cuts each kind of plan into chunks)."""
 
     n_frames: int | None  # None for streams (known at the end)
-
-    def chunks(self, size_of: Callable[[int | None], int]) -> Iterator[tuple]:
-        raise NotImplementedError
 
 
 class _IndexedPlan(_Plan):

@@ -622,7 +622,7 @@ def compile_package() -> int:
     does for the packages we are timed against: with an editable install under
     ``PYTHONDONTWRITEBYTECODE`` (set on the machines this was measured on) every child would
     otherwise compile each changed module afresh (~0.27 s per process, measured). Returns
-    the number of modules compiled."""
+    the number of modules, compiled now or already up to date."""
     import compileall
     import py_compile
     root = Path(__file__).resolve().parents[1]
