@@ -406,12 +406,11 @@ static int check_buffer(Py_buffer *b, Py_ssize_t items, Py_ssize_t size, const c
 }
 
 /* Half-edge h of edge e = h >> 1: 2e runs along l (tail -> head), 2e + 1 against it. */
-#define HE_TAIL(h) (((h) & 1) ? ehead[(h) >> 1] : etail[(h) >> 1])
-#define HE_SIGN(h) (((h) & 1) ? -1.0 : 1.0)
 
 /* next_half_edges(etail int64[E], ehead int64[E], evec float64[2E], n_vertices, nxt out
  * int32[2E]) -> -1, or the smallest vertex that two half-edges leave in exactly the same
- * direction. */
+ * direction. The counting sort files only the half-edge numbers (int32); their angles are
+ * taken vertex by vertex into a small buffer, which is sorted (no array of 2E angles). */
 static PyObject *next_half_edges(PyObject *self, PyObject *args)
 {
     Py_buffer et_b, eh_b, vec_b, nxt_b;
@@ -420,13 +419,12 @@ static PyObject *next_half_edges(PyObject *self, PyObject *args)
         return NULL;
     Py_ssize_t ne = et_b.len / 8, n = 2 * ne;
     PyObject *ret = NULL;
-    int64_t *start = NULL;
+    int32_t *start = NULL;
     int32_t *sorted = NULL;
-    double *angle = NULL;
     if (check_buffer(&eh_b, ne, 8, "head") || check_buffer(&vec_b, 2 * ne, 8, "vec") ||
         check_buffer(&nxt_b, n, 4, "nxt") || nv < 0)
         goto done;
-    if (n >= INT32_MAX) {
+    if (n >= INT32_MAX || nv >= INT32_MAX) {
         PyErr_SetString(PyExc_OverflowError, "next_half_edges: too many half-edges for int32");
         goto done;
     }
@@ -439,10 +437,9 @@ static PyObject *next_half_edges(PyObject *self, PyObject *args)
             goto done;
         }
     }
-    start = scratch(((size_t)nv + 1) * sizeof(int64_t), 1);
-    sorted = scratch(sizeof(int32_t) * (size_t)n, 0);
-    angle = scratch(sizeof(double) * (size_t)n, 0);
-    if (!start || !sorted || !angle) {
+    start = scratch(((size_t)nv + 1) * sizeof(int32_t), 1);
+    sorted = scratch(sizeof(int32_t) * (size_t)(n ? n : 1), 0);
+    if (!start || !sorted) {
         PyErr_NoMemory();
         goto done;
     }
@@ -457,55 +454,49 @@ static PyObject *next_half_edges(PyObject *self, PyObject *args)
     for (Py_ssize_t v = 0; v < nv; v++)
         start[v + 1] += start[v];
     for (Py_ssize_t e = 0; e < ne; e++) {
-        double x = vec[2 * e], y = vec[2 * e + 1];
-        int64_t k = start[etail[e]]++;
-        sorted[k] = (int32_t)(2 * e);
-        angle[k] = pseudo_angle(x, y);
-        k = start[ehead[e]]++;
-        sorted[k] = (int32_t)(2 * e + 1);
-        angle[k] = pseudo_angle(-x, -y);
+        sorted[start[etail[e]]++] = (int32_t)(2 * e);
+        sorted[start[ehead[e]]++] = (int32_t)(2 * e + 1);
     }
-    /* start[v] is now the end of v's run; runs sorted by angle, ties reported */
-    int64_t lo = 0;
-    Slot *slots = NULL;
-    Py_ssize_t slots_cap = 0;
+    /* start[v] is now the end of v's run; each run sorted by angle, ties reported */
+    int32_t lo = 0;
+    Slot local[32];
+    Slot *slots = local;
+    Py_ssize_t slots_cap = 32;
     for (Py_ssize_t v = 0; v < nv; v++) {
-        int64_t hi = start[v], d = hi - lo;
-        if (d > 24) {
-            if (d > slots_cap) {
+        int32_t hi = start[v], d = hi - lo;
+        if (d > slots_cap) {
+            if (slots != local)
                 PyMem_RawFree(slots);
-                slots = PyMem_RawMalloc(sizeof(Slot) * (size_t)d);
-                slots_cap = slots ? d : 0;
-                if (!slots) {
-                    oom = 1;
-                    break;
-                }
+            slots = PyMem_RawMalloc(sizeof(Slot) * (size_t)d);
+            if (!slots) {
+                slots = local;
+                oom = 1;
+                break;
             }
-            for (int64_t i = 0; i < d; i++) {
-                slots[i].angle = angle[lo + i];
-                slots[i].he = sorted[lo + i];
-            }
+            slots_cap = d;
+        }
+        for (int32_t i = 0; i < d; i++) {
+            const int32_t h = sorted[lo + i];
+            const int64_t e = h >> 1;
+            const double x = vec[2 * e], y = vec[2 * e + 1];
+            slots[i].angle = (h & 1) ? pseudo_angle(-x, -y) : pseudo_angle(x, y);
+            slots[i].he = h;
+        }
+        if (d > 24) {
             qsort(slots, (size_t)d, sizeof(Slot), slot_cmp);
-            for (int64_t i = 0; i < d; i++) {
-                angle[lo + i] = slots[i].angle;
-                sorted[lo + i] = (int32_t)slots[i].he;
-            }
         } else {
-            for (int64_t i = lo + 1; i < hi; i++) { /* insertion sort: degrees are small */
-                double a = angle[i];
-                int32_t h = sorted[i];
-                int64_t j = i - 1;
-                while (j >= lo && angle[j] > a) {
-                    angle[j + 1] = angle[j];
-                    sorted[j + 1] = sorted[j];
+            for (int32_t i = 1; i < d; i++) { /* insertion sort: degrees are small */
+                Slot t = slots[i];
+                int32_t j = i - 1;
+                while (j >= 0 && slots[j].angle > t.angle) {
+                    slots[j + 1] = slots[j];
                     j--;
                 }
-                angle[j + 1] = a;
-                sorted[j + 1] = h;
+                slots[j + 1] = t;
             }
         }
-        for (int64_t i = lo + 1; i < hi; i++) {
-            if (angle[i] == angle[i - 1]) {
+        for (int32_t i = 1; i < d; i++) {
+            if (slots[i].angle == slots[i - 1].angle) {
                 tie = v;
                 break;
             }
@@ -514,13 +505,12 @@ static PyObject *next_half_edges(PyObject *self, PyObject *args)
             break;
         /* prev of the run's k-th is its (k-1)-th, of the first the last; next(h) is the
          * prev of h's twin h ^ 1 */
-        for (int64_t i = lo; i < hi; i++) {
-            int32_t prev = sorted[i == lo ? hi - 1 : i - 1];
-            nxt[sorted[i] ^ 1] = prev;
-        }
+        for (int32_t i = 0; i < d; i++)
+            nxt[slots[i].he ^ 1] = (int32_t)slots[i == 0 ? d - 1 : i - 1].he;
         lo = hi;
     }
-    PyMem_RawFree(slots);
+    if (slots != local)
+        PyMem_RawFree(slots);
     Py_END_ALLOW_THREADS
     if (oom) {
         PyErr_NoMemory();
@@ -530,7 +520,6 @@ static PyObject *next_half_edges(PyObject *self, PyObject *args)
 done:
     free(start);
     free(sorted);
-    free(angle);
     PyBuffer_Release(&et_b);
     PyBuffer_Release(&eh_b);
     PyBuffer_Release(&vec_b);
@@ -539,37 +528,47 @@ done:
 }
 
 /* walk_faces(etail, ehead, evec float64[2E], eshift int64[2E], nxt int32[2E], pos
- *            float64[2V], H float64[4] (row-major), face out int32[2E], root out, size out
- *            (int64[2E], the first F used), twice_area out float64[2E], moment out,
- *            centroid_rel out (float64[4E], the first 2F used), h out float64[2E])
+ *            float64[2V], H float64[4] (row-major), face out int32[2E], size out int64[2E],
+ *            area out float64[2E], centroid out float64[4E] (per face: the first F rows
+ *            used), h out float64[2E])
  *   -> (F, number of faces that wrap around the cell).
  *
  * The cycles of next are the faces, numbered in order of their smallest half-edge (the
  * root). Each is walked from its root: the tail of every half-edge in the root's image
  * (rel = x_tail + H m - x_root, m the image shifts passed so far), the shoelace sum of
- * twice its area and the first moments (2 rel + l)(rel x l) of its triangles, the centroid
- * moment / (6 area) relative to the root's tail; then walked again (in cache) for the
- * polygon vectors (20), h = -e g with g from the centroid of the left face (holding 2e) to
- * that of the right face (holding 2e + 1). A face of non-positive area is the outer face
- * of a planar network (any other is an error the caller reports): its side of a boundary
- * edge is the edge's midpoint (eq. (17)). A face wraps if its image shifts do not sum to
- * zero. */
+ * twice its area and the first moments (2 rel + l)(rel x l) of its triangles; its area
+ * 0.5 * twice the area, its centroid x_root + moment / (6 area) (the operations of the
+ * numpy path: the same numbers); then its half-edges again (from a small buffer of the
+ * walk, not the edge arrays) for the polygon vectors (20), h = -e g with g from the
+ * centroid of the left face (holding 2e) to that of the right face (holding 2e + 1). A face
+ * of non-positive area is the outer face of a planar network (any other is an error the
+ * caller reports): its side of a boundary edge is the edge's midpoint (eq. (17)); its
+ * centroid is left to the caller. A face wraps if its image shifts do not sum to zero.
+ *
+ * No branch on the direction of a half-edge (2e or 2e + 1: a coin toss for the branch
+ * predictor): the tail is picked by index, the sign by arithmetic. g of each edge is summed
+ * in h itself, from -0.0 (the identity of +): right side + left side in either order is
+ * the same number, so no per-edge scratch array is needed. */
+typedef struct {
+    int64_t g;
+    double x, y;
+} Visit;
+
 static PyObject *walk_faces(PyObject *self, PyObject *args)
 {
-    Py_buffer tb, hb_, vb, sb, nb, pb, Hb, fb, rb, zb, ab, mb, cb, gb;
-    if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*y*w*w*w*w*w*w*w*", &tb, &hb_, &vb, &sb, &nb,
-                          &pb, &Hb, &fb, &rb, &zb, &ab, &mb, &cb, &gb))
+    Py_buffer tb, hb_, vb, sb, nb, pb, Hb, fb, zb, ab, cb, gb;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*y*w*w*w*w*w*", &tb, &hb_, &vb, &sb, &nb, &pb,
+                          &Hb, &fb, &zb, &ab, &cb, &gb))
         return NULL;
-    Py_buffer *all[] = {&tb, &hb_, &vb, &sb, &nb, &pb, &Hb, &fb, &rb, &zb, &ab, &mb, &cb, &gb};
+    Py_buffer *all[] = {&tb, &hb_, &vb, &sb, &nb, &pb, &Hb, &fb, &zb, &ab, &cb, &gb};
     PyObject *ret = NULL;
-    double *tl = NULL;
+    Visit *walk = NULL;
     Py_ssize_t ne = tb.len / 8, n = 2 * ne, nv = pb.len / 16;
     if (check_buffer(&hb_, ne, 8, "head") || check_buffer(&vb, 2 * ne, 8, "vec") ||
         check_buffer(&sb, 2 * ne, 8, "shift") || check_buffer(&nb, n, 4, "nxt") ||
         check_buffer(&Hb, 4, 8, "H") || check_buffer(&fb, n, 4, "face") ||
-        check_buffer(&rb, n, 8, "root") || check_buffer(&zb, n, 8, "size") ||
-        check_buffer(&ab, n, 8, "twice_area") || check_buffer(&mb, 2 * n, 8, "moment") ||
-        check_buffer(&cb, 2 * n, 8, "centroid_rel") || check_buffer(&gb, 2 * ne, 8, "h"))
+        check_buffer(&zb, n, 8, "size") || check_buffer(&ab, n, 8, "area") ||
+        check_buffer(&cb, 2 * n, 8, "centroid") || check_buffer(&gb, 2 * ne, 8, "h"))
         goto done;
     if (n >= INT32_MAX) {
         PyErr_SetString(PyExc_OverflowError, "walk_faces: too many half-edges for int32");
@@ -579,22 +578,17 @@ static PyObject *walk_faces(PyObject *self, PyObject *args)
     const int32_t *nxt = nb.buf;
     const double *vec = vb.buf, *pos = pb.buf, *H = Hb.buf;
     int32_t *face = fb.buf;
-    int64_t *root = rb.buf, *size = zb.buf;
-    double *area2 = ab.buf, *moment = mb.buf, *cen = cb.buf, *hout = gb.buf;
+    int64_t *size = zb.buf;
+    double *area = ab.buf, *cen = cb.buf, *hout = gb.buf;
     for (Py_ssize_t e = 0; e < ne; e++) {
         if (etail[e] < 0 || etail[e] >= nv || ehead[e] < 0 || ehead[e] >= nv) {
             PyErr_SetString(PyExc_ValueError, "walk_faces: vertex out of range");
             goto done;
         }
     }
-    for (Py_ssize_t h = 0; h < n; h++) {
-        if (nxt[h] < 0 || nxt[h] >= n) {
-            PyErr_SetString(PyExc_ValueError, "walk_faces: next out of range");
-            goto done;
-        }
-    }
-    tl = scratch(sizeof(double) * 2 * (size_t)(ne ? ne : 1), 0);
-    if (!tl) {
+    Py_ssize_t cap = 64;
+    walk = PyMem_RawMalloc(sizeof(Visit) * (size_t)cap);
+    if (!walk) {
         PyErr_NoMemory();
         goto done;
     }
@@ -603,11 +597,14 @@ static PyObject *walk_faces(PyObject *self, PyObject *args)
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t h = 0; h < n; h++)
         face[h] = -1;
+    for (Py_ssize_t e = 0; e < 2 * ne; e++)
+        hout[e] = -0.0;
+    const int64_t *tails[2] = {etail, ehead};
     for (Py_ssize_t r = 0; r < n && !bad; r++) {
         if (face[r] >= 0)
             continue;
         int64_t g = r, mx = 0, my = 0, k = 0;
-        const double rx = pos[2 * HE_TAIL(r)], ry = pos[2 * HE_TAIL(r) + 1];
+        const double rx = pos[2 * tails[r & 1][r >> 1]], ry = pos[2 * tails[r & 1][r >> 1] + 1];
         double a = 0.0, sx = 0.0, sy = 0.0;
         do {
             if (face[g] >= 0) { /* not a permutation */
@@ -615,91 +612,93 @@ static PyObject *walk_faces(PyObject *self, PyObject *args)
                 break;
             }
             face[g] = (int32_t)nf;
-            int64_t t = HE_TAIL(g), e = g >> 1;
+            const int64_t e = g >> 1, s = g & 1;
+            const int64_t t = tails[s][e];
             double x = pos[2 * t] - rx, y = pos[2 * t + 1] - ry;
             if (mx | my) {
                 x += (double)mx * H[0] + (double)my * H[1];
                 y += (double)mx * H[2] + (double)my * H[3];
             }
-            double sign = HE_SIGN(g);
+            const double sign = 1.0 - 2.0 * (double)s; /* +1 along l, -1 against */
             double lx = sign * vec[2 * e], ly = sign * vec[2 * e + 1];
             double cross = x * ly - y * lx;
             a += cross;
             sx += (2 * x + lx) * cross;
             sy += (2 * y + ly) * cross;
-            if (g & 1) {
-                mx -= es[2 * e];
-                my -= es[2 * e + 1];
-            } else {
-                mx += es[2 * e];
-                my += es[2 * e + 1];
+            const int64_t isign = 1 - 2 * s;
+            mx += isign * es[2 * e];
+            my += isign * es[2 * e + 1];
+            if (k == cap) {
+                Visit *more = PyMem_RawRealloc(walk, sizeof(Visit) * (size_t)(2 * cap));
+                if (!more) {
+                    bad = 2;
+                    break;
+                }
+                walk = more;
+                cap *= 2;
             }
-            g = nxt[g];
+            walk[k].g = g;
+            walk[k].x = x;
+            walk[k].y = y;
             k++;
+            int32_t next = nxt[g];
+            if (next < 0 || next >= n) {
+                bad = 3;
+                break;
+            }
+            g = next;
         } while (g != r);
         if (bad)
             break;
-        root[nf] = r;
         size[nf] = k;
-        area2[nf] = a;
-        moment[2 * nf] = sx;
-        moment[2 * nf + 1] = sy;
         wraps += (mx | my) != 0;
-        /* centroid as numpy's moment / (6.0 * area), area = 0.5 * twice_area */
-        const double denom = 6.0 * (0.5 * a);
+        /* centroid as numpy's moment / (6.0 * area) + root position, area = 0.5 * twice
+         * the area */
+        const double half = 0.5 * a;
+        const double denom = 6.0 * half;
         const double cx = sx / denom, cy = sy / denom;
-        const int outer = 0.5 * a <= 0.0;
-        cen[2 * nf] = cx;
-        cen[2 * nf + 1] = cy;
-        /* again round the face: its side of each edge's g, as polygon_vectors did */
-        mx = my = 0;
-        g = r;
-        do {
-            int64_t t = HE_TAIL(g), e = g >> 1;
-            double lx = vec[2 * e], ly = vec[2 * e + 1]; /* along 2e; 2e + 1 runs along -l */
+        const int outer = half <= 0.0;
+        area[nf] = half;
+        cen[2 * nf] = cx + rx;
+        cen[2 * nf + 1] = cy + ry;
+        /* its side of each edge's g, as polygon_vectors did: the right face (2e + 1) adds
+         * (to its centroid + l), the left face (2e) subtracts its to-centroid */
+        for (int64_t i = 0; i < k; i++) {
+            const int64_t gi = walk[i].g, e = gi >> 1, s = gi & 1;
+            const double lx = vec[2 * e], ly = vec[2 * e + 1]; /* along 2e */
             double tx, ty;
             if (outer) {
-                tx = 0.5 * ((g & 1) ? -lx : lx);
-                ty = 0.5 * ((g & 1) ? -ly : ly);
+                tx = 0.5 * (s ? -lx : lx);
+                ty = 0.5 * (s ? -ly : ly);
             } else {
-                double x = pos[2 * t] - rx, y = pos[2 * t + 1] - ry;
-                if (mx | my) {
-                    x += (double)mx * H[0] + (double)my * H[1];
-                    y += (double)mx * H[2] + (double)my * H[3];
-                }
-                tx = cx - x;
-                ty = cy - y;
+                tx = cx - walk[i].x;
+                ty = cy - walk[i].y;
             }
-            if (g & 1) { /* right face: g = (to its centroid + l) - to the left centroid */
-                hout[2 * e] = tx + lx;
-                hout[2 * e + 1] = ty + ly;
-                mx -= es[2 * e];
-                my -= es[2 * e + 1];
-            } else {
-                tl[2 * e] = tx;
-                tl[2 * e + 1] = ty;
-                mx += es[2 * e];
-                my += es[2 * e + 1];
-            }
-            g = nxt[g];
-        } while (g != r);
+            const double px = s ? tx + lx : -tx, py = s ? ty + ly : -ty;
+            hout[2 * e] += px;
+            hout[2 * e + 1] += py;
+        }
         nf++;
     }
     if (!bad) {
         for (Py_ssize_t e = 0; e < ne; e++) { /* h = -e g, eq. (20) */
-            double gx = hout[2 * e] - tl[2 * e], gy = hout[2 * e + 1] - tl[2 * e + 1];
+            double gx = hout[2 * e], gy = hout[2 * e + 1];
             hout[2 * e] = -gy;
             hout[2 * e + 1] = gx;
         }
     }
     Py_END_ALLOW_THREADS
+    if (bad == 2) {
+        PyErr_NoMemory();
+        goto done;
+    }
     if (bad) {
         PyErr_SetString(PyExc_ValueError, "walk_faces: next is not a permutation");
         goto done;
     }
     ret = Py_BuildValue("nn", nf, wraps);
 done:
-    free(tl);
+    PyMem_RawFree(walk);
     for (size_t i = 0; i < sizeof all / sizeof all[0]; i++)
         PyBuffer_Release(all[i]);
     return ret;
@@ -806,11 +805,11 @@ done:
 /* ------------------------------------------------------------------------------------ */
 
 /* two_core(i1 int64[m], i2 int64[m], wall_rows int64[w], alive out bool[n], edge_alive out
- * bool[m], wall_alive out bool[w]) -> None: the particles left when those of degree < 2
- * are removed over and over (wall contacts count; the wall is never removed), i.e. the
- * 2-core, which does not depend on the order of removal: the same sets as graph.prune's
- * passes. Rattlers (degree 0) are not alive either. A queue of leaves over the incidence
- * lists (one counting sort): linear in the size of the network. */
+ * bool[m], wall_alive out bool[w]) -> the number of rattlers (degree 0): the particles left
+ * when those of degree < 2 are removed over and over (wall contacts count; the wall is
+ * never removed), i.e. the 2-core, which does not depend on the order of removal: the same
+ * sets as graph.prune's passes. Rattlers are not alive either. A queue of leaves over the
+ * incidence lists (one counting sort, int32): linear in the size of the network. */
 static PyObject *two_core(PyObject *self, PyObject *args)
 {
     Py_buffer ab, bb, wb, lb, eb, fb;
@@ -819,11 +818,15 @@ static PyObject *two_core(PyObject *self, PyObject *args)
     Py_buffer *all[] = {&ab, &bb, &wb, &lb, &eb, &fb};
     PyObject *ret = NULL;
     Py_ssize_t m = ab.len / 8, nw = wb.len / 8, n = lb.len;
-    int64_t *start = NULL, *deg = NULL;
-    int64_t *inc = NULL, *queue = NULL;
+    int32_t *start = NULL, *deg = NULL;
+    int32_t *inc = NULL, *queue = NULL;
     if (check_buffer(&bb, m, 8, "i2") || check_buffer(&eb, m, 1, "edge_alive") ||
         check_buffer(&fb, nw, 1, "wall_alive"))
         goto done;
+    if (2 * m + nw >= INT32_MAX || n >= INT32_MAX) {
+        PyErr_SetString(PyExc_OverflowError, "two_core: too many contacts for int32");
+        goto done;
+    }
     const int64_t *i1 = ab.buf, *i2 = bb.buf, *wr = wb.buf;
     unsigned char *alive = lb.buf, *ealive = eb.buf, *walive = fb.buf;
     for (Py_ssize_t k = 0; k < m; k++) {
@@ -838,14 +841,15 @@ static PyObject *two_core(PyObject *self, PyObject *args)
             goto done;
         }
     }
-    start = scratch(((size_t)n + 1) * sizeof(int64_t), 1);
-    deg = scratch(((size_t)n + 1) * sizeof(int64_t), 1);
-    inc = scratch(sizeof(int64_t) * (size_t)(2 * m + 1), 0);
-    queue = scratch(sizeof(int64_t) * (size_t)(n + 1), 0);
+    start = scratch(((size_t)n + 1) * sizeof(int32_t), 1);
+    deg = scratch(((size_t)n + 1) * sizeof(int32_t), 1);
+    inc = scratch(sizeof(int32_t) * (size_t)(2 * m + 1), 0);
+    queue = scratch(sizeof(int32_t) * (size_t)(n + 1), 0);
     if (!start || !deg || !inc || !queue) {
         PyErr_NoMemory();
         goto done;
     }
+    Py_ssize_t rattlers = 0;
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t k = 0; k < m; k++) {
         start[i1[k] + 1]++;
@@ -858,35 +862,35 @@ static PyObject *two_core(PyObject *self, PyObject *args)
     for (Py_ssize_t k = 0; k < nw; k++)
         deg[wr[k]]++;
     for (Py_ssize_t k = 0; k < m; k++) { /* incidence lists; start[v] becomes v's end */
-        inc[start[i1[k]]++] = k;
-        inc[start[i2[k]]++] = k;
+        inc[start[i1[k]]++] = (int32_t)k;
+        inc[start[i2[k]]++] = (int32_t)k;
     }
     Py_ssize_t head = 0, tail = 0;
     for (Py_ssize_t v = 0; v < n; v++) {
         alive[v] = deg[v] > 0;
+        rattlers += deg[v] == 0;
         if (deg[v] == 1)
-            queue[tail++] = v; /* removed once, when first a leaf */
+            queue[tail++] = (int32_t)v; /* removed once, when first a leaf */
     }
     for (Py_ssize_t k = 0; k < m; k++)
         ealive[k] = 1;
     while (head < tail) {
-        int64_t v = queue[head++];
+        int32_t v = queue[head++];
         alive[v] = 0;
-        for (int64_t j = v ? start[v - 1] : 0; j < start[v]; j++) {
-            int64_t k = inc[j];
+        for (int32_t j = v ? start[v - 1] : 0; j < start[v]; j++) {
+            int32_t k = inc[j];
             if (!ealive[k])
                 continue;
             ealive[k] = 0;
             int64_t w = i1[k] == v ? i2[k] : i1[k];
             if (alive[w] && --deg[w] == 1) /* (from 1 to 0: queued already) */
-                queue[tail++] = w;
+                queue[tail++] = (int32_t)w;
         }
     }
     for (Py_ssize_t k = 0; k < nw; k++)
         walive[k] = alive[wr[k]];
     Py_END_ALLOW_THREADS
-    ret = Py_None;
-    Py_INCREF(ret);
+    ret = PyLong_FromSsize_t(rattlers);
 done:
     free(start);
     free(deg);
@@ -897,27 +901,32 @@ done:
     return ret;
 }
 
-/* network_edges(i1 int64[m], i2 int64[m], vertex_of_row int64[n], l float64[2m], shift
- *               int64[2m], tail out int64[m], head out int64[m], vec out float64[2m],
- *               eshift out int64[2m], contact out int64[m]) -> E: the contacts between two
- * kept particles (vertex_of_row >= 0), in order, as edges of the network: their vertices,
- * vectors, shifts and contact rows in the first E rows of the outputs. */
+/* network_edges(i1 int64[m], i2 int64[m], vertex_of_row int64[n], pos float64[2n],
+ *               periodic, H float64[4], shift int64[2m], tail out int64[m], head out
+ *               int64[m], vec out float64[2m], eshift out int64[2m], contact out int64[m])
+ *   -> E: the contacts between two kept particles (vertex_of_row >= 0), in order, as edges
+ * of the network: their vertices, contact vectors, shifts and contact rows in the first E
+ * rows of the outputs. The contact vector l = x2 - x1 + H n with the operations of
+ * contact_geometry (the same numbers), so the snapshot needs to keep no (M, 2) array of
+ * them for the network. */
 static PyObject *network_edges(PyObject *self, PyObject *args)
 {
-    Py_buffer ab, bb, vb, lb, sb, tb, hb, ob, eb, cb;
-    if (!PyArg_ParseTuple(args, "y*y*y*y*y*w*w*w*w*w*", &ab, &bb, &vb, &lb, &sb, &tb, &hb,
-                          &ob, &eb, &cb))
+    Py_buffer ab, bb, vb, pb, Hb, sb, tb, hb, ob, eb, cb;
+    int periodic;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*py*y*w*w*w*w*w*", &ab, &bb, &vb, &pb, &periodic, &Hb,
+                          &sb, &tb, &hb, &ob, &eb, &cb))
         return NULL;
-    Py_buffer *all[] = {&ab, &bb, &vb, &lb, &sb, &tb, &hb, &ob, &eb, &cb};
+    Py_buffer *all[] = {&ab, &bb, &vb, &pb, &Hb, &sb, &tb, &hb, &ob, &eb, &cb};
     PyObject *ret = NULL;
     Py_ssize_t m = ab.len / 8, n = vb.len / 8;
-    if (check_buffer(&bb, m, 8, "i2") || check_buffer(&lb, 2 * m, 8, "l") ||
-        check_buffer(&sb, 2 * m, 8, "shift") || check_buffer(&tb, m, 8, "tail") ||
-        check_buffer(&hb, m, 8, "head") || check_buffer(&ob, 2 * m, 8, "vec") ||
-        check_buffer(&eb, 2 * m, 8, "eshift") || check_buffer(&cb, m, 8, "contact"))
+    if (check_buffer(&bb, m, 8, "i2") || check_buffer(&pb, 2 * n, 8, "pos") ||
+        check_buffer(&Hb, 4, 8, "H") || check_buffer(&sb, 2 * m, 8, "shift") ||
+        check_buffer(&tb, m, 8, "tail") || check_buffer(&hb, m, 8, "head") ||
+        check_buffer(&ob, 2 * m, 8, "vec") || check_buffer(&eb, 2 * m, 8, "eshift") ||
+        check_buffer(&cb, m, 8, "contact"))
         goto done;
     const int64_t *i1 = ab.buf, *i2 = bb.buf, *vr = vb.buf, *sh = sb.buf;
-    const double *l = lb.buf;
+    const double *pos = pb.buf, *H = Hb.buf;
     int64_t *tail = tb.buf, *head = hb.buf, *es = eb.buf, *contact = cb.buf;
     double *vec = ob.buf;
     for (Py_ssize_t k = 0; k < m; k++) {
@@ -928,16 +937,28 @@ static PyObject *network_edges(PyObject *self, PyObject *args)
     }
     Py_ssize_t e = 0;
     Py_BEGIN_ALLOW_THREADS
+    const double ha = H[0], hb_ = H[1], hc = H[2], hd = H[3];
     for (Py_ssize_t k = 0; k < m; k++) {
         int64_t a = vr[i1[k]], b = vr[i2[k]];
         if (a < 0 || b < 0)
             continue;
+        double lx = pos[2 * i2[k]] - pos[2 * i1[k]];
+        double ly = pos[2 * i2[k] + 1] - pos[2 * i1[k] + 1];
+        const int64_t nx = sh[2 * k], ny = sh[2 * k + 1];
+        if (periodic) { /* as contact_geometry: l = sep + H n */
+            double tx = (double)nx * ha + hb_ * (double)ny;
+            double ty = (double)ny * hd;
+            if (hc != 0.0)
+                ty += hc * (double)nx;
+            lx += tx;
+            ly += ty;
+        }
         tail[e] = a;
         head[e] = b;
-        vec[2 * e] = l[2 * k];
-        vec[2 * e + 1] = l[2 * k + 1];
-        es[2 * e] = sh[2 * k];
-        es[2 * e + 1] = sh[2 * k + 1];
+        vec[2 * e] = lx;
+        vec[2 * e + 1] = ly;
+        es[2 * e] = nx;
+        es[2 * e + 1] = ny;
         contact[e] = k;
         e++;
     }
@@ -1131,12 +1152,14 @@ static inline int64_t round_to_int(double x)
 
 /* contact_geometry(pos float64[2N], i1 int64[M], i2 int64[M], branch float64[2M] or empty,
  *                  periodic, H float64[4], Hinv float64[4], shift out int64[2M], l out
- *                  float64[2M], tolerance, absolute) -> (number of bad branch vectors, first)
+ *                  float64[2M] or empty, tolerance, absolute) -> (number of bad branch
+ *                  vectors, first)
  *
  * Snapshot.contact_shifts in one pass, with the same operations in the same order (the same
  * numbers to the bit): sep = x2 - x1; on a periodic cell n = rint(-Hinv (sep + branch))
  * (sep alone without branch vectors), l = sep + H n; a branch vector is bad when
- * max|l + branch| > tolerance max|branch| + absolute. */
+ * max|l + branch| > tolerance max|branch| + absolute. l is written only when asked for
+ * (network_edges computes it again, the same way, for the network's edges). */
 static PyObject *contact_geometry(PyObject *self, PyObject *args)
 {
     Py_buffer pb, ab, bb, brb, Hb, Ib, sb, lb;
@@ -1151,8 +1174,9 @@ static PyObject *contact_geometry(PyObject *self, PyObject *args)
     int has_branch = brb.len != 0;
     if (check_buffer(&bb, m, 8, "i2") || (has_branch && check_buffer(&brb, 2 * m, 8, "branch")) ||
         check_buffer(&Hb, 4, 8, "H") || check_buffer(&Ib, 4, 8, "Hinv") ||
-        check_buffer(&sb, 2 * m, 8, "shift") || check_buffer(&lb, 2 * m, 8, "l"))
+        check_buffer(&sb, 2 * m, 8, "shift") || (lb.len != 0 && check_buffer(&lb, 2 * m, 8, "l")))
         goto done;
+    const int keep_l = lb.len != 0;
     const double *pos = pb.buf, *br = brb.buf, *H = Hb.buf, *Hi = Ib.buf;
     const int64_t *i1 = ab.buf, *i2 = bb.buf;
     int64_t *sh = sb.buf;
@@ -1194,8 +1218,10 @@ static PyObject *contact_geometry(PyObject *self, PyObject *args)
         }
         sh[2 * k] = nx;
         sh[2 * k + 1] = ny;
-        l[2 * k] = lx;
-        l[2 * k + 1] = ly;
+        if (keep_l) {
+            l[2 * k] = lx;
+            l[2 * k + 1] = ly;
+        }
         if (has_branch) {
             double ex = fabs(lx + br[2 * k]), ey = fabs(ly + br[2 * k + 1]);
             double err = ex > ey ? ex : ey;
@@ -1542,8 +1568,8 @@ static PyMethodDef methods[] = {
     {"next_half_edges", next_half_edges, METH_VARARGS,
      "next_half_edges(tail, head, vec, n_vertices, nxt) -> -1 or a vertex with a tie"},
     {"walk_faces", walk_faces, METH_VARARGS,
-     "walk_faces(tail, head, vec, shift, nxt, pos, H, face, root, size, twice_area, "
-     "moment, centroid_rel, h) -> (number of faces, number wrapping)"},
+     "walk_faces(tail, head, vec, shift, nxt, pos, H, face, size, area, centroid, h) -> "
+     "(number of faces, number wrapping)"},
     {"has_duplicate_contacts", has_duplicate_contacts, METH_VARARGS,
      "has_duplicate_contacts(i1, i2, shift, n_particles) -> bool"},
     {"find", find, METH_VARARGS, "find(data, offset, marker) -> position or -1"},
@@ -1551,9 +1577,10 @@ static PyMethodDef methods[] = {
      "line_end(data, offset, n) -> (offset past the n-th newline or -1, newlines found)"},
     {"union_edges", union_edges, METH_VARARGS, "union_edges(parent, a, b, alive)"},
     {"network_edges", network_edges, METH_VARARGS,
-     "network_edges(i1, i2, vertex_of_row, l, shift, tail, head, vec, eshift, contact) -> E"},
+     "network_edges(i1, i2, vertex_of_row, pos, periodic, H, shift, tail, head, vec, eshift, "
+     "contact) -> E"},
     {"two_core", two_core, METH_VARARGS,
-     "two_core(i1, i2, wall_rows, alive, edge_alive, wall_alive)"},
+     "two_core(i1, i2, wall_rows, alive, edge_alive, wall_alive) -> number of rattlers"},
     {"id_table", id_table, METH_VARARGS, "id_table(ids, lo, table) -> unique"},
     {"contact_sums", contact_sums, METH_VARARGS,
      "contact_sums(force, l, l_sign, shift, H, out[20])"},

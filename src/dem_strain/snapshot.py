@@ -516,22 +516,28 @@ class Snapshot:
         m = len(i1)
         branch = self.contacts.branch
         shifts = np.empty((m, 2), np.int64)
-        lvec = np.empty((m, 2))
+        # With branch vectors in the contacts the network computes l itself (network_edges)
+        # and the stress uses the branch vectors: no (M, 2) array of l to keep.
+        lvec = np.empty((m, 2)) if branch is None else None
         scale = max(self.cell.lx, self.cell.ly)
         n_bad, c = compiled.contact_geometry(
             np.ascontiguousarray(self.positions, np.float64), np.ascontiguousarray(i1, np.int64),
             np.ascontiguousarray(i2, np.int64),
             b"" if branch is None else np.ascontiguousarray(branch, np.float64),
             bool(self.cell.periodic), np.ascontiguousarray(self.cell.matrix),
-            np.ascontiguousarray(self.cell.inverse), shifts, lvec, BRANCH_TOLERANCE,
-            1e-9 * scale)
+            np.ascontiguousarray(self.cell.inverse), shifts, np.empty(0) if lvec is None else lvec,
+            BRANCH_TOLERANCE, 1e-9 * scale)
         if n_bad:
-            err = float(np.abs(lvec[c] + branch[c]).max())
+            lc = self.positions[i2[c]] - self.positions[i1[c]]
+            if self.cell.periodic:
+                lc = lc + _times(self.cell.matrix, shifts[c:c + 1])[0]
+            err = float(np.abs(lc + branch[c]).max())
             raise self.error(
                 f"branch vector of contact {int(self.contacts.id1[c])}-"
                 f"{int(self.contacts.id2[c])} does not match the positions (off by "
                 f"{err:.3g}; {n_bad} such contacts)")
-        self._cache["branch_vectors"] = lvec
+        if lvec is not None:
+            self._cache["branch_vectors"] = lvec
         self._cache["contact_shifts"] = shifts
         return shifts
 

@@ -282,21 +282,19 @@ class _Walk:
     """What the kernel's face walk returns (arrays over half-edges; per face: the first
     ``n_faces`` rows; the polygon vectors per edge)."""
 
-    def __init__(self, n_faces, wrapping, face, root, size, twice_area, moment, centroid_rel,
-                 h):
+    def __init__(self, n_faces, wrapping, face, size, area, centroid, h):
         self.n_faces, self.wrapping = n_faces, wrapping
         self.face, self.h = face, h
-        self.root, self.size = root[:n_faces], size[:n_faces]
-        self.twice_area, self.moment = twice_area[:n_faces], moment[:n_faces]
-        self.centroid_rel = centroid_rel[:n_faces]
+        self.size, self.area = size[:n_faces], area[:n_faces]
+        self.centroid = centroid[:n_faces]
 
 
 def _walk_compiled(compiled, graph: NetworkGraph) -> _Walk:
     """Rotation system and face walk by the kernel: the same permutation and face numbers
     as :func:`next_half_edge` and :func:`label_cycles`, the face sums of :func:`_face_sums`
-    in walk order, the centroids and the polygon vectors (20) of :func:`_polygon_vectors`
-    (the outer face: the one of non-positive area, checked by the caller). No half-edge
-    arrays: the kernel reads the edges."""
+    in walk order, the areas, centroids and the polygon vectors (20) of
+    :func:`_polygon_vectors` (the outer face: the one of non-positive area, checked by the
+    caller). No half-edge arrays: the kernel reads the edges."""
     tail = np.ascontiguousarray(graph.tail, np.int64)
     head = np.ascontiguousarray(graph.head, np.int64)
     vec = np.ascontiguousarray(graph.edge_vector, np.float64)
@@ -305,17 +303,16 @@ def _walk_compiled(compiled, graph: NetworkGraph) -> _Walk:
     tie = compiled.next_half_edges(tail, head, vec, graph.n_vertices, nxt)
     if tie >= 0:
         raise _same_direction(tie)
-    face, root, size = np.empty(n, np.int32), np.empty(n, np.int64), np.empty(n, np.int64)
     # per face: only the first n_faces rows are written (and so take memory)
-    twice_area, moment, centroid_rel = np.empty(n), np.empty((n, 2)), np.empty((n, 2))
+    face, size, area, centroid = (np.empty(n, np.int32), np.empty(n, np.int64), np.empty(n),
+                                  np.empty((n, 2)))
     h = np.empty((len(tail), 2))
     with np.errstate(invalid="ignore", divide="ignore"):
         n_faces, wrapping = compiled.walk_faces(
             tail, head, vec, np.ascontiguousarray(graph.shift, np.int64), nxt,
             np.ascontiguousarray(graph.positions, np.float64),
-            np.ascontiguousarray(graph.cell_matrix, np.float64), face, root, size,
-            twice_area, moment, centroid_rel, h)
-    return _Walk(n_faces, wrapping, face, root, size, twice_area, moment, centroid_rel, h)
+            np.ascontiguousarray(graph.cell_matrix, np.float64), face, size, area, centroid, h)
+    return _Walk(n_faces, wrapping, face, size, area, centroid, h)
 
 
 def _faces_compiled(compiled, graph: NetworkGraph, walk: _Walk) -> Tessellation:
@@ -324,15 +321,11 @@ def _faces_compiled(compiled, graph: NetworkGraph, walk: _Walk) -> Tessellation:
     if walk.wrapping:
         raise _wrapping(walk.wrapping)
     n_faces, face = walk.n_faces, walk.face
-    area = 0.5 * walk.twice_area
-    outer, total_area = _check_embedding(graph, area, n_faces)
-    # root tails: half-edge 2e leaves tail[e], 2e + 1 leaves head[e]
-    root_vertex = np.where(walk.root & 1, np.take(graph.head, walk.root >> 1),
-                           np.take(graph.tail, walk.root >> 1))
-    centroid = walk.centroid_rel + np.take(graph.positions, root_vertex, axis=0)
+    outer, total_area = _check_embedding(graph, walk.area, n_faces)
+    centroid = walk.centroid
     if outer >= 0:
         centroid[outer] = np.nan
-    return Tessellation(left_face=face[0::2], right_face=face[1::2], face_area=area,
+    return Tessellation(left_face=face[0::2], right_face=face[1::2], face_area=walk.area,
                         face_centroid=centroid, face_size=walk.size,
                         polygon_vectors=walk.h, outer_face=outer, area=total_area)
 

@@ -94,19 +94,22 @@ def prune(snapshot: Snapshot, floating: bool = True) -> Pruning:
     n = snapshot.n_particles
     i1, i2 = snapshot.contact_indices()
     wall_rows = snapshot.wall_indices()
-    degree = (np.bincount(i1, minlength=n) + np.bincount(i2, minlength=n)
-              + np.bincount(wall_rows, minlength=n))
-    rattler = degree == 0
     compiled = kernel.get()
-    if compiled is not None:
+    if compiled is not None and 2 * len(i1) + len(wall_rows) < 2 ** 31 - 1:
         # the 2-core does not depend on the order of removal: a queue of leaves instead
         alive = np.empty(n, bool)
         edge_alive = np.empty(len(i1), bool)
         wall_alive = np.empty(len(wall_rows), bool)
-        compiled.two_core(np.ascontiguousarray(i1, np.int64), np.ascontiguousarray(i2, np.int64),
-                          np.ascontiguousarray(wall_rows, np.int64), alive, edge_alive,
-                          wall_alive)
+        n_rattlers = compiled.two_core(
+            np.ascontiguousarray(i1, np.int64), np.ascontiguousarray(i2, np.int64),
+            np.ascontiguousarray(wall_rows, np.int64), alive, edge_alive, wall_alive)
+        n_dangling = n - n_rattlers - int(np.count_nonzero(alive))
     else:
+        compiled = None
+        degree = (np.bincount(i1, minlength=n) + np.bincount(i2, minlength=n)
+                  + np.bincount(wall_rows, minlength=n))
+        rattler = degree == 0
+        n_rattlers = int(rattler.sum())
         alive = ~rattler
         edge_alive = np.ones(len(i1), bool)
         wall_alive = np.ones(len(wall_rows), bool)
@@ -125,7 +128,8 @@ def prune(snapshot: Snapshot, floating: bool = True) -> Pruning:
             dead_w = np.flatnonzero(wall_alive & ~alive[wall_rows])
             wall_alive[dead_w] = False
             np.subtract.at(degree, wall_rows[dead_w], 1)
-    dangling = ~rattler & ~alive
+    if compiled is None:
+        n_dangling = int(np.count_nonzero(~rattler & ~alive))
 
     # Floating clusters: connected components other than the main one.
     in_floating = np.zeros(n, bool)
@@ -139,7 +143,7 @@ def prune(snapshot: Snapshot, floating: bool = True) -> Pruning:
             main = int(np.argmax(counts))
         in_floating = alive & (label[:n] != main)
         alive &= ~in_floating
-    return Pruning(kept=alive, n_rattlers=int(rattler.sum()), n_dangling=int(dangling.sum()),
+    return Pruning(kept=alive, n_rattlers=int(n_rattlers), n_dangling=int(n_dangling),
                    n_floating=int(in_floating.sum()))
 
 
@@ -253,9 +257,11 @@ def build_graph(snapshot: Snapshot, floating: bool = True) -> NetworkGraph:
         m = len(i1)
         tail, head, contact_rows = (np.empty(m, np.int64) for _ in range(3))
         vec, shift = np.empty((m, 2)), np.empty((m, 2), np.int64)
+        # l computed in the pass, as Snapshot.branch_vectors does (the same numbers)
         n_edges = compiled.network_edges(
             np.ascontiguousarray(i1, np.int64), np.ascontiguousarray(i2, np.int64),
-            vertex_of_row, np.ascontiguousarray(snapshot.branch_vectors(), np.float64),
+            vertex_of_row, np.ascontiguousarray(snapshot.positions, np.float64),
+            bool(snapshot.cell.periodic), np.ascontiguousarray(snapshot.cell.matrix, np.float64),
             np.ascontiguousarray(snapshot.contact_shifts(), np.int64), tail, head, vec, shift,
             contact_rows)
         tail, head, contact_rows = tail[:n_edges], head[:n_edges], contact_rows[:n_edges]
