@@ -538,21 +538,18 @@ done:
  * (rel = x_tail + H m - x_root, m the image shifts passed so far), the shoelace sum of
  * twice its area and the first moments (2 rel + l)(rel x l) of its triangles; its area
  * 0.5 * twice the area, its centroid x_root + moment / (6 area) (the operations of the
- * numpy path: the same numbers); then its half-edges again (from a small buffer of the
- * walk, not the edge arrays) for the polygon vectors (20), h = -e g with g from the
+ * numpy path: the same numbers); then walked again (in cache) for the polygon vectors
+ * (20), h = -e g with g from the
  * centroid of the left face (holding 2e) to that of the right face (holding 2e + 1). A face
  * of non-positive area is the outer face of a planar network (any other is an error the
  * caller reports): its side of a boundary edge is the edge's midpoint (eq. (17)); its
  * centroid is left to the caller. A face wraps if its image shifts do not sum to zero.
  *
- * No branch on the direction of a half-edge (2e or 2e + 1: a coin toss for the branch
- * predictor): the tail is picked by index, the sign by arithmetic. g of each edge is summed
- * in h itself, from -0.0 (the identity of +): right side + left side in either order is
- * the same number, so no per-edge scratch array is needed. */
-typedef struct {
-    int64_t g;
-    double x, y;
-} Visit;
+ * The side of an edge walked first waits in h itself; the second makes g (right - left,
+ * as numpy does) and h: no per-edge scratch array. The twin came first when its face is
+ * numbered below this one, or is this one and marked done (-2 - face) in this loop. */
+#define HE_TAIL(h) (((h) & 1) ? ehead[(h) >> 1] : etail[(h) >> 1])
+#define HE_SIGN(h) (((h) & 1) ? -1.0 : 1.0)
 
 static PyObject *walk_faces(PyObject *self, PyObject *args)
 {
@@ -562,7 +559,6 @@ static PyObject *walk_faces(PyObject *self, PyObject *args)
         return NULL;
     Py_buffer *all[] = {&tb, &hb_, &vb, &sb, &nb, &pb, &Hb, &fb, &zb, &ab, &cb, &gb};
     PyObject *ret = NULL;
-    Visit *walk = NULL;
     Py_ssize_t ne = tb.len / 8, n = 2 * ne, nv = pb.len / 16;
     if (check_buffer(&hb_, ne, 8, "head") || check_buffer(&vb, 2 * ne, 8, "vec") ||
         check_buffer(&sb, 2 * ne, 8, "shift") || check_buffer(&nb, n, 4, "nxt") ||
@@ -586,25 +582,22 @@ static PyObject *walk_faces(PyObject *self, PyObject *args)
             goto done;
         }
     }
-    Py_ssize_t cap = 64;
-    walk = PyMem_RawMalloc(sizeof(Visit) * (size_t)cap);
-    if (!walk) {
-        PyErr_NoMemory();
-        goto done;
+    for (Py_ssize_t h = 0; h < n; h++) {
+        if (nxt[h] < 0 || nxt[h] >= n) {
+            PyErr_SetString(PyExc_ValueError, "walk_faces: next out of range");
+            goto done;
+        }
     }
     Py_ssize_t nf = 0, wraps = 0;
     int bad = 0;
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t h = 0; h < n; h++)
         face[h] = -1;
-    for (Py_ssize_t e = 0; e < 2 * ne; e++)
-        hout[e] = -0.0;
-    const int64_t *tails[2] = {etail, ehead};
     for (Py_ssize_t r = 0; r < n && !bad; r++) {
         if (face[r] >= 0)
             continue;
         int64_t g = r, mx = 0, my = 0, k = 0;
-        const double rx = pos[2 * tails[r & 1][r >> 1]], ry = pos[2 * tails[r & 1][r >> 1] + 1];
+        const double rx = pos[2 * HE_TAIL(r)], ry = pos[2 * HE_TAIL(r) + 1];
         double a = 0.0, sx = 0.0, sy = 0.0;
         do {
             if (face[g] >= 0) { /* not a permutation */
@@ -612,41 +605,27 @@ static PyObject *walk_faces(PyObject *self, PyObject *args)
                 break;
             }
             face[g] = (int32_t)nf;
-            const int64_t e = g >> 1, s = g & 1;
-            const int64_t t = tails[s][e];
+            int64_t t = HE_TAIL(g), e = g >> 1;
             double x = pos[2 * t] - rx, y = pos[2 * t + 1] - ry;
             if (mx | my) {
                 x += (double)mx * H[0] + (double)my * H[1];
                 y += (double)mx * H[2] + (double)my * H[3];
             }
-            const double sign = 1.0 - 2.0 * (double)s; /* +1 along l, -1 against */
+            double sign = HE_SIGN(g);
             double lx = sign * vec[2 * e], ly = sign * vec[2 * e + 1];
             double cross = x * ly - y * lx;
             a += cross;
             sx += (2 * x + lx) * cross;
             sy += (2 * y + ly) * cross;
-            const int64_t isign = 1 - 2 * s;
-            mx += isign * es[2 * e];
-            my += isign * es[2 * e + 1];
-            if (k == cap) {
-                Visit *more = PyMem_RawRealloc(walk, sizeof(Visit) * (size_t)(2 * cap));
-                if (!more) {
-                    bad = 2;
-                    break;
-                }
-                walk = more;
-                cap *= 2;
+            if (g & 1) {
+                mx -= es[2 * e];
+                my -= es[2 * e + 1];
+            } else {
+                mx += es[2 * e];
+                my += es[2 * e + 1];
             }
-            walk[k].g = g;
-            walk[k].x = x;
-            walk[k].y = y;
+            g = nxt[g];
             k++;
-            int32_t next = nxt[g];
-            if (next < 0 || next >= n) {
-                bad = 3;
-                break;
-            }
-            g = next;
         } while (g != r);
         if (bad)
             break;
@@ -661,48 +640,69 @@ static PyObject *walk_faces(PyObject *self, PyObject *args)
         area[nf] = half;
         cen[2 * nf] = cx + rx;
         cen[2 * nf + 1] = cy + ry;
-        /* its side of each edge's g, as polygon_vectors did: the right face (2e + 1) adds
-         * (to its centroid + l), the left face (2e) subtracts its to-centroid */
-        for (int64_t i = 0; i < k; i++) {
-            const int64_t gi = walk[i].g, e = gi >> 1, s = gi & 1;
-            const double lx = vec[2 * e], ly = vec[2 * e + 1]; /* along 2e */
+        /* again round the face: its side of each edge's g, as polygon_vectors did */
+        mx = my = 0;
+        g = r;
+        do {
+            int64_t t = HE_TAIL(g), e = g >> 1;
+            double lx = vec[2 * e], ly = vec[2 * e + 1]; /* along 2e; 2e + 1 runs along -l */
             double tx, ty;
             if (outer) {
-                tx = 0.5 * (s ? -lx : lx);
-                ty = 0.5 * (s ? -ly : ly);
+                tx = 0.5 * ((g & 1) ? -lx : lx);
+                ty = 0.5 * ((g & 1) ? -ly : ly);
             } else {
-                tx = cx - walk[i].x;
-                ty = cy - walk[i].y;
+                double x = pos[2 * t] - rx, y = pos[2 * t + 1] - ry;
+                if (mx | my) {
+                    x += (double)mx * H[0] + (double)my * H[1];
+                    y += (double)mx * H[2] + (double)my * H[3];
+                }
+                tx = cx - x;
+                ty = cy - y;
             }
-            const double px = s ? tx + lx : -tx, py = s ? ty + ly : -ty;
-            hout[2 * e] += px;
-            hout[2 * e + 1] += py;
-        }
+            /* the right face's side: to its centroid + l; the left face's: to its centroid */
+            double px = tx, py = ty;
+            if (g & 1) {
+                px += lx;
+                py += ly;
+                mx -= es[2 * e];
+                my -= es[2 * e + 1];
+            } else {
+                mx += es[2 * e];
+                my += es[2 * e + 1];
+            }
+            const int32_t twin_face = face[g ^ 1];
+            if (twin_face == -1 || twin_face == (int32_t)nf) { /* the twin comes later */
+                hout[2 * e] = px;
+                hout[2 * e + 1] = py;
+            } else { /* g = right - left, then h = -e g, eq. (20) */
+                const double gx = (g & 1) ? px - hout[2 * e] : hout[2 * e] - px;
+                const double gy = (g & 1) ? py - hout[2 * e + 1] : hout[2 * e + 1] - py;
+                hout[2 * e] = -gy;
+                hout[2 * e + 1] = gx;
+            }
+            face[g] = -2 - (int32_t)nf; /* done (a twin in this face sees it) */
+            g = nxt[g];
+        } while (g != r);
+        do {
+            face[g] = (int32_t)nf;
+            g = nxt[g];
+        } while (g != r);
         nf++;
     }
-    if (!bad) {
-        for (Py_ssize_t e = 0; e < ne; e++) { /* h = -e g, eq. (20) */
-            double gx = hout[2 * e], gy = hout[2 * e + 1];
-            hout[2 * e] = -gy;
-            hout[2 * e + 1] = gx;
-        }
-    }
     Py_END_ALLOW_THREADS
-    if (bad == 2) {
-        PyErr_NoMemory();
-        goto done;
-    }
     if (bad) {
         PyErr_SetString(PyExc_ValueError, "walk_faces: next is not a permutation");
         goto done;
     }
     ret = Py_BuildValue("nn", nf, wraps);
 done:
-    PyMem_RawFree(walk);
     for (size_t i = 0; i < sizeof all / sizeof all[0]; i++)
         PyBuffer_Release(all[i]);
     return ret;
 }
+
+#undef HE_TAIL
+#undef HE_SIGN
 
 /* ------------------------------------------------------------------------------------ */
 /* duplicate keys                                                                         */
