@@ -1509,18 +1509,21 @@ static PyObject *find(PyObject *self, PyObject *args)
     return PyLong_FromSsize_t(found);
 }
 
-/* keep_freed_memory(mmap_threshold, trim_threshold) -> bool: glibc malloc serves blocks
- * below mmap_threshold from the heap and keeps up to trim_threshold of free heap instead of
- * returning it to the system, so arrays freed and allocated again frame after frame are not
- * faulted in afresh each time. False where the allocator is not glibc's. */
+/* keep_freed_memory(mmap_threshold, trim_threshold[, mmap_max]) -> bool: glibc malloc
+ * serves blocks below mmap_threshold from the heap (all blocks when mmap_max = 0: no block
+ * gets its own mapping) and keeps up to trim_threshold of free heap instead of returning it
+ * to the system, so arrays freed and allocated again frame after frame are not faulted in
+ * afresh each time. False where the allocator is not glibc's. */
 static PyObject *keep_freed_memory(PyObject *self, PyObject *args)
 {
-    Py_ssize_t mmap_threshold, trim_threshold;
-    if (!PyArg_ParseTuple(args, "nn", &mmap_threshold, &trim_threshold))
+    Py_ssize_t mmap_threshold, trim_threshold, mmap_max = -1;
+    if (!PyArg_ParseTuple(args, "nn|n", &mmap_threshold, &trim_threshold, &mmap_max))
         return NULL;
 #ifdef __GLIBC__
     int ok = mallopt(M_MMAP_THRESHOLD, (int)mmap_threshold) &&
              mallopt(M_TRIM_THRESHOLD, (int)trim_threshold);
+    if (ok && mmap_max >= 0)
+        ok = mallopt(M_MMAP_MAX, (int)mmap_max);
     return PyBool_FromLong(ok);
 #else
     return PyBool_FromLong(0);
@@ -1561,7 +1564,7 @@ static PyObject *line_end(PyObject *self, PyObject *args)
 
 static PyMethodDef methods[] = {
     {"keep_freed_memory", keep_freed_memory, METH_VARARGS,
-     "keep_freed_memory(mmap_threshold, trim_threshold) -> bool"},
+     "keep_freed_memory(mmap_threshold, trim_threshold[, mmap_max]) -> bool"},
     {"parse_rows", parse_rows, METH_VARARGS,
      "parse_rows(data, offset, nrows, ncols, out[, split_bytes]) -> end offset or -1 - "
      "first bad row"},

@@ -25,6 +25,8 @@ compare them). The kernels and what they replace:
   sums of the stress (8), (4), the fabric and anisotropy, the identity (25) and the
   increment (19), and the increment's displacements, one pass each.
 
+``DEM_STRAIN_HEAP_ONLY=0`` leaves glibc's mapping of large blocks on (see below).
+
 Where a kernel does what numpy does element by element it does the same operations in the
 same order (the same numbers to the bit); the sums are summed in another order than numpy's
 BLAS products (round-off).
@@ -45,9 +47,14 @@ _enabled = os.environ.get("DEM_STRAIN_KERNEL", "1") not in ("0", "no", "off", "f
 if _compiled is not None and _enabled:
     # glibc returns freed blocks above 128 kB to the system at once (and trims the heap
     # top), so each frame's arrays were faulted in afresh: system time that grew with the
-    # machine's load (the slow runs of the same command). Keep up to 1 GB of freed memory;
-    # blocks up to 32 MB (glibc's largest mmap threshold) come from the heap.
-    _compiled.keep_freed_memory(32 << 20, 1 << 30)
+    # machine's load (the slow runs of the same command). Keep up to 1 GB of freed memory,
+    # and take every block from the heap (mmap_max 0): a 10^6-disk frame's (M, 2) arrays
+    # are 34 MB, above glibc's largest mmap threshold (32 MB), and were mapped and unmapped
+    # (faulted in and zeroed by the system) each time.
+    if os.environ.get("DEM_STRAIN_HEAP_ONLY", "1") != "0":
+        _compiled.keep_freed_memory(32 << 20, 1 << 30, 0)
+    else:
+        _compiled.keep_freed_memory(32 << 20, 1 << 30)
 
 
 def get():

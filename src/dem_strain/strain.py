@@ -113,12 +113,12 @@ class Increment:
             raise current.error("reference and current snapshots have different boundaries")
         current = continue_cell(ref, current)  # a LAMMPS box flip is a change of description
         is_particle = g.vertex_kind == PARTICLE
-        rows_ref = g.particle[is_particle]
+        all_particles = bool(is_particle.all())
+        rows_ref = g.particle if all_particles else g.particle[is_particle]
         # no boundary vertices (periodic cell): the kernel's one pass, where it applies
-        u = (_periodic_displacements(ref, current, rows_ref)
-             if len(rows_ref) == g.n_vertices else None)
+        u = _periodic_displacements(ref, current, rows_ref) if all_particles else None
         if u is not None:
-            img0 = vertex_image = np.zeros((len(rows_ref), 2), np.int64)
+            img0 = vertex_image = None  # no image flags: every edge keeps its shift
         elif len(rows_ref) == g.n_vertices:
             X0, X1, img0 = _unwrapped_pair(ref, current, rows_ref)
             u = X1
@@ -137,7 +137,7 @@ class Increment:
             self._X1 = X1
         # Each edge keeps its reference image shift, re-expressed for the unwrapped reference
         # positions: the network (and which image a contact sees) is the reference's.
-        if img0.any():
+        if img0 is not None and img0.any():
             shift_unwrapped = np.take(vertex_image, g.tail, axis=0)
             shift_unwrapped -= np.take(vertex_image, g.head, axis=0)
             shift_unwrapped += g.shift
