@@ -480,3 +480,28 @@ def test_duplicate_check_keys_and_what_does_not_fit_them():
                                            np.vstack([shift, [0, -1]]), 3)
     # a shift beyond the int32 keys: "maybe", the exact numpy check decides
     assert compiled.has_duplicate_contacts(i1, i2, np.vstack([shift[:3], [2 ** 40, 0]]), 3)
+
+
+@needs_kernel
+def test_network_copies_shifts_as_int32_and_int64_when_one_does_not_fit():
+    """The network's image shifts and contact rows are int32; a contact whose branch vector
+    spans more than 2^31 cells (absurd, but valid input) keeps int64 shifts, on both paths
+    alike."""
+    from dem_strain.network.graph import build_graph
+    snap = lattice("triangular", 4, 4)
+    assert build_graph(snap.validated()).shift.dtype == np.int32
+    c = snap.contacts
+    branch = c.branch.copy()
+    far = np.array([2 ** 31 + 3, 0])
+    branch[5] -= snap.cell.matrix @ far  # l = -branch gains H far
+    huge = replace(snap, contacts=Contacts(c.id1, c.id2, c.force, branch), _cache={})
+    got = build_graph(huge.validated())
+    with kernel.disabled():
+        want = build_graph(replace(huge, _cache={}).validated())
+    assert got.shift.dtype == want.shift.dtype == np.int64
+    assert got.contact.dtype == want.contact.dtype == np.int32
+    row = int(np.flatnonzero(got.contact == 5)[0])
+    assert np.array_equal(got.shift[row], want.shift[row])
+    assert got.shift[row, 0] - np.rint(snap.contact_shifts()[5, 0]) == 2 ** 31 + 3
+    for field in ("tail", "head", "edge_vector", "shift", "contact"):
+        assert np.array_equal(getattr(got, field), getattr(want, field)), field

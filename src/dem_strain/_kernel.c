@@ -527,7 +527,7 @@ done:
     return ret;
 }
 
-/* walk_faces(etail, ehead, evec float64[2E], eshift int64[2E], nxt int32[2E], pos
+/* walk_faces(etail, ehead, evec float64[2E], eshift int32/int64[2E], nxt int32[2E], pos
  *            float64[2V], H float64[4] (row-major), face out int32[2E], size out int64[2E],
  *            area out float64[2E], centroid out float64[4E] (per face: the first F rows
  *            used), h out float64[2E])
@@ -561,7 +561,8 @@ static PyObject *walk_faces(PyObject *self, PyObject *args)
     PyObject *ret = NULL;
     Py_ssize_t ne = tb.len / 8, n = 2 * ne, nv = pb.len / 16;
     if (check_buffer(&hb_, ne, 8, "head") || check_buffer(&vb, 2 * ne, 8, "vec") ||
-        check_buffer(&sb, 2 * ne, 8, "shift") || check_buffer(&nb, n, 4, "nxt") ||
+        (sb.len != 2 * ne * 4 && check_buffer(&sb, 2 * ne, 8, "shift")) ||
+        check_buffer(&nb, n, 4, "nxt") ||
         check_buffer(&Hb, 4, 8, "H") || check_buffer(&fb, n, 4, "face") ||
         check_buffer(&zb, n, 8, "size") || check_buffer(&ab, n, 8, "area") ||
         check_buffer(&cb, 2 * n, 8, "centroid") || check_buffer(&gb, 2 * ne, 8, "h"))
@@ -570,7 +571,9 @@ static PyObject *walk_faces(PyObject *self, PyObject *args)
         PyErr_SetString(PyExc_OverflowError, "walk_faces: too many half-edges for int32");
         goto done;
     }
-    const int64_t *etail = tb.buf, *ehead = hb_.buf, *es = sb.buf;
+    const int64_t *etail = tb.buf, *ehead = hb_.buf, *es64 = sb.buf;
+    const int32_t *es32 = sb.len == 2 * ne * 4 && ne > 0 ? sb.buf : NULL;
+#define ES(i) (es32 ? (int64_t)es32[i] : es64[i])
     const int32_t *nxt = nb.buf;
     const double *vec = vb.buf, *pos = pb.buf, *H = Hb.buf;
     int32_t *face = fb.buf;
@@ -618,11 +621,11 @@ static PyObject *walk_faces(PyObject *self, PyObject *args)
             sx += (2 * x + lx) * cross;
             sy += (2 * y + ly) * cross;
             if (g & 1) {
-                mx -= es[2 * e];
-                my -= es[2 * e + 1];
+                mx -= ES(2 * e);
+                my -= ES(2 * e + 1);
             } else {
-                mx += es[2 * e];
-                my += es[2 * e + 1];
+                mx += ES(2 * e);
+                my += ES(2 * e + 1);
             }
             g = nxt[g];
             k++;
@@ -664,11 +667,11 @@ static PyObject *walk_faces(PyObject *self, PyObject *args)
             if (g & 1) {
                 px += lx;
                 py += ly;
-                mx -= es[2 * e];
-                my -= es[2 * e + 1];
+                mx -= ES(2 * e);
+                my -= ES(2 * e + 1);
             } else {
-                mx += es[2 * e];
-                my += es[2 * e + 1];
+                mx += ES(2 * e);
+                my += ES(2 * e + 1);
             }
             const int32_t twin_face = face[g ^ 1];
             if (twin_face == -1 || twin_face == (int32_t)nf) { /* the twin comes later */
@@ -703,6 +706,7 @@ done:
 
 #undef HE_TAIL
 #undef HE_SIGN
+#undef ES
 
 /* ------------------------------------------------------------------------------------ */
 /* duplicate keys                                                                         */
@@ -903,10 +907,12 @@ done:
 
 /* network_edges(i1 int64[m], i2 int64[m], vertex_of_row int64[n], pos float64[2n],
  *               periodic, H float64[4], shift int64[2m], tail out int64[m], head out
- *               int64[m], vec out float64[2m], eshift out int64[2m], contact out int64[m])
- *   -> E: the contacts between two kept particles (vertex_of_row >= 0), in order, as edges
- * of the network: their vertices, contact vectors, shifts and contact rows in the first E
- * rows of the outputs. The contact vector l = x2 - x1 + H n with the operations of
+ *               int64[m], vec out float64[2m], eshift out int32 or int64[2m], contact out
+ *               int32 or int64[m])
+ *   -> E, or -1 when a shift does not fit int32 eshift (the caller asks again with int64):
+ * the contacts between two kept particles (vertex_of_row >= 0), in order, as edges of the
+ * network: their vertices, contact vectors, shifts and contact rows in the first E rows of
+ * the outputs (int32 shifts and rows: half the memory of the network's copies). The contact vector l = x2 - x1 + H n with the operations of
  * contact_geometry (the same numbers), so the snapshot needs to keep no (M, 2) array of
  * them for the network. */
 static PyObject *network_edges(PyObject *self, PyObject *args)
@@ -922,12 +928,20 @@ static PyObject *network_edges(PyObject *self, PyObject *args)
     if (check_buffer(&bb, m, 8, "i2") || check_buffer(&pb, 2 * n, 8, "pos") ||
         check_buffer(&Hb, 4, 8, "H") || check_buffer(&sb, 2 * m, 8, "shift") ||
         check_buffer(&tb, m, 8, "tail") || check_buffer(&hb, m, 8, "head") ||
-        check_buffer(&ob, 2 * m, 8, "vec") || check_buffer(&eb, 2 * m, 8, "eshift") ||
-        check_buffer(&cb, m, 8, "contact"))
+        check_buffer(&ob, 2 * m, 8, "vec"))
         goto done;
+    const int es32 = eb.len == 2 * m * 4 && m > 0, c32 = cb.len == m * 4 && m > 0;
+    if ((!es32 && check_buffer(&eb, 2 * m, 8, "eshift")) ||
+        (!c32 && check_buffer(&cb, m, 8, "contact")))
+        goto done;
+    if (c32 && m >= INT32_MAX) {
+        PyErr_SetString(PyExc_OverflowError, "network_edges: too many contacts for int32");
+        goto done;
+    }
     const int64_t *i1 = ab.buf, *i2 = bb.buf, *vr = vb.buf, *sh = sb.buf;
     const double *pos = pb.buf, *H = Hb.buf;
     int64_t *tail = tb.buf, *head = hb.buf, *es = eb.buf, *contact = cb.buf;
+    int32_t *es_32 = eb.buf, *contact_32 = cb.buf;
     double *vec = ob.buf;
     for (Py_ssize_t k = 0; k < m; k++) {
         if (i1[k] < 0 || i1[k] >= n || i2[k] < 0 || i2[k] >= n) {
@@ -936,6 +950,7 @@ static PyObject *network_edges(PyObject *self, PyObject *args)
         }
     }
     Py_ssize_t e = 0;
+    int overflow = 0;
     Py_BEGIN_ALLOW_THREADS
     const double ha = H[0], hb_ = H[1], hc = H[2], hd = H[3];
     for (Py_ssize_t k = 0; k < m; k++) {
@@ -957,13 +972,25 @@ static PyObject *network_edges(PyObject *self, PyObject *args)
         head[e] = b;
         vec[2 * e] = lx;
         vec[2 * e + 1] = ly;
-        es[2 * e] = nx;
-        es[2 * e + 1] = ny;
-        contact[e] = k;
+        if (es32) {
+            if (nx <= -INT32_MAX || nx >= INT32_MAX || ny <= -INT32_MAX || ny >= INT32_MAX) {
+                overflow = 1;
+                break;
+            }
+            es_32[2 * e] = (int32_t)nx;
+            es_32[2 * e + 1] = (int32_t)ny;
+        } else {
+            es[2 * e] = nx;
+            es[2 * e + 1] = ny;
+        }
+        if (c32)
+            contact_32[e] = (int32_t)k;
+        else
+            contact[e] = k;
         e++;
     }
     Py_END_ALLOW_THREADS
-    ret = PyLong_FromSsize_t(e);
+    ret = PyLong_FromSsize_t(overflow ? -1 : e);
 done:
     for (size_t i = 0; i < sizeof all / sizeof all[0]; i++)
         PyBuffer_Release(all[i]);

@@ -309,10 +309,17 @@ def _walk_compiled(compiled, graph: NetworkGraph) -> _Walk:
     h = np.empty((len(tail), 2))
     with np.errstate(invalid="ignore", divide="ignore"):
         n_faces, wrapping = compiled.walk_faces(
-            tail, head, vec, np.ascontiguousarray(graph.shift, np.int64), nxt,
+            tail, head, vec, _shift_for_kernel(graph.shift), nxt,
             np.ascontiguousarray(graph.positions, np.float64),
             np.ascontiguousarray(graph.cell_matrix, np.float64), face, size, area, centroid, h)
     return _Walk(n_faces, wrapping, face, size, area, centroid, h)
+
+
+def _shift_for_kernel(shift: np.ndarray) -> np.ndarray:
+    """The edges' image shifts as the walk reads them: int32 or int64, contiguous."""
+    if shift.dtype == np.int32 and shift.flags.c_contiguous:
+        return shift
+    return np.ascontiguousarray(shift, np.int64)
 
 
 def _faces_compiled(compiled, graph: NetworkGraph, walk: _Walk) -> Tessellation:

@@ -57,7 +57,8 @@ class NetworkGraph:
     ``edge_vector[e]`` is ``l`` from ``tail[e]`` to ``head[e]``; ``shift[e]`` its image shift
     relative to the snapshot's positions (zero off the torus). ``particle[v]`` is the snapshot
     row of vertex ``v`` (-1 for boundary vertices); ``contact[e]`` the snapshot contact row
-    (CONTACT edges) or wall-contact row (WALL edges), -1 for sides.
+    (CONTACT edges) or wall-contact row (WALL edges), -1 for sides. ``shift`` and
+    ``contact`` are int32 where they fit (always, but for absurd inputs), else int64.
     """
 
     positions: np.ndarray
@@ -253,27 +254,36 @@ def build_graph(snapshot: Snapshot, floating: bool = True) -> NetworkGraph:
 
     i1, i2 = snapshot.contact_indices()
     compiled = kernel.get()
+    # The network's copies of the image shifts and contact rows are int32 (half the memory of
+    # a frame's largest arrays) where they fit, which they do but for absurd inputs.
+    m = len(i1)
+    index_type = np.int32 if m < 2 ** 31 - 1 else np.int64
     if compiled is not None:  # one pass; the rows past the edges are never touched
-        m = len(i1)
-        tail, head, contact_rows = (np.empty(m, np.int64) for _ in range(3))
-        vec, shift = np.empty((m, 2)), np.empty((m, 2), np.int64)
+        tail, head = np.empty(m, np.int64), np.empty(m, np.int64)
+        vec = np.empty((m, 2))
+        args = (np.ascontiguousarray(i1, np.int64), np.ascontiguousarray(i2, np.int64),
+                vertex_of_row, np.ascontiguousarray(snapshot.positions, np.float64),
+                bool(snapshot.cell.periodic),
+                np.ascontiguousarray(snapshot.cell.matrix, np.float64),
+                np.ascontiguousarray(snapshot.contact_shifts(), np.int64), tail, head, vec)
         # l computed in the pass, as Snapshot.branch_vectors does (the same numbers)
-        n_edges = compiled.network_edges(
-            np.ascontiguousarray(i1, np.int64), np.ascontiguousarray(i2, np.int64),
-            vertex_of_row, np.ascontiguousarray(snapshot.positions, np.float64),
-            bool(snapshot.cell.periodic), np.ascontiguousarray(snapshot.cell.matrix, np.float64),
-            np.ascontiguousarray(snapshot.contact_shifts(), np.int64), tail, head, vec, shift,
-            contact_rows)
+        shift, contact_rows = np.empty((m, 2), index_type), np.empty(m, index_type)
+        n_edges = compiled.network_edges(*args, shift, contact_rows)
+        if n_edges < 0:  # a shift beyond int32
+            shift = np.empty((m, 2), np.int64)
+            n_edges = compiled.network_edges(*args, shift, contact_rows)
         tail, head, contact_rows = tail[:n_edges], head[:n_edges], contact_rows[:n_edges]
         vec, shift = vec[:n_edges], shift[:n_edges]
     else:
         keep_c = kept[i1] & kept[i2]
-        contact_rows = np.flatnonzero(keep_c)
+        contact_rows = np.flatnonzero(keep_c).astype(index_type)
         tail = vertex_of_row[i1[keep_c]]
         head = vertex_of_row[i2[keep_c]]
         # compress/take along axis 0: ~5x faster than boolean or fancy row indexing
         vec = np.compress(keep_c, snapshot.branch_vectors(), axis=0)
         shift = np.compress(keep_c, snapshot.contact_shifts(), axis=0)
+        if len(shift) and -2 ** 31 < shift.min() and shift.max() < 2 ** 31 - 1:
+            shift = shift.astype(np.int32)
     if snapshot.contacts.branch is not None:
         # the graph holds its copy and the stress uses the contacts' own branch vectors:
         # let the snapshot recompute them if asked again (an (M, 2) array less to hold)
@@ -342,8 +352,8 @@ def build_graph(snapshot: Snapshot, floating: bool = True) -> NetworkGraph:
         positions=cat(positions), vertex_kind=cat(vertex_kind, np.int8),
         particle=cat(particle), wall_of_vertex=cat(wall_of_vertex, np.int8),
         tail=cat(tails, np.int64), head=cat(heads, np.int64),
-        edge_vector=cat(vecs), shift=cat(shifts, np.int64),
-        edge_kind=cat(kinds, np.int8), contact=cat(contacts, np.int64),
+        edge_vector=cat(vecs), shift=cat(shifts, shift.dtype),
+        edge_kind=cat(kinds, np.int8), contact=cat(contacts, contact_rows.dtype),
         periodic=snapshot.cell.periodic, cell_matrix=snapshot.cell.matrix, pruning=pruning)
 
 
