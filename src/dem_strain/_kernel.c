@@ -1131,6 +1131,8 @@ done:
     return ret;
 }
 
+#define ROWS_AHEAD 32
+
 /* rows_of_ids(ids int64[m], lo, table int64[range], rows out int64[m]) -> (number of ids
  * not in the table, index of the first): rows[k] = table[ids[k] - lo] (-1 if unknown). */
 static PyObject *rows_of_ids(PyObject *self, PyObject *args)
@@ -1148,6 +1150,13 @@ static PyObject *rows_of_ids(PyObject *self, PyObject *args)
     Py_ssize_t bad = 0, first = -1;
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t k = 0; k < m; k++) {
+        /* ids in no order (a dump's rows) make these gathers random: ask for the row of
+         * an id further on while this one is looked up (a prefetch never faults) */
+        if (k + ROWS_AHEAD < m) {
+            uint64_t ja = (uint64_t)ids[k + ROWS_AHEAD] - (uint64_t)lo;
+            if (ja < (uint64_t)range)
+                __builtin_prefetch(&tab[ja]);
+        }
         /* unsigned compare: ids below lo wrap round to huge values */
         uint64_t j = (uint64_t)ids[k] - (uint64_t)lo;
         int64_t r = j < (uint64_t)range ? tab[j] : -1;
