@@ -1285,6 +1285,8 @@ done:
 #define N_CONTACT_SUMS 20
 #define SUM_BLOCK 256
 
+typedef double v2d __attribute__((vector_size(16))); /* two lanes (GCC/clang vectors) */
+
 /* contact_sums(force float64[2M], l float64[2M], l_sign, shift int64[2M] or empty, H
  * float64[4], out float64[20]): the sums over contacts of the stress (8), sum f_i l_j
  * (out[0:4], l = l_sign * the given l), of the periodic boundary stress (4), sum f_i (H n)_j
@@ -1292,7 +1294,7 @@ done:
  * c = nx^2 - ny^2, s = 2 nx ny, fn = -f.n, ft = fy nx - fx ny: out[8:14] = M, sum c,
  * sum s, sum c c, sum c s, sum s s; out[14:20] = sum fn, sum c fn, sum s fn, sum ft,
  * sum c ft, sum s ft. The terms from n = l / |l| (the numpy path rounds them its own way),
- * summed by blocks: the two paths agree to round-off. */
+ * summed by blocks, two contacts at a time: the two paths agree to round-off. */
 static PyObject *contact_sums(PyObject *self, PyObject *args)
 {
     Py_buffer fb, lb, sb, Hb, ob;
@@ -1314,17 +1316,25 @@ static PyObject *contact_sums(PyObject *self, PyObject *args)
     const double ha = H[0], hb = H[1], hc = H[2], hd = H[3];
     for (Py_ssize_t lo = 0; lo < m; lo += SUM_BLOCK) {
         Py_ssize_t hi = lo + SUM_BLOCK < m ? lo + SUM_BLOCK : m;
-        double b[N_CONTACT_SUMS] = {0};
-        for (Py_ssize_t k = lo; k < hi; k++) {
-            double fx = f[2 * k], fy = f[2 * k + 1];
-            double lx = sign * lv[2 * k], ly = sign * lv[2 * k + 1];
+        /* two contacts at a time, one in each lane (SSE2 on x86-64, scalar code elsewhere):
+         * each lane's terms are the scalar ones; the lanes are added per block */
+        v2d b[N_CONTACT_SUMS];
+        for (int i = 0; i < N_CONTACT_SUMS; i++)
+            b[i] = (v2d){0.0, 0.0};
+        Py_ssize_t k = lo;
+        for (; k + 1 < hi; k += 2) {
+            const v2d fx = {f[2 * k], f[2 * k + 2]}, fy = {f[2 * k + 1], f[2 * k + 3]};
+            const v2d lx = sign * (v2d){lv[2 * k], lv[2 * k + 2]};
+            const v2d ly = sign * (v2d){lv[2 * k + 1], lv[2 * k + 3]};
             b[0] += fx * lx;
             b[1] += fx * ly;
             b[2] += fy * lx;
             b[3] += fy * ly;
             if (has_shift) {
-                double nxs = (double)sh[2 * k], nys = (double)sh[2 * k + 1];
-                double tx = nxs * ha + hb * nys, ty = nys * hd;
+                const v2d nxs = {(double)sh[2 * k], (double)sh[2 * k + 2]};
+                const v2d nys = {(double)sh[2 * k + 1], (double)sh[2 * k + 3]};
+                const v2d tx = nxs * ha + hb * nys;
+                v2d ty = nys * hd;
                 if (hc != 0.0)
                     ty += hc * nxs;
                 b[4] += fx * tx;
@@ -1332,25 +1342,62 @@ static PyObject *contact_sums(PyObject *self, PyObject *args)
                 b[6] += fy * tx;
                 b[7] += fy * ty;
             }
-            double inv = 1.0 / sqrt(lx * lx + ly * ly);
-            double nx = lx * inv, ny = ly * inv;
-            double c = nx * nx - ny * ny, s = 2.0 * nx * ny;
-            double fn = -(fx * nx + fy * ny), ft = fy * nx - fx * ny;
+            const v2d r2 = lx * lx + ly * ly;
+            const v2d inv = 1.0 / (v2d){sqrt(r2[0]), sqrt(r2[1])};
+            const v2d nx = lx * inv, ny = ly * inv;
+            const v2d c = nx * nx - ny * ny, sn = 2.0 * nx * ny;
+            const v2d fn = -(fx * nx + fy * ny), ft = fy * nx - fx * ny;
             b[9] += c;
-            b[10] += s;
+            b[10] += sn;
             b[11] += c * c;
-            b[12] += c * s;
-            b[13] += s * s;
+            b[12] += c * sn;
+            b[13] += sn * sn;
             b[14] += fn;
             b[15] += c * fn;
-            b[16] += s * fn;
+            b[16] += sn * fn;
             b[17] += ft;
             b[18] += c * ft;
-            b[19] += s * ft;
+            b[19] += sn * ft;
         }
-        b[8] = (double)(hi - lo);
+        double t[N_CONTACT_SUMS];
         for (int i = 0; i < N_CONTACT_SUMS; i++)
-            total[i] += b[i];
+            t[i] = b[i][0] + b[i][1];
+        for (; k < hi; k++) { /* the odd one out */
+            double fx = f[2 * k], fy = f[2 * k + 1];
+            double lx = sign * lv[2 * k], ly = sign * lv[2 * k + 1];
+            t[0] += fx * lx;
+            t[1] += fx * ly;
+            t[2] += fy * lx;
+            t[3] += fy * ly;
+            if (has_shift) {
+                double nxs = (double)sh[2 * k], nys = (double)sh[2 * k + 1];
+                double tx = nxs * ha + hb * nys, ty = nys * hd;
+                if (hc != 0.0)
+                    ty += hc * nxs;
+                t[4] += fx * tx;
+                t[5] += fx * ty;
+                t[6] += fy * tx;
+                t[7] += fy * ty;
+            }
+            double inv = 1.0 / sqrt(lx * lx + ly * ly);
+            double nx = lx * inv, ny = ly * inv;
+            double c = nx * nx - ny * ny, sn = 2.0 * nx * ny;
+            double fn = -(fx * nx + fy * ny), ft = fy * nx - fx * ny;
+            t[9] += c;
+            t[10] += sn;
+            t[11] += c * c;
+            t[12] += c * sn;
+            t[13] += sn * sn;
+            t[14] += fn;
+            t[15] += c * fn;
+            t[16] += sn * fn;
+            t[17] += ft;
+            t[18] += c * ft;
+            t[19] += sn * ft;
+        }
+        t[8] = (double)(hi - lo);
+        for (int i = 0; i < N_CONTACT_SUMS; i++)
+            total[i] += t[i];
     }
     for (int i = 0; i < N_CONTACT_SUMS; i++)
         out[i] = total[i];
