@@ -1095,6 +1095,9 @@ done:
 /* snapshot validation                                                                    */
 /* ------------------------------------------------------------------------------------ */
 
+/* How far ahead the id lookups prefetch (ids in no order: random access to the table). */
+#define ROWS_AHEAD 32
+
 /* id_table(ids int64[n], lo, table out int64[range]) -> whether the ids are unique:
  * table[id - lo] = row, -1 where no id (the caller checked lo <= ids < lo + range). */
 static PyObject *id_table(PyObject *self, PyObject *args)
@@ -1118,6 +1121,8 @@ static PyObject *id_table(PyObject *self, PyObject *args)
     for (Py_ssize_t k = 0; k < range; k++)
         tab[k] = -1;
     for (Py_ssize_t i = 0; i < n; i++) {
+        if (i + ROWS_AHEAD < n) /* random writes: ask for a slot further on (see rows_of_ids) */
+            __builtin_prefetch(&tab[ids[i + ROWS_AHEAD] - lo], 1);
         int64_t *slot = &tab[ids[i] - lo];
         if (*slot >= 0)
             unique = 0;
@@ -1130,8 +1135,6 @@ done:
     PyBuffer_Release(&tb);
     return ret;
 }
-
-#define ROWS_AHEAD 32
 
 /* rows_of_ids(ids int64[m], lo, table int64[range], rows out int64[m]) -> (number of ids
  * not in the table, index of the first): rows[k] = table[ids[k] - lo] (-1 if unknown). */
