@@ -652,3 +652,17 @@ def test_interrupted_analysis_keeps_every_finished_frame(run, valid, monkeypatch
     contacts = pd.read_csv(csv / "contacts.csv")
     assert set(contacts["from"]) == {0} and len(pd.read_csv(csv / "frames.csv")) == 2
     assert not [p for p in run.dir.rglob(".*.tmp")]
+
+
+def test_finite_values_whose_sum_overflows_pass_and_a_nan_among_them_does_not():
+    """validated() checks finiteness by a sum first: an overflowing sum of finite forces is
+    not an error, a NaN or an infinity among them is."""
+    snap = lattice("triangular", 4, 4)
+    c = snap.contacts
+    big = np.full_like(c.force, 1e308)
+    replace(snap, contacts=Contacts(c.id1, c.id2, big, c.branch), _cache={}).validated()
+    for bad in (np.nan, np.inf):
+        f = big.copy()
+        f[3, 1] = bad
+        with pytest.raises(InputError, match="contact forces contain NaN or infinite"):
+            replace(snap, contacts=Contacts(c.id1, c.id2, f, c.branch), _cache={}).validated()

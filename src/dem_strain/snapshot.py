@@ -43,6 +43,16 @@ def _times(matrix: np.ndarray, v: np.ndarray) -> np.ndarray:
     return out
 
 
+def _all_finite(values: np.ndarray) -> bool:
+    """Whether no value is NaN or infinite. A finite sum says so in one pass without a
+    temporary (any NaN or infinity makes the sum one); an infinite sum may be an overflow of
+    finite values, and then each value is looked at."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        if np.isfinite(np.sum(values)):
+            return True
+    return bool(np.all(np.isfinite(values)))
+
+
 @dataclass(frozen=True)
 class Cell:
     """A 2D simulation cell: origin and the matrix whose columns are the cell vectors.
@@ -583,12 +593,12 @@ class Snapshot:
         """Check the snapshot once; raise :class:`InputError` naming the problem."""
         if self.n_particles == 0:
             raise self.error("no particles")
-        if not np.all(np.isfinite(self.positions)):
+        if not _all_finite(self.positions):
             raise self.error("particle positions contain NaN or infinite values")
         if self.radii is not None:
             if len(self.radii) != self.n_particles:
                 raise self.error("radii and positions have different lengths")
-            if not np.all(np.isfinite(self.radii)):
+            if not _all_finite(self.radii):
                 raise self.error("radii contain NaN or infinite values")
         if self.image is not None and len(self.image) != self.n_particles:
             raise self.error("image flags and positions have different lengths")
@@ -597,9 +607,9 @@ class Snapshot:
             raise self.error(f"duplicate particle id {int(vals[counts > 1][0])} "
                              f"({int((counts > 1).sum())} ids repeated)")
         c = self.contacts
-        if not np.all(np.isfinite(c.force)):
+        if not _all_finite(c.force):
             raise self.error("contact forces contain NaN or infinite values")
-        if c.branch is not None and not np.all(np.isfinite(c.branch)):
+        if c.branch is not None and not _all_finite(c.branch):
             raise self.error("contact branch vectors contain NaN or infinite values")
         self_contact = c.id1 == c.id2
         if np.any(self_contact):
@@ -613,7 +623,7 @@ class Snapshot:
             if self.walls is None:
                 raise self.error("wall contacts given without walls")
             w = self.wall_contacts
-            if not (np.all(np.isfinite(w.point)) and np.all(np.isfinite(w.force))):
+            if not (_all_finite(w.point) and _all_finite(w.force)):
                 raise self.error("wall contacts contain NaN or infinite values")
             self.wall_indices()
         return self
