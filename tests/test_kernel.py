@@ -483,13 +483,14 @@ def test_duplicate_check_keys_and_what_does_not_fit_them():
 
 
 @needs_kernel
-def test_network_copies_shifts_as_int32_and_int64_when_one_does_not_fit():
-    """The network's image shifts and contact rows are int32; a contact whose branch vector
-    spans more than 2^31 cells (absurd, but valid input) keeps int64 shifts, on both paths
-    alike."""
+def test_network_indices_are_int32_and_shifts_int64_when_one_does_not_fit():
+    """The network's vertices, image shifts and contact rows are int32; a contact whose
+    branch vector spans more than 2^31 cells (absurd, but valid input) keeps int64 shifts,
+    on both paths alike."""
     from dem_strain.network.graph import build_graph
     snap = lattice("triangular", 4, 4)
-    assert build_graph(snap.validated()).shift.dtype == np.int32
+    g = build_graph(snap.validated())
+    assert g.shift.dtype == g.contact.dtype == g.tail.dtype == g.head.dtype == np.int32
     c = snap.contacts
     branch = c.branch.copy()
     far = np.array([2 ** 31 + 3, 0])

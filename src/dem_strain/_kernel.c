@@ -407,7 +407,7 @@ static int check_buffer(Py_buffer *b, Py_ssize_t items, Py_ssize_t size, const c
 
 /* Half-edge h of edge e = h >> 1: 2e runs along l (tail -> head), 2e + 1 against it. */
 
-/* next_half_edges(etail int64[E], ehead int64[E], evec float64[2E], n_vertices, nxt out
+/* next_half_edges(etail int32[E], ehead int32[E], evec float64[2E], n_vertices, nxt out
  * int32[2E]) -> -1, or the smallest vertex that two half-edges leave in exactly the same
  * direction. The counting sort files only the half-edge numbers (int32); their angles are
  * taken vertex by vertex into a small buffer, which is sorted (no array of 2E angles). */
@@ -417,18 +417,18 @@ static PyObject *next_half_edges(PyObject *self, PyObject *args)
     Py_ssize_t nv;
     if (!PyArg_ParseTuple(args, "y*y*y*nw*", &et_b, &eh_b, &vec_b, &nv, &nxt_b))
         return NULL;
-    Py_ssize_t ne = et_b.len / 8, n = 2 * ne;
+    Py_ssize_t ne = et_b.len / 4, n = 2 * ne;
     PyObject *ret = NULL;
     int32_t *start = NULL;
     int32_t *sorted = NULL;
-    if (check_buffer(&eh_b, ne, 8, "head") || check_buffer(&vec_b, 2 * ne, 8, "vec") ||
+    if (check_buffer(&eh_b, ne, 4, "head") || check_buffer(&vec_b, 2 * ne, 8, "vec") ||
         check_buffer(&nxt_b, n, 4, "nxt") || nv < 0)
         goto done;
     if (n >= INT32_MAX || nv >= INT32_MAX) {
         PyErr_SetString(PyExc_OverflowError, "next_half_edges: too many half-edges for int32");
         goto done;
     }
-    const int64_t *etail = et_b.buf, *ehead = eh_b.buf;
+    const int32_t *etail = et_b.buf, *ehead = eh_b.buf;
     const double *vec = vec_b.buf;
     int32_t *nxt = nxt_b.buf;
     for (Py_ssize_t e = 0; e < ne; e++) {
@@ -527,7 +527,8 @@ done:
     return ret;
 }
 
-/* walk_faces(etail, ehead, evec float64[2E], eshift int32/int64[2E], nxt int32[2E], pos
+/* walk_faces(etail int32[E], ehead int32[E], evec float64[2E], eshift int32/int64[2E],
+ *            nxt int32[2E], pos
  *            float64[2V], H float64[4] (row-major), face out int32[2E], size out int64[2E],
  *            area out float64[2E], centroid out float64[4E] (per face: the first F rows
  *            used), h out float64[2E])
@@ -559,8 +560,8 @@ static PyObject *walk_faces(PyObject *self, PyObject *args)
         return NULL;
     Py_buffer *all[] = {&tb, &hb_, &vb, &sb, &nb, &pb, &Hb, &fb, &zb, &ab, &cb, &gb};
     PyObject *ret = NULL;
-    Py_ssize_t ne = tb.len / 8, n = 2 * ne, nv = pb.len / 16;
-    if (check_buffer(&hb_, ne, 8, "head") || check_buffer(&vb, 2 * ne, 8, "vec") ||
+    Py_ssize_t ne = tb.len / 4, n = 2 * ne, nv = pb.len / 16;
+    if (check_buffer(&hb_, ne, 4, "head") || check_buffer(&vb, 2 * ne, 8, "vec") ||
         (sb.len != 2 * ne * 4 && check_buffer(&sb, 2 * ne, 8, "shift")) ||
         check_buffer(&nb, n, 4, "nxt") ||
         check_buffer(&Hb, 4, 8, "H") || check_buffer(&fb, n, 4, "face") ||
@@ -571,7 +572,8 @@ static PyObject *walk_faces(PyObject *self, PyObject *args)
         PyErr_SetString(PyExc_OverflowError, "walk_faces: too many half-edges for int32");
         goto done;
     }
-    const int64_t *etail = tb.buf, *ehead = hb_.buf, *es64 = sb.buf;
+    const int32_t *etail = tb.buf, *ehead = hb_.buf;
+    const int64_t *es64 = sb.buf;
     const int32_t *es32 = sb.len == 2 * ne * 4 && ne > 0 ? sb.buf : NULL;
 #define ES(i) (es32 ? (int64_t)es32[i] : es64[i])
     const int32_t *nxt = nb.buf;
@@ -906,8 +908,8 @@ done:
 }
 
 /* network_edges(i1 int64[m], i2 int64[m], vertex_of_row int64[n], pos float64[2n],
- *               periodic, H float64[4], shift int64[2m], tail out int64[m], head out
- *               int64[m], vec out float64[2m], eshift out int32 or int64[2m], contact out
+ *               periodic, H float64[4], shift int64[2m], tail out int32[m], head out
+ *               int32[m], vec out float64[2m], eshift out int32 or int64[2m], contact out
  *               int32 or int64[m])
  *   -> E, or -1 when a shift does not fit int32 eshift (the caller asks again with int64):
  * the contacts between two kept particles (vertex_of_row >= 0), in order, as edges of the
@@ -927,20 +929,21 @@ static PyObject *network_edges(PyObject *self, PyObject *args)
     Py_ssize_t m = ab.len / 8, n = vb.len / 8;
     if (check_buffer(&bb, m, 8, "i2") || check_buffer(&pb, 2 * n, 8, "pos") ||
         check_buffer(&Hb, 4, 8, "H") || check_buffer(&sb, 2 * m, 8, "shift") ||
-        check_buffer(&tb, m, 8, "tail") || check_buffer(&hb, m, 8, "head") ||
+        check_buffer(&tb, m, 4, "tail") || check_buffer(&hb, m, 4, "head") ||
         check_buffer(&ob, 2 * m, 8, "vec"))
         goto done;
     const int es32 = eb.len == 2 * m * 4 && m > 0, c32 = cb.len == m * 4 && m > 0;
     if ((!es32 && check_buffer(&eb, 2 * m, 8, "eshift")) ||
         (!c32 && check_buffer(&cb, m, 8, "contact")))
         goto done;
-    if (c32 && m >= INT32_MAX) {
+    if ((c32 && m >= INT32_MAX) || n >= INT32_MAX) {
         PyErr_SetString(PyExc_OverflowError, "network_edges: too many contacts for int32");
         goto done;
     }
     const int64_t *i1 = ab.buf, *i2 = bb.buf, *vr = vb.buf, *sh = sb.buf;
     const double *pos = pb.buf, *H = Hb.buf;
-    int64_t *tail = tb.buf, *head = hb.buf, *es = eb.buf, *contact = cb.buf;
+    int32_t *tail = tb.buf, *head = hb.buf;
+    int64_t *es = eb.buf, *contact = cb.buf;
     int32_t *es_32 = eb.buf, *contact_32 = cb.buf;
     double *vec = ob.buf;
     for (Py_ssize_t k = 0; k < m; k++) {
@@ -968,8 +971,8 @@ static PyObject *network_edges(PyObject *self, PyObject *args)
             lx += tx;
             ly += ty;
         }
-        tail[e] = a;
-        head[e] = b;
+        tail[e] = (int32_t)a;
+        head[e] = (int32_t)b;
         vec[2 * e] = lx;
         vec[2 * e + 1] = ly;
         if (es32) {
@@ -1529,7 +1532,7 @@ done:
     return ret;
 }
 
-/* edge_differences(u float64[2V], tail int64[E], head int64[E], out float64[2E]):
+/* edge_differences(u float64[2V], tail int32[E], head int32[E], out float64[2E]):
  * out[e] = u[head[e]] - u[tail[e]], the relative displacements Delta l of (19). */
 static PyObject *edge_differences(PyObject *self, PyObject *args)
 {
@@ -1537,11 +1540,11 @@ static PyObject *edge_differences(PyObject *self, PyObject *args)
     if (!PyArg_ParseTuple(args, "y*y*y*w*", &ub, &tb, &hb, &ob))
         return NULL;
     PyObject *ret = NULL;
-    Py_ssize_t nv = ub.len / 16, ne = tb.len / 8;
-    if (check_buffer(&hb, ne, 8, "head") || check_buffer(&ob, 2 * ne, 8, "out"))
+    Py_ssize_t nv = ub.len / 16, ne = tb.len / 4;
+    if (check_buffer(&hb, ne, 4, "head") || check_buffer(&ob, 2 * ne, 8, "out"))
         goto done;
     const double *u = ub.buf;
-    const int64_t *t = tb.buf, *h = hb.buf;
+    const int32_t *t = tb.buf, *h = hb.buf;
     double *out = ob.buf;
     for (Py_ssize_t e = 0; e < ne; e++) {
         if (t[e] < 0 || t[e] >= nv || h[e] < 0 || h[e] >= nv) {

@@ -145,10 +145,10 @@ class Increment:
             shift_unwrapped = g.shift
         dH = current.cell.matrix - ref.cell.matrix
         compiled = kernel.get()
-        if compiled is not None:
+        if compiled is not None and g.n_vertices < 2 ** 31 - 1:
             dl = np.empty((g.n_edges, 2))
-            compiled.edge_differences(u, np.ascontiguousarray(g.tail, np.int64),
-                                      np.ascontiguousarray(g.head, np.int64), dl)
+            compiled.edge_differences(u, np.ascontiguousarray(g.tail, np.int32),
+                                      np.ascontiguousarray(g.head, np.int32), dl)
         else:
             dl = np.take(u, g.head, axis=0)  # u[head] - u[tail], one temporary, not two
             dl -= np.take(u, g.tail, axis=0)

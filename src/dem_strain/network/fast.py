@@ -194,8 +194,10 @@ def face_roots(face: np.ndarray, n_faces: int) -> np.ndarray:
 
 
 def _kernel_for(graph: NetworkGraph):
-    """The compiled kernel, if there is one and the half-edges fit its int32 indices."""
-    return kernel.get() if 2 * graph.n_edges < 2 ** 31 - 1 else None
+    """The compiled kernel, if there is one and the vertices and half-edges fit its int32
+    indices."""
+    fits = 2 * graph.n_edges < 2 ** 31 - 1 and graph.n_vertices < 2 ** 31 - 1
+    return kernel.get() if fits else None
 
 
 def tessellate(graph: NetworkGraph) -> Tessellation:
@@ -295,8 +297,8 @@ def _walk_compiled(compiled, graph: NetworkGraph) -> _Walk:
     in walk order, the areas, centroids and the polygon vectors (20) of
     :func:`_polygon_vectors` (the outer face: the one of non-positive area, checked by the
     caller). No half-edge arrays: the kernel reads the edges."""
-    tail = np.ascontiguousarray(graph.tail, np.int64)
-    head = np.ascontiguousarray(graph.head, np.int64)
+    tail = np.ascontiguousarray(graph.tail, np.int32)  # no copy: the graph's are int32
+    head = np.ascontiguousarray(graph.head, np.int32)
     vec = np.ascontiguousarray(graph.edge_vector, np.float64)
     n = 2 * len(tail)
     nxt = np.empty(n, np.int32)  # int32: half the memory (the caller checked the size)

@@ -57,8 +57,9 @@ class NetworkGraph:
     ``edge_vector[e]`` is ``l`` from ``tail[e]`` to ``head[e]``; ``shift[e]`` its image shift
     relative to the snapshot's positions (zero off the torus). ``particle[v]`` is the snapshot
     row of vertex ``v`` (-1 for boundary vertices); ``contact[e]`` the snapshot contact row
-    (CONTACT edges) or wall-contact row (WALL edges), -1 for sides. ``shift`` and
-    ``contact`` are int32 where they fit (always, but for absurd inputs), else int64.
+    (CONTACT edges) or wall-contact row (WALL edges), -1 for sides. ``tail``, ``head``,
+    ``shift`` and ``contact`` are int32 where they fit (always, but for absurd inputs),
+    else int64.
     """
 
     positions: np.ndarray
@@ -210,7 +211,8 @@ def drop_vertices(graph: "NetworkGraph", drop: np.ndarray) -> tuple["NetworkGrap
         positions=np.compress(keep_v, graph.positions, axis=0),
         vertex_kind=graph.vertex_kind[keep_v], particle=graph.particle[keep_v],
         wall_of_vertex=graph.wall_of_vertex[keep_v],
-        tail=new_vertex[graph.tail[keep_e]], head=new_vertex[graph.head[keep_e]],
+        tail=new_vertex[graph.tail[keep_e]].astype(graph.tail.dtype),
+        head=new_vertex[graph.head[keep_e]].astype(graph.head.dtype),
         edge_vector=np.compress(keep_e, graph.edge_vector, axis=0),
         shift=np.compress(keep_e, graph.shift, axis=0), edge_kind=graph.edge_kind[keep_e],
         contact=graph.contact[keep_e], periodic=graph.periodic,
@@ -254,12 +256,15 @@ def build_graph(snapshot: Snapshot, floating: bool = True) -> NetworkGraph:
 
     i1, i2 = snapshot.contact_indices()
     compiled = kernel.get()
-    # The network's copies of the image shifts and contact rows are int32 (half the memory of
-    # a frame's largest arrays) where they fit, which they do but for absurd inputs.
+    # The network's vertex numbers, image shifts and contact rows are int32 (half the memory
+    # of a frame's largest arrays) where they fit, which they do but for absurd inputs.
     m = len(i1)
     index_type = np.int32 if m < 2 ** 31 - 1 else np.int64
-    if compiled is not None:  # one pass; the rows past the edges are never touched
-        tail, head = np.empty(m, np.int64), np.empty(m, np.int64)
+    n_wall = 0 if snapshot.wall_contacts is None else len(snapshot.wall_contacts)
+    vertex_type = np.int32 if snapshot.n_particles + n_wall + 4 < 2 ** 31 - 1 else np.int64
+    if compiled is not None and vertex_type is np.int32:
+        # one pass; the rows past the edges are never touched
+        tail, head = np.empty(m, np.int32), np.empty(m, np.int32)
         vec = np.empty((m, 2))
         args = (np.ascontiguousarray(i1, np.int64), np.ascontiguousarray(i2, np.int64),
                 vertex_of_row, np.ascontiguousarray(snapshot.positions, np.float64),
@@ -351,7 +356,7 @@ def build_graph(snapshot: Snapshot, floating: bool = True) -> NetworkGraph:
     return NetworkGraph(
         positions=cat(positions), vertex_kind=cat(vertex_kind, np.int8),
         particle=cat(particle), wall_of_vertex=cat(wall_of_vertex, np.int8),
-        tail=cat(tails, np.int64), head=cat(heads, np.int64),
+        tail=cat(tails, vertex_type), head=cat(heads, vertex_type),
         edge_vector=cat(vecs), shift=cat(shifts, shift.dtype),
         edge_kind=cat(kinds, np.int8), contact=cat(contacts, contact_rows.dtype),
         periodic=snapshot.cell.periodic, cell_matrix=snapshot.cell.matrix, pruning=pruning)
