@@ -56,9 +56,12 @@ def _targets(r: dict) -> list[dict]:
             big = row
     if big:
         parts = big.get("parts_cpu_s", big["parts_s"])
+        sys_part = (f"; of the CPU time {big['frame_sys_s']:.2f} s system "
+                    f"({big['frame_minor_faults']:.0f} page faults)"
+                    if "frame_sys_s" in big else "")
         add("10^6 disks from memory, one core: CPU time", big["cpu_s"], 0.5, "<=", " s",
             f"wall {big['wall_s']:.2f} s on the shared machine; "
-            + ", ".join(f"{k} {v:.2f} s" for k, v in parts.items()))
+            + ", ".join(f"{k} {v:.2f} s" for k, v in parts.items()) + sys_part)
         add("10^6 disks from memory: peak memory of the process", big["process_peak_mb"] / 1024,
             1.0, "<=", " GB")
     else:

@@ -6,7 +6,8 @@
 * ``snapshot --kind K --n N``: one frame from memory: validate, network, stress (8) and (4),
   identity (25), and the increment (19) from the scene to its next frame (both loaded from
   the cache): the steady per-frame work of a trajectory. Times are wall and process CPU
-  seconds of that work alone; the peak memory is the process's.
+  seconds of that work alone (with its page faults and system time); the peak memory is
+  the process's.
 * ``reference --kind K --n N``: the fast and the networkx/shapely tessellation of the same
   snapshot, and the largest difference of their polygon vectors.
 * ``pandas --atoms A --contacts C``: plain pandas parsing of the two files (the baseline).
@@ -53,6 +54,7 @@ def task_snapshot(a) -> dict:
     cur = next_frame(a.kind, a.n, a.seed)
     base_mb = _peak_mb()
     clock = time.perf_counter, time.process_time
+    ru0 = resource.getrusage(resource.RUSAGE_SELF)
     stamps = [tuple(c() for c in clock)]
     cur = cur.validated()
     stamps.append(tuple(c() for c in clock))
@@ -63,6 +65,7 @@ def task_snapshot(a) -> dict:
     inc = Increment(prev).compute(cur)
     theta = inc.displacement_gradient
     stamps.append(tuple(c() for c in clock))
+    ru1 = resource.getrusage(resource.RUSAGE_SELF)
     names = ("validate", "network", "stress+identity", "increment")
     err = float(np.abs(np.asarray(theta) - np.asarray(inc.boundary_displacement_gradient)).max())
     return {"n_particles": cur.n_particles, "n_contacts": cur.n_contacts,
@@ -70,7 +73,10 @@ def task_snapshot(a) -> dict:
             "parts_s": {k: stamps[i + 1][0] - stamps[i][0] for i, k in enumerate(names)},
             "parts_cpu_s": {k: stamps[i + 1][1] - stamps[i][1] for i, k in enumerate(names)},
             "n_rattlers": frame.n_rattlers, "identity_residual": frame.identity_residual,
-            "increment_vs_cell": err, "peak_before_mb": base_mb, "peak_mb": _peak_mb()}
+            "increment_vs_cell": err, "peak_before_mb": base_mb, "peak_mb": _peak_mb(),
+            # the frame's own page faults and system time (the system zeroing fresh pages)
+            "frame_minor_faults": ru1.ru_minflt - ru0.ru_minflt,
+            "frame_sys_s": ru1.ru_stime - ru0.ru_stime}
 
 
 def task_reference(a) -> dict:
