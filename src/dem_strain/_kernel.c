@@ -407,6 +407,9 @@ static int check_buffer(Py_buffer *b, Py_ssize_t items, Py_ssize_t size, const c
 
 /* Half-edge h of edge e = h >> 1: 2e runs along l (tail -> head), 2e + 1 against it. */
 
+/* How far ahead the rotation system prefetches the half-edges of the next vertices. */
+#define HALF_EDGES_AHEAD 16
+
 /* next_half_edges(etail int32[E], ehead int32[E], evec float64[2E], n_vertices, nxt out
  * int32[2E]) -> -1, or the smallest vertex that two half-edges leave in exactly the same
  * direction. The counting sort files only the half-edge numbers (int32); their angles are
@@ -476,6 +479,11 @@ static PyObject *next_half_edges(PyObject *self, PyObject *args)
             slots_cap = d;
         }
         for (int32_t i = 0; i < d; i++) {
+            if (lo + i + HALF_EDGES_AHEAD < n) { /* the vectors and next slots further on */
+                const int32_t ha = sorted[lo + i + HALF_EDGES_AHEAD];
+                __builtin_prefetch(&vec[2 * (ha >> 1)]);
+                __builtin_prefetch(&nxt[ha ^ 1], 1);
+            }
             const int32_t h = sorted[lo + i];
             const int64_t e = h >> 1;
             const double x = vec[2 * e], y = vec[2 * e + 1];
