@@ -1012,7 +1012,7 @@ done:
 /* connected components                                                                   */
 /* ------------------------------------------------------------------------------------ */
 
-static inline int64_t uf_find(int64_t *parent, int64_t x)
+static inline int32_t uf_find(int32_t *parent, int32_t x)
 {
     while (parent[x] != x) {
         parent[x] = parent[parent[x]]; /* path halving */
@@ -1021,19 +1021,23 @@ static inline int64_t uf_find(int64_t *parent, int64_t x)
     return x;
 }
 
-/* union_edges(parent int64[n], a int64[m], b int64[m], alive bool[m] or empty): joins the
+/* union_edges(parent int32[n], a int64[m], b int64[m], alive bool[m] or empty): joins the
  * ends of every (alive) edge in the union-find forest ``parent`` (parent[v] = v for a fresh
- * one). Each tree's root is its smallest node. */
+ * one; int32: half the memory to chase). Each tree's root is its smallest node. */
 static PyObject *union_edges(PyObject *self, PyObject *args)
 {
     Py_buffer pb, ab, bb, kb;
     if (!PyArg_ParseTuple(args, "w*y*y*y*", &pb, &ab, &bb, &kb))
         return NULL;
     PyObject *ret = NULL;
-    Py_ssize_t n = pb.len / 8, m = ab.len / 8;
+    Py_ssize_t n = pb.len / 4, m = ab.len / 8;
     if (check_buffer(&bb, m, 8, "b") || (kb.len != 0 && check_buffer(&kb, m, 1, "alive")))
         goto done;
-    int64_t *parent = pb.buf;
+    if (n >= INT32_MAX) {
+        PyErr_SetString(PyExc_OverflowError, "union_edges: too many nodes for int32");
+        goto done;
+    }
+    int32_t *parent = pb.buf;
     const int64_t *a = ab.buf, *b = bb.buf;
     const unsigned char *alive = kb.len ? kb.buf : NULL;
     for (Py_ssize_t v = 0; v < n; v++) {
@@ -1052,7 +1056,7 @@ static PyObject *union_edges(PyObject *self, PyObject *args)
     for (Py_ssize_t k = 0; k < m; k++) {
         if (alive && !alive[k])
             continue;
-        int64_t x = uf_find(parent, a[k]), y = uf_find(parent, b[k]);
+        int32_t x = uf_find(parent, (int32_t)a[k]), y = uf_find(parent, (int32_t)b[k]);
         if (x < y)
             parent[y] = x;
         else if (y < x)
@@ -1069,7 +1073,7 @@ done:
     return ret;
 }
 
-/* component_labels(parent int64[n], label out int64[n]) -> number of components: labels
+/* component_labels(parent int32[n], label out int32[n]) -> number of components: labels
  * numbered in order of each component's smallest node (as scipy's connected_components
  * numbers them). */
 static PyObject *component_labels(PyObject *self, PyObject *args)
@@ -1078,20 +1082,20 @@ static PyObject *component_labels(PyObject *self, PyObject *args)
     if (!PyArg_ParseTuple(args, "w*w*", &pb, &lb))
         return NULL;
     PyObject *ret = NULL;
-    Py_ssize_t n = pb.len / 8;
-    if (check_buffer(&lb, n, 8, "label"))
+    Py_ssize_t n = pb.len / 4;
+    if (check_buffer(&lb, n, 4, "label"))
         goto done;
-    int64_t *parent = pb.buf, *label = lb.buf;
+    int32_t *parent = pb.buf, *label = lb.buf;
     for (Py_ssize_t v = 0; v < n; v++) {
         if (parent[v] < 0 || parent[v] > v) { /* roots are the smallest nodes */
             PyErr_SetString(PyExc_ValueError, "component_labels: not a union_edges forest");
             goto done;
         }
     }
-    int64_t count = 0;
+    int32_t count = 0;
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t v = 0; v < n; v++) {
-        int64_t r = uf_find(parent, v);
+        int32_t r = uf_find(parent, (int32_t)v);
         label[v] = r == v ? count++ : label[r]; /* r < v: labelled already */
     }
     Py_END_ALLOW_THREADS

@@ -155,8 +155,8 @@ def _components(i1, i2, edge_alive, wall_rows, wall_alive, wall_node) -> np.ndar
     else scipy's connected components."""
     n = wall_node + 1
     compiled = kernel.get()
-    if compiled is not None:
-        parent = np.arange(n, dtype=np.int64)
+    if compiled is not None and n < 2 ** 31 - 1:
+        parent = np.arange(n, dtype=np.int32)  # int32: half the memory to chase
         compiled.union_edges(parent, np.ascontiguousarray(i1, np.int64),
                              np.ascontiguousarray(i2, np.int64),
                              np.ascontiguousarray(edge_alive, bool))
@@ -164,7 +164,7 @@ def _components(i1, i2, edge_alive, wall_rows, wall_alive, wall_node) -> np.ndar
             compiled.union_edges(parent, np.ascontiguousarray(wall_rows, np.int64),
                                  np.full(len(wall_rows), wall_node, np.int64),
                                  np.ascontiguousarray(wall_alive, bool))
-        label = np.empty(n, np.int64)
+        label = np.empty(n, np.int32)
         compiled.component_labels(parent, label)
         return label
     from scipy.sparse.csgraph import connected_components  # ~0.2 s to import: on demand
