@@ -506,3 +506,36 @@ def test_network_indices_are_int32_and_shifts_int64_when_one_does_not_fit():
     assert got.shift[row, 0] - np.rint(snap.contact_shifts()[5, 0]) == 2 ** 31 + 3
     for field in ("tail", "head", "edge_vector", "shift", "contact"):
         assert np.array_equal(getattr(got, field), getattr(want, field)), field
+
+
+@needs_kernel
+def test_kernels_refuse_indices_out_of_range():
+    """The kernels check their indices in their main loops (no passes of their own): an
+    index out of range is a ValueError, never a read or write outside the arrays."""
+    tail, head = np.array([0, 1, 2], np.int32), np.array([1, 2, 0], np.int32)
+    vec = np.array([[1.0, 0.0], [-0.5, 0.8], [-0.5, -0.8]])
+    pos = np.array([[0.0, 0.0], [1.0, 0.0], [0.5, 0.8]])
+    nxt = np.empty(6, np.int32)
+    assert compiled.next_half_edges(tail, head, vec, 3, nxt) == -1
+    outs = lambda: (np.empty(6, np.int32), np.empty(6, np.int64), np.empty(6),  # noqa: E731
+                    np.empty((6, 2)), np.empty((3, 2)))
+    shift, H = np.zeros((3, 2), np.int32), np.eye(2).ravel()
+    assert compiled.walk_faces(tail, head, vec, shift, nxt, pos, H, *outs())[0] == 2
+    bad_head = np.array([1, 2, 7], np.int32)
+    with pytest.raises(ValueError, match="vertex out of range"):
+        compiled.next_half_edges(tail, bad_head, vec, 3, np.empty(6, np.int32))
+    with pytest.raises(ValueError, match="vertex out of range"):
+        compiled.walk_faces(tail, bad_head, vec, shift, nxt, pos, H, *outs())
+    bad_next = nxt.copy()
+    bad_next[4] = 99
+    with pytest.raises(ValueError, match="next out of range"):
+        compiled.walk_faces(tail, head, vec, shift, bad_next, pos, H, *outs())
+    i1, i2 = np.array([0, 1, 2]), np.array([1, 2, 5])
+    m = len(i1)
+    with pytest.raises(ValueError, match="row out of range"):
+        compiled.network_edges(i1, i2, np.arange(3), pos, False, H, np.zeros((m, 2), np.int64),
+                               np.empty(m, np.int32), np.empty(m, np.int32), np.empty((m, 2)),
+                               np.empty((m, 2), np.int32), np.empty(m, np.int32))
+    with pytest.raises(ValueError, match="row out of range"):
+        compiled.contact_geometry(pos, i1, i2, b"", False, H, H, np.empty((m, 2), np.int64),
+                                  np.empty(0), 1e-2, 1e-9)

@@ -434,12 +434,6 @@ static PyObject *next_half_edges(PyObject *self, PyObject *args)
     const int32_t *etail = et_b.buf, *ehead = eh_b.buf;
     const double *vec = vec_b.buf;
     int32_t *nxt = nxt_b.buf;
-    for (Py_ssize_t e = 0; e < ne; e++) {
-        if (etail[e] < 0 || etail[e] >= nv || ehead[e] < 0 || ehead[e] >= nv) {
-            PyErr_SetString(PyExc_ValueError, "next_half_edges: vertex out of range");
-            goto done;
-        }
-    }
     start = scratch(((size_t)nv + 1) * sizeof(int32_t), 1);
     sorted = scratch(sizeof(int32_t) * (size_t)(n ? n : 1), 0);
     if (!start || !sorted) {
@@ -447,13 +441,21 @@ static PyObject *next_half_edges(PyObject *self, PyObject *args)
         goto done;
     }
     int64_t tie = -1;
-    int oom = 0;
+    int oom = 0, out_of_range = 0;
     Py_BEGIN_ALLOW_THREADS
-    /* counting sort by tail, stable in the half-edge index */
+    /* counting sort by tail, stable in the half-edge index (the vertices checked on the way:
+     * no pass of its own) */
     for (Py_ssize_t e = 0; e < ne; e++) {
-        start[etail[e] + 1]++;
-        start[ehead[e] + 1]++;
+        const int32_t t = etail[e], h = ehead[e];
+        if ((uint32_t)t >= (uint32_t)nv || (uint32_t)h >= (uint32_t)nv) {
+            out_of_range = 1;
+            break;
+        }
+        start[t + 1]++;
+        start[h + 1]++;
     }
+    if (out_of_range)
+        ne = nv = 0; /* skip the rest: the loops below run over edges and vertices */
     for (Py_ssize_t v = 0; v < nv; v++)
         start[v + 1] += start[v];
     for (Py_ssize_t e = 0; e < ne; e++) {
@@ -520,6 +522,10 @@ static PyObject *next_half_edges(PyObject *self, PyObject *args)
     if (slots != local)
         PyMem_RawFree(slots);
     Py_END_ALLOW_THREADS
+    if (out_of_range) {
+        PyErr_SetString(PyExc_ValueError, "next_half_edges: vertex out of range");
+        goto done;
+    }
     if (oom) {
         PyErr_NoMemory();
         goto done;
@@ -589,18 +595,12 @@ static PyObject *walk_faces(PyObject *self, PyObject *args)
     int32_t *face = fb.buf;
     int64_t *size = zb.buf;
     double *area = ab.buf, *cen = cb.buf, *hout = gb.buf;
-    for (Py_ssize_t e = 0; e < ne; e++) {
-        if (etail[e] < 0 || etail[e] >= nv || ehead[e] < 0 || ehead[e] >= nv) {
-            PyErr_SetString(PyExc_ValueError, "walk_faces: vertex out of range");
-            goto done;
-        }
+    if (nv >= INT32_MAX) {
+        PyErr_SetString(PyExc_OverflowError, "walk_faces: too many vertices for int32");
+        goto done;
     }
-    for (Py_ssize_t h = 0; h < n; h++) {
-        if (nxt[h] < 0 || nxt[h] >= n) {
-            PyErr_SetString(PyExc_ValueError, "walk_faces: next out of range");
-            goto done;
-        }
-    }
+    /* vertices and next checked on the first walk round each face (no passes of their own):
+     * the second walk and the last one follow the same, checked, half-edges */
     Py_ssize_t nf = 0, wraps = 0;
     int bad = 0;
     Py_BEGIN_ALLOW_THREADS
@@ -610,6 +610,10 @@ static PyObject *walk_faces(PyObject *self, PyObject *args)
         if (face[r] >= 0)
             continue;
         int64_t g = r, mx = 0, my = 0, k = 0;
+        if ((uint32_t)HE_TAIL(r) >= (uint32_t)nv) {
+            bad = 2;
+            break;
+        }
         const double rx = pos[2 * HE_TAIL(r)], ry = pos[2 * HE_TAIL(r) + 1];
         double a = 0.0, sx = 0.0, sy = 0.0;
         do {
@@ -619,6 +623,10 @@ static PyObject *walk_faces(PyObject *self, PyObject *args)
             }
             face[g] = (int32_t)nf;
             int64_t t = HE_TAIL(g), e = g >> 1;
+            if ((uint32_t)t >= (uint32_t)nv) {
+                bad = 2;
+                break;
+            }
             double x = pos[2 * t] - rx, y = pos[2 * t + 1] - ry;
             if (mx | my) {
                 x += (double)mx * H[0] + (double)my * H[1];
@@ -638,6 +646,10 @@ static PyObject *walk_faces(PyObject *self, PyObject *args)
                 my += ES(2 * e + 1);
             }
             g = nxt[g];
+            if ((uint32_t)g >= (uint32_t)n) {
+                bad = 3;
+                break;
+            }
             k++;
         } while (g != r);
         if (bad)
@@ -704,7 +716,9 @@ static PyObject *walk_faces(PyObject *self, PyObject *args)
     }
     Py_END_ALLOW_THREADS
     if (bad) {
-        PyErr_SetString(PyExc_ValueError, "walk_faces: next is not a permutation");
+        PyErr_SetString(PyExc_ValueError, bad == 1 ? "walk_faces: next is not a permutation"
+                                          : bad == 2 ? "walk_faces: vertex out of range"
+                                                     : "walk_faces: next out of range");
         goto done;
     }
     ret = Py_BuildValue("nn", nf, wraps);
@@ -954,17 +968,15 @@ static PyObject *network_edges(PyObject *self, PyObject *args)
     int64_t *es = eb.buf, *contact = cb.buf;
     int32_t *es_32 = eb.buf, *contact_32 = cb.buf;
     double *vec = ob.buf;
-    for (Py_ssize_t k = 0; k < m; k++) {
-        if (i1[k] < 0 || i1[k] >= n || i2[k] < 0 || i2[k] >= n) {
-            PyErr_SetString(PyExc_ValueError, "network_edges: row out of range");
-            goto done;
-        }
-    }
     Py_ssize_t e = 0;
-    int overflow = 0;
+    int overflow = 0, out_of_range = 0;
     Py_BEGIN_ALLOW_THREADS
     const double ha = H[0], hb_ = H[1], hc = H[2], hd = H[3];
     for (Py_ssize_t k = 0; k < m; k++) {
+        if ((uint64_t)i1[k] >= (uint64_t)n || (uint64_t)i2[k] >= (uint64_t)n) {
+            out_of_range = 1; /* checked on the way: no pass of its own */
+            break;
+        }
         int64_t a = vr[i1[k]], b = vr[i2[k]];
         if (a < 0 || b < 0)
             continue;
@@ -1001,6 +1013,10 @@ static PyObject *network_edges(PyObject *self, PyObject *args)
         e++;
     }
     Py_END_ALLOW_THREADS
+    if (out_of_range) {
+        PyErr_SetString(PyExc_ValueError, "network_edges: row out of range");
+        goto done;
+    }
     ret = PyLong_FromSsize_t(overflow ? -1 : e);
 done:
     for (size_t i = 0; i < sizeof all / sizeof all[0]; i++)
@@ -1235,17 +1251,16 @@ static PyObject *contact_geometry(PyObject *self, PyObject *args)
     const int64_t *i1 = ab.buf, *i2 = bb.buf;
     int64_t *sh = sb.buf;
     double *l = lb.buf;
-    for (Py_ssize_t k = 0; k < m; k++) {
-        if (i1[k] < 0 || i1[k] >= n || i2[k] < 0 || i2[k] >= n) {
-            PyErr_SetString(PyExc_ValueError, "contact_geometry: row out of range");
-            goto done;
-        }
-    }
     Py_ssize_t bad = 0, first = -1;
+    int out_of_range = 0;
     Py_BEGIN_ALLOW_THREADS
     const double ia = Hi[0], ib = Hi[1], ic = Hi[2], id = Hi[3];
     const double ha = H[0], hb = H[1], hc = H[2], hd = H[3];
     for (Py_ssize_t k = 0; k < m; k++) {
+        if ((uint64_t)i1[k] >= (uint64_t)n || (uint64_t)i2[k] >= (uint64_t)n) {
+            out_of_range = 1; /* checked on the way: no pass of its own */
+            break;
+        }
         double sx = pos[2 * i2[k]] - pos[2 * i1[k]];
         double sy = pos[2 * i2[k] + 1] - pos[2 * i1[k] + 1];
         int64_t nx = 0, ny = 0;
@@ -1289,6 +1304,10 @@ static PyObject *contact_geometry(PyObject *self, PyObject *args)
         }
     }
     Py_END_ALLOW_THREADS
+    if (out_of_range) {
+        PyErr_SetString(PyExc_ValueError, "contact_geometry: row out of range");
+        goto done;
+    }
     ret = Py_BuildValue("nn", bad, first);
 done:
     for (size_t i = 0; i < sizeof all / sizeof all[0]; i++)
