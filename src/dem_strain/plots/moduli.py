@@ -136,7 +136,7 @@ def fig6(df, out: Path, gamma=5.12, sample: str = ""):
 
 
 def fig78(df, out: Path, col: str, name: str, title: str, lambdas=(0.0, 0.1, 0.25, 0.5, 1.0)):
-    fig, ax = plt.subplots(figsize=(6.2, 4.5))
+    fig, ax = plt.subplots(figsize=(6.2, 5.4))
     gg = np.linspace(4.0, 6.0, 50)
     for k, lam in enumerate(lambdas):
         lin = df[(df.solver == "linear") & np.isclose(df["lambda"], lam)]
@@ -167,7 +167,8 @@ def fig78(df, out: Path, col: str, name: str, title: str, lambdas=(0.0, 0.1, 0.2
     ax.set_ylabel(f"{col} / k_n")
     ax.set_title(title, fontsize=9)
     ax.set_ylim(bottom=0)
-    ax.legend(fontsize=7, ncol=2)
+    # below the axes: inside, it covered the lambda = 1 points (7 entries, curves everywhere)
+    ax.legend(fontsize=7, ncol=2, loc="upper center", bbox_to_anchor=(0.5, -0.13))
     fig.tight_layout()
     fig.savefig(out / name, dpi=120)
     plt.close(fig)
