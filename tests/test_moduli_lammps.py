@@ -82,6 +82,64 @@ def test_fact_bpm_rotational_shear_angle_is_quantised():
                                  rel=1e-9)
 
 
+@pytest.mark.parametrize("mode", ["shear", "rotation"])
+def test_fact_bpm_rotational_angle_error_is_within_acos_resolution(mode):
+    # the force error of bpm/rotational's acos angles, on two disks 1.0573 apart along a
+    # generic direction: disk 2 moved across the bond by d (shear angle gamma = d / |l|,
+    # quaternions frozen), or disk 1 turned by d (relative rotation theta, shear force
+    # Ks |l| theta / 2, its shear angle exactly 0). The error stays within
+    # Ks |l| acos_resolution(angle) (theta: half of it, plus the whole at gamma = 0), the
+    # slack the solver allows; and it is not a loose bound where it matters, near 0.
+    from dem_strain.moduli.lammps_solver import acos_resolution
+    ks, length, phi = 1.0, 1.0573, np.radians(123.4)
+    n = np.array([np.cos(phi), np.sin(phi)])
+    t = np.array([-n[1], n[0]])
+    p1 = np.array([0.1234567, 0.3141592])
+    p2 = p1 + length * n
+    lmp = lammps.lammps(cmdargs=["-log", "none", "-screen", "none"])
+    rng = np.random.default_rng(7)
+    d = np.concatenate([rng.uniform(0, 3e-7, 120), rng.uniform(0, 3e-5, 30)])
+    err = []
+    try:
+        for c in ["units lj", "dimension 2", "boundary p p p", "atom_style bpm/sphere",
+                  "special_bonds lj/coul 0 1 1", "comm_modify vel yes cutoff 3.0",
+                  "region box block -5 5 -5 5 -0.5 0.5",
+                  "create_box 1 box bond/types 1 extra/bond/per/atom 2 "
+                  "extra/special/per/atom 2",
+                  f"create_atoms 1 single {float(p1[0])!r} {float(p1[1])!r} 0",
+                  f"create_atoms 1 single {float(p2[0])!r} {float(p2[1])!r} 0",
+                  "set group all diameter 1.0", "set group all density/disc 1.0",
+                  "pair_style zero 1.0", "pair_coeff * *",
+                  "bond_style bpm/rotational break no smooth no",
+                  f"bond_coeff * 1.0 {ks} 0 0 1e30 1e30 1e30 1e30 0 0 0 0",
+                  "create_bonds single/bond 1 1 2", "fix 1 all nve/bpm/sphere disc",
+                  "fix 2 all enforce2d", "run 0"]:
+            lmp.command(c)
+        for di in d:
+            if mode == "shear":
+                q = p2 + di * t
+                lmp.command(f"set atom 2 x {float(q[0])!r} y {float(q[1])!r}")
+                exact = ks * length * np.arctan(di / length)
+            else:
+                lmp.command(f"set atom 1 quat 0 0 1 {float(np.degrees(di))!r}")
+                exact = 0.5 * ks * length * di
+            lmp.command("run 0")
+            order = np.argsort(np.array(lmp.numpy.extract_atom("id")[:2]))
+            f = np.array(lmp.numpy.extract_atom("f")[:2, :2])[order][1]
+            err.append(abs(abs(f @ t) - exact))
+    finally:
+        lmp.close()
+    err = np.array(err)
+    if mode == "shear":
+        allow = ks * length * acos_resolution(d)
+    else:
+        allow = ks * length * (acos_resolution(0.0) + 0.5 * acos_resolution(d))
+    assert (err <= allow).all(), (err / allow).max()
+    near0 = d < 1e-7
+    assert (err / allow)[near0].max() > 0.1           # measured: 0.26 to 0.66
+    assert err[near0].max() > 5e-9     # the floor: above the ftol 1e-9 of rtol 1e-6, e 1e-3
+
+
 @pytest.fixture(scope="module")
 def packing():
     return jammed_packing(120, phi=0.86, seed=21)

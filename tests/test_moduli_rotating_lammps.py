@@ -113,3 +113,26 @@ def test_rotating_lammps_default_rtol_holds_one_percent_near_gamma_three(tmp_pat
                         abs(d.G["lammps"] / d.G["rotating_midpoint"] - 1))
     assert err[None] < 1e-2, err
     assert err[1e-4] > 1e-2, err
+
+
+def test_rotating_lammps_bonds_at_the_acos_floor_converge_within_the_resolution_slack():
+    # triangular lattice of equal disks, k_t = k_n: the exact response to both loads is
+    # affine with every disk turning with the local rotation (none), so every bond's
+    # relative rotation, and under bulk its shear angle, is 0 at equilibrium: the acos floor
+    # of bpm/rotational leaves each disk a residual ~Ks |l| 6e-8, far above ftol = 1e-6 k_n
+    # e l0 = 1e-9. Strictly (resolution_slack=False) the relaxation never gets there; with
+    # the slack of the bonds' angle resolution (and those disks overdamped) it stops, at the
+    # exact moduli K = sqrt(3)/2 k_n, G = sqrt(3)/4 (k_n + k_t)
+    from dem_strain.moduli.lammps_solver import solve_lammps
+    from dem_strain.scenes import lattice
+    s = lattice("triangular", 8, 8, spacing=1.0, origin=(1.0, 2.0))
+    strict = solve_lammps(s, 1.0, 1.0, rotations=True, steps=6000, count_floppy=False,
+                          resolution_slack=False)
+    assert strict.status == "not-converged"
+    assert min(strict.extra["fmax_lammps"].values()) > 10 * strict.extra["ftol"]
+    r = solve_lammps(s, 1.0, 1.0, rotations=True, steps=20000, count_floppy=False)
+    assert r.status == "ok"
+    assert max(r.extra["steps"].values()) < 20000
+    assert min(r.extra["slack_disks"].values()) > 0
+    assert r.K == pytest.approx(np.sqrt(3) / 2, rel=1e-5)
+    assert r.G == pytest.approx(np.sqrt(3) / 2, rel=1e-5)

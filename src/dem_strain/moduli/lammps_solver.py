@@ -44,8 +44,23 @@ that the bending spring Kb (w_p - w_q)^2 / 2 cannot make. So like is compared wi
 LAMMPS against the linear solve with ``contact_point="midpoint"``; the radius-proportional
 law is the linear solver's alone (equal disks: the two coincide).
 
+The same acos sets a floor on the residual (measured on two disks,
+tests/test_moduli_lammps.py): the shear angle and the disks' relative rotation are known to
+:func:`acos_resolution` (6e-8 rad near 0), so a bond whose angle ends within ~1e-7 rad of
+zero (a chance event on a disordered network; every bond of a triangular lattice at
+k_t = k_n) leaves its disks a residual ~1e-8 Ks |l| and its jitter drives the neighbours:
+with rotations, rtol 1e-6 and e = 1e-3 (ftol 1e-9) the strict criterion was never met in
+150000 steps on 2 of 15 400-disk networks at lambda = 1 (residual 2e-9 to 3e-8, on the two
+disks of one bond with |gamma| = 3e-8 rad, and their neighbours). So (``run_deck``): the
+relaxation runs in chunks of RESOLUTION_CHUNK steps; after the first, each disk's residual
+may exceed ftol by the slack of its bonds' angle resolution (:class:`BondReference`), and
+the disks whose slack exceeds ftol are overdamped (drag m / dt) so that they stop jittering.
+The slack is ~1e-11 Ks |l| on a typical disk (angles ~1e-3 rad) and reaches 1e-9 Ks |l| only
+on a disk with a bond within ~1e-6 rad of zero; a run that meets the strict criterion in its
+first chunk (all the non-rotating ones measured) is unchanged.
+
 Status: ``ok``; ``not-converged`` when a load's relaxation hits its step budget with
-residual >= ftol (the numbers are still reported, flagged); ``mechanism`` when a modulus is
+residual >= ftol plus the slack (the numbers are still reported, flagged); ``mechanism`` when a modulus is
 below what the residual can resolve, 100 rtol times the affine normal modulus
 (1/4S) sum k_n |l|^2 (the linear solver's threshold is 1e-8).
 """
@@ -106,23 +121,104 @@ def default_load(kn: float, kt: float, eps: float | None, rtol: float | None,
     return float(eps), float(rtol)
 
 
+# bpm/rotational's cosines (shear angle: r0 . rb / |r0||rb|; relative rotation: from a
+# product of quaternions) carry a few roundings: measured on two disks, their angles are
+# within acos_resolution(angle) with ACOS_ULPS = 8 (tests/test_moduli_lammps.py)
+ACOS_ULPS = 8
+# relaxation steps between two looks at the residual (the resolution slack is updated
+# from the bonds' current angles at each look)
+RESOLUTION_CHUNK = 5000
+
+
+def acos_resolution(angle) -> np.ndarray:
+    """How far an angle computed as ``acos(c)`` can be off when c carries ``ACOS_ULPS``
+    roundings of eps_mach: sqrt(a^2 + 2 k eps) - |a| (k = ACOS_ULPS). At a = 0 this is
+    sqrt(2 k eps) = 6e-8 rad, the floor below which the cosine rounds to 1; above it it
+    falls as k eps / a (1.8e-9 rad at 1e-6 rad, 1.8e-12 at 1e-3)."""
+    a = np.abs(np.asarray(angle, dtype=float))
+    return np.sqrt(a * a + 2.0 * ACOS_ULPS * np.finfo(float).eps) - a
+
+
+class BondReference:
+    """The reference state bpm/rotational stores for each bond at its first ``run 0``: the
+    two atom ids ordered as LAMMPS orders them (``small`` < ``large``) and
+    r0 = x(small) - x(large) (minimum image).
+
+    :meth:`slack` turns the bonds' current angles into the per-disk residual the bond style
+    cannot resolve (module docstring: the acos floor)."""
+
+    def __init__(self, snapshot: Snapshot):
+        c = snapshot.contacts
+        small, large = np.minimum(c.id1, c.id2), np.maximum(c.id1, c.id2)
+        x = snapshot.positions[snapshot.index_of(small)] - snapshot.positions[
+            snapshot.index_of(large)]
+        self.small, self.large = small, large
+        self.r0 = _minimum_image(x, snapshot.cell.matrix)
+
+    def slack(self, ids, x, quat, radius, cell_matrix, ks: float, rotations: bool):
+        """Per-atom slack (in the order of ``ids``) on the residual max(|F|, |torque|/r):
+        sum over the atom's bonds of Ks |r| (d(gamma) + d(theta)/2), the first-order error
+        of the bond's shear force when its shear angle gamma (between r0 and r seen from the
+        ``large`` atom's frame) and the disks' relative rotation theta are known only to
+        d = :func:`acos_resolution` (torque: the same times |r| / (2 radius)). theta enters
+        only with ``rotations`` (frozen quaternions give an exactly zero relative rotation).
+        Zero in effect except on a disk one of whose bonds has an angle within ~1e-5 rad of
+        zero."""
+        ids = np.asarray(ids, dtype=np.int64)
+        where = np.full(int(ids.max()) + 1, -1, np.int64)
+        where[ids] = np.arange(len(ids))
+        a, b = where[self.small], where[self.large]
+        r = _minimum_image(x[a] - x[b], cell_matrix)
+        w = 2.0 * np.arctan2(quat[:, 3], quat[:, 0])     # rotation about z of each disk
+        c, s = np.cos(w[b]), np.sin(w[b])
+        rb = np.column_stack([c * r[:, 0] + s * r[:, 1], -s * r[:, 0] + c * r[:, 1]])
+        gamma = np.arctan2(self.r0[:, 0] * rb[:, 1] - self.r0[:, 1] * rb[:, 0],
+                           np.einsum("ij,ij->i", self.r0, rb))
+        err = acos_resolution(gamma)
+        if rotations:
+            err = err + 0.5 * acos_resolution(w[a] - w[b])
+        length = np.linalg.norm(r, axis=1)
+        df = ks * length * err
+        force = np.bincount(a, df, len(ids)) + np.bincount(b, df, len(ids))
+        torque = (np.bincount(a, 0.5 * length * df / radius[a], len(ids))
+                  + np.bincount(b, 0.5 * length * df / radius[b], len(ids)))
+        return np.maximum(force, torque) if rotations else force
+
+
+def _minimum_image(d: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """Vectors d (n, 2) to their nearest periodic images in the cell whose columns are h."""
+    f = np.linalg.solve(h, d.T)
+    return (h @ (f - np.round(f))).T
+
+
 def run_deck(data: str | os.PathLike, kn: float, kt: float, load: str, eps: float,
              ftol: float, steps: int, dt: float, damp: float, out_prefix: str,
-             check: int = 50, rotate: bool = False, damp_rot: float = 0.0) -> dict:
+             check: int = 50, rotate: bool = False, damp_rot: float = 0.0,
+             reference: BondReference | None = None,
+             chunk: int = RESOLUTION_CHUNK) -> dict:
     """Run ``moduli.in`` once through the lammps module; returns steps taken, LAMMPS's own
     residual (max |F|, and max |torque| / radius with rotations) at the end, the bond
     virial stress it tallied at the last step (tension positive: sigma = -P of ``compute
     pressure NULL virial``; a 2x2 array over the current cell area; LAMMPS keeps six
     virial components and its xy is sum r_x f_y, i.e. sigma_yx, stored in both off-diagonal
     places: only the diagonal enters K (33) and G (34)) and the path of the relaxed data
-    file."""
+    file.
+
+    With ``reference`` (the bonds' stored state, :class:`BondReference`) the relaxation
+    stops when every disk's residual is below ftol plus the slack of its bonds' angle
+    resolution (:meth:`BondReference.slack`; ``excess`` = max over disks of residual -
+    slack): the deck runs ``chunk`` steps with the strict criterion (slack 0), then, while
+    not converged and within ``steps``, the slack is set from the current angles (per-atom
+    ``d_slack`` of the deck) and another ``chunk`` steps run. Without it the criterion is
+    the strict max residual < ftol over the whole budget."""
     lammps = import_lammps()
+    first = int(steps) if reference is None else min(int(steps), int(chunk))
     # the data file is linked and the output prefix written under plain names in a private
     # folder: LAMMPS reads a .gz data file through a shell (lammps_args module doc)
     variables = {"data": Path(data), "kn": float(kn), "kt": float(kt), "load": load,
-                 "eps": float(eps), "ftol": float(ftol), "steps": int(steps),
+                 "eps": float(eps), "ftol": float(ftol), "steps": first,
                  "dt": float(dt), "damp": float(damp), "out": Path(out_prefix),
-                 "check": int(check), "thermo_every": max(int(steps), 1),
+                 "check": int(check), "thermo_every": max(first, 1),
                  "rotate": 1 if rotate else 0, "damp_rot": float(damp_rot)}
     args, route = lammps_cmdargs(variables, ["-log", "none", "-screen", "none"])
     ok = False
@@ -135,16 +231,29 @@ def run_deck(data: str | os.PathLike, kn: float, kt: float, load: str, eps: floa
             try:
                 with lammps_section(lmp):  # a signal stops the relaxation (interrupts)
                     lmp.file(os.fspath(deck_path(DECK)))
+                    state = _residual(lmp, rotate)
+                    slack = np.zeros(len(state["ids"]))
+                    done = first
+                    if reference is not None:
+                        lmp.command("group noisy empty")
+                    while (reference is not None and done < steps
+                           and (state["residual"] - slack).max() >= ftol):
+                        slack = reference.slack(state["ids"], state["x"], state["quat"],
+                                                state["radius"], state["cell"], kt, rotate)
+                        lmp.numpy.extract_atom("d_slack")[:len(slack)] = slack
+                        _quench_noisy(lmp, state, slack, ftol, dt, rotate)
+                        more = min(int(chunk), int(steps) - done)
+                        lmp.command(f"run {more}")
+                        done += more
+                        state = _residual(lmp, rotate)
+                        # the slack the halt used, in this step's atom order
+                        slack = np.array(lmp.numpy.extract_atom("d_slack")[:len(slack)])
+                    if done > first:   # the deck wrote the state after its first chunk
+                        lmp.command("write_data ${out}.data nofix")
             except Exception as exc:
                 raise LammpsError(f"moduli deck failed ({load}): {route.translate(str(exc))}",
                                   file=os.fspath(data)) from None
             step = int(lmp.extract_global("ntimestep"))
-            n = int(lmp.extract_global("nlocal"))
-            f = np.array(lmp.numpy.extract_atom("f")[:n, :2], dtype=float)
-            fmax = float(np.sqrt((f ** 2).sum(axis=1)).max()) if n else 0.0
-            tq = np.array(lmp.numpy.extract_atom("torque")[:n, 2], dtype=float)
-            radius = np.array(lmp.numpy.extract_atom("radius")[:n], dtype=float)
-            tmax = float(np.abs(tq / radius).max()) if n else 0.0
             # the virial the thermo output of the last step invoked (pxx pyy pzz pxy pxz pyz)
             pv = np.array(lmp.numpy.extract_compute("pv", 0, 1), dtype=float)
         finally:
@@ -153,9 +262,51 @@ def run_deck(data: str | os.PathLike, kn: float, kt: float, load: str, eps: floa
     finally:
         route.close(keep=ok)  # moves OUT.data to out_prefix.data
     stress = -np.array([[pv[0], pv[3]], [pv[3], pv[1]]])
-    return {"steps": step, "fmax_lammps": max(fmax, tmax if rotate else 0.0),
+    res = state["residual"]
+    fmax = float(state["force"].max()) if len(res) else 0.0
+    tmax = float(state["torque"].max()) if len(res) else 0.0
+    return {"steps": step, "fmax_lammps": float(res.max()) if len(res) else 0.0,
             "force_max": fmax, "torque_max_over_r": tmax, "stress": stress,
+            "excess": float((res - slack).max()) if len(res) else 0.0,
+            "slack_max": float(slack.max()) if len(res) else 0.0,
+            "slack_disks": int((slack > ftol).sum()),
             "data": out_prefix + ".data"}
+
+
+def _quench_noisy(lmp, state: dict, slack: np.ndarray, ftol: float, dt: float,
+                  rotate: bool) -> None:
+    """Overdamp the disks whose slack exceeds ftol (a bond at the acos floor): drag m / dt
+    (and I / dt on the spin), so that the quantised force of that bond moves them by
+    ~F dt^2 / m a step instead of driving an oscillation that the neighbours feel."""
+    noisy = slack > ftol
+    lmp.command("group noisy clear")
+    if not noisy.any():
+        return
+    r = state["radius"][noisy]
+    m = np.pi * r ** 2          # density 1 per unit area (the deck's set density/disc 1)
+    lmp.command("group noisy id " + " ".join(str(int(i)) for i in state["ids"][noisy]))
+    # fixes redefined under the same ID replace the previous ones
+    lmp.command(f"fix quench noisy viscous {float(m.min() / dt)!r}")
+    if rotate:
+        lmp.command(f"fix quench_spin noisy viscous/sphere "
+                    f"{float((0.5 * m * r * r).min() / dt)!r}")
+
+
+def _residual(lmp, rotate: bool) -> dict:
+    """LAMMPS's per-disk residual now: |F|, |torque| / radius (0 without rotations) and
+    their max, with ids, positions, quaternions, radii and the cell for the slack."""
+    n = int(lmp.extract_global("nlocal"))
+    f = np.array(lmp.numpy.extract_atom("f")[:n, :2], dtype=float)
+    radius = np.array(lmp.numpy.extract_atom("radius")[:n], dtype=float)
+    force = np.sqrt((f ** 2).sum(axis=1))
+    torque = np.abs(np.array(lmp.numpy.extract_atom("torque")[:n, 2], dtype=float)) / radius
+    lo, hi, xy = lmp.extract_box()[:3]
+    cell = np.array([[hi[0] - lo[0], xy], [0.0, hi[1] - lo[1]]])
+    return {"ids": np.array(lmp.numpy.extract_atom("id")[:n], dtype=np.int64),
+            "x": np.array(lmp.numpy.extract_atom("x")[:n, :2], dtype=float),
+            "quat": np.array(lmp.numpy.extract_atom("quat")[:n], dtype=float),
+            "radius": radius, "cell": cell, "force": force, "torque": torque,
+            "residual": np.maximum(force, torque) if rotate else force}
 
 
 def solve_lammps(source: str | os.PathLike | Snapshot, kn: float, kt: float, *,
@@ -163,7 +314,7 @@ def solve_lammps(source: str | os.PathLike | Snapshot, kn: float, kt: float, *,
                  dt: float | None = None, damp: float | None = None,
                  workdir: str | os.PathLike | None = None, count_floppy: bool = True,
                  keep_files: bool = False, rotations: bool = False,
-                 central: bool = True) -> ModuliResult:
+                 central: bool = True, resolution_slack: bool = True) -> ModuliResult:
     """K and G of a bonded network by LAMMPS (module docstring).
 
     ``source``: a LAMMPS data file (atom_style bpm/sphere with Bonds) or a Snapshot whose
@@ -187,6 +338,14 @@ def solve_lammps(source: str | os.PathLike | Snapshot, kn: float, kt: float, *,
     viscous/sphere with the same relaxation time as the translational drag). The bond law
     is then the rotating law with the contact point at the bond's midpoint (module
     docstring); the floppy modes are those of that 3-dof stiffness matrix.
+
+    ``resolution_slack``: converged means every disk's residual is below ftol plus the
+    slack of its bonds' angle resolution (:meth:`BondReference.slack`, :func:`run_deck`);
+    False: the strict max residual < ftol, which a bond whose shear angle or relative
+    rotation ends within ~1e-7 rad of zero makes unreachable when rtol k_n e < 6e-8 k_t
+    (measured: 400 disks, gamma 3.75 and 5 at lambda 1, rtol 1e-6, e 1e-3: the residual
+    stays at 2e-9 to 3e-8 against ftol 1e-9 for 150000 steps, on the two disks of one such
+    bond).
     """
     from .assemblies import write_snapshot_data
     from .theory import check_stiffness
@@ -219,6 +378,7 @@ def solve_lammps(source: str | os.PathLike | Snapshot, kn: float, kt: float, *,
         ftol = rtol * kn * eps * l0
         # spin drag with the translational drag's relaxation time: I / damp_rot = m / damp
         damp_rot = damp * 0.5 * float(np.mean(ref.radii[bn.rows] ** 2))
+        reference = BondReference(ref) if resolution_slack else None
         Kc = bn.contact_stiffness(kn, kt)
         loads, runs = {}, {}
         signs = (1.0, -1.0) if central else (1.0,)
@@ -229,7 +389,8 @@ def solve_lammps(source: str | os.PathLike | Snapshot, kn: float, kt: float, *,
                 tag = name if sign > 0 else f"{name}_minus"
                 prefix = os.fspath(work / f"relaxed_{tag}")
                 run = run_deck(data_path, kn, kt, name, sign * eps, ftol, steps, dt, damp,
-                               prefix, rotate=rotations, damp_rot=damp_rot)
+                               prefix, rotate=rotations, damp_rot=damp_rot,
+                               reference=reference)
                 cur = read_data(run["data"]).snapshot()
                 inc = Increment(bn.network).compute(cur)
                 run["strain"] = np.asarray(inc.strain)
@@ -255,12 +416,15 @@ def solve_lammps(source: str | os.PathLike | Snapshot, kn: float, kt: float, *,
             run = {"steps": max(r["steps"] for r in per_sign),
                    "fmax_lammps": max(r["fmax_lammps"] for r in per_sign),
                    "torque_max_over_r": max(r["torque_max_over_r"] for r in per_sign),
+                   "excess": max(r["excess"] for r in per_sign),
+                   "slack_max": max(r["slack_max"] for r in per_sign),
+                   "slack_disks": max(r["slack_disks"] for r in per_sign),
                    "ftol": ftol}
             if not rotations:
                 sig_np = sum(wk * r["stress_numpy"] for wk, r in zip(w, per_sign))
                 run["modulus_numpy"] = modulus_from(key, sig_np, strain)
                 run["fmax_numpy"] = max(r["fmax_numpy"] for r in per_sign)
-            run["converged"] = run["fmax_lammps"] < ftol
+            run["converged"] = run["excess"] < ftol
             loads[key] = LoadResult(name=key, gradient=eps * grad, stress=sigma, strain=strain,
                                     modulus=mod, residual=run["fmax_lammps"] / (kn * eps * l0))
             runs[name] = run
@@ -282,6 +446,8 @@ def solve_lammps(source: str | os.PathLike | Snapshot, kn: float, kt: float, *,
         extra = {"steps": {k: r["steps"] for k, r in runs.items()},
                  "fmax_lammps": {k: r["fmax_lammps"] for k, r in runs.items()},
                  "torque_max_over_r": {k: r["torque_max_over_r"] for k, r in runs.items()},
+                 "slack_max": {k: r["slack_max"] for k, r in runs.items()},
+                 "slack_disks": {k: r["slack_disks"] for k, r in runs.items()},
                  "ftol": ftol, "eps": eps, "dt": dt, "damp": damp, "step_budget": steps,
                  "stress_source": "LAMMPS bond virial (compute pressure NULL virial), "
                                   "sigma = -P",
