@@ -136,22 +136,32 @@ def _cmd_moduli(args) -> int:
     return 0
 
 
-def _cmd_study(args) -> int:
+def _study_folder(args, name: str):
+    """Both studies' output folder: ``--out``, or a new ``./NAME-<UTC date-time>`` (printed)
+    that is returned so that a refused study can remove it; ``--replot`` needs ``--out``."""
     from ..errors import InputError
-    from ..plots.moduli import draw_moduli_figures
-    from ..reports import fresh_folder, remove_if_empty
-    from .study import replot, run_study
+    from ..reports import fresh_folder
+    if args.out is not None:
+        if not args.replot and not getattr(args, "quiet", False):
+            print(f"writing to {args.out}", flush=True)
+        return None
     if args.replot:
-        if args.out is None:
-            raise InputError("--replot redraws an existing study: give its folder with --out")
-        return replot(args.out, quiet=getattr(args, "quiet", False),
-                      figures=draw_moduli_figures)
-    fresh = None
-    if args.out is None:
-        fresh = fresh_folder("moduli-study")
-        args.out = str(fresh)
+        raise InputError("--replot redraws an existing study: give its folder with --out")
+    fresh = fresh_folder(name)
+    args.out = str(fresh)
     if not getattr(args, "quiet", False):
         print(f"writing to {args.out}", flush=True)
+    return fresh
+
+
+def _cmd_study(args) -> int:
+    from ..plots.moduli import draw_moduli_figures
+    from ..reports import remove_if_empty
+    from .study import replot, run_study
+    fresh = _study_folder(args, "moduli-study")
+    if args.replot:
+        return replot(args.out, quiet=getattr(args, "quiet", False),
+                      figures=draw_moduli_figures)
     try:
         return run_study(gammas=args.gammas, lambdas=args.lambdas, particles=args.particles,
                          seeds=args.seeds, lammps_lambdas=args.lammps_lambdas,
@@ -166,22 +176,21 @@ def _cmd_study(args) -> int:
 
 def _cmd_rotating_study(args) -> int:
     from ..plots.moduli_rotating import draw_rotating
-    from ..errors import InputError
-    from ..reports import fresh_folder
+    from ..reports import remove_if_empty
     from .rotating_study import run_rotating_study
-    if args.out is None:
-        if args.replot:
-            raise InputError("--replot redraws an existing study: give its folder with --out")
-        args.out = str(fresh_folder("moduli-rotating"))
-        if not getattr(args, "quiet", False):
-            print(f"writing to {args.out}", flush=True)
-    df = run_rotating_study(gammas=args.gammas, lambdas=args.lambdas,
-                            particles=args.particles, seeds=args.seeds,
-                            lammps_lambdas=args.lammps_lambdas,
-                            lammps_gammas=args.lammps_gammas, lammps_steps=args.lammps_steps,
-                            use_lammps=not args.no_lammps, out=args.out,
-                            lammps_rtol=args.lammps_rtol,
-                            quiet=getattr(args, "quiet", False), replot=args.replot)
+    fresh = _study_folder(args, "moduli-rotating")
+    try:
+        df = run_rotating_study(gammas=args.gammas, lambdas=args.lambdas,
+                                particles=args.particles, seeds=args.seeds,
+                                lammps_lambdas=args.lammps_lambdas,
+                                lammps_gammas=args.lammps_gammas,
+                                lammps_steps=args.lammps_steps,
+                                use_lammps=not args.no_lammps, out=args.out,
+                                lammps_rtol=args.lammps_rtol,
+                                quiet=getattr(args, "quiet", False), replot=args.replot)
+    except BaseException:
+        remove_if_empty(fresh)  # a refused study leaves no empty folder behind
+        raise
     paths = draw_rotating(df, args.out)
     if not getattr(args, "quiet", False):
         print(f"wrote {args.out}/ROTATING.md and {len(paths)} figures")

@@ -25,10 +25,10 @@ from pathlib import Path
 import numpy as np
 
 from ..reports import atomic_write_json, atomic_write_text
-from . import theory
-from .assemblies import jammed_packing, make_assembly
-from .linear import BondNetwork, affine_scale, relaxed_rotation_moduli, solve_linear
-from .study import KN, PHI, _fmt, _say, check_sweep   # the same assemblies and helpers
+from .linear import BondNetwork, relaxed_rotation_moduli, solve_linear
+# the same assemblies, theory values and helpers as the non-rotating study
+from .study import (KN, PHI, check_sweep, fmt, say, sweep_args, sweep_networks,
+                    theory_columns, write_csv)
 
 DEFAULT_GAMMAS = (3.0, 3.1, 3.25, 3.5, 3.75, 4.0, 4.25, 4.5, 4.75, 5.0, 5.12, 5.5, 6.0)
 DEFAULT_LAMBDAS = (0.0, 0.05, 0.1, 0.25, 0.5, 0.75, 1.0)
@@ -36,20 +36,17 @@ DEFAULT_LAMMPS_LAMBDAS = (0.1, 0.5, 1.0)
 DEFAULT_LAMMPS_GAMMAS = (3.25, 3.75, 4.25, 5.0, 6.0)
 
 
+# the non-rotating study's theory columns that this study keeps (CSV order)
+THEORY_COLUMNS = ("K_eps_meas", "G_eps_meas", "K_sig_meas", "G_sig_meas", "K_heu_ideal",
+                  "G_heu_ideal", "K_aff", "G_aff")
+
+
 def _theory(bn: BondNetwork, lam: float) -> dict:
-    geo = theory.measured_geometry(bn.network)
-    pred = theory.predictions(geo, geo.gamma, KN, lam * KN)
-    aff = theory.affine_moduli(bn.network, KN, lam * KN)
+    cols = theory_columns(bn, lam)
     rel = relaxed_rotation_moduli(bn, KN, lam * KN)
-    return {"K_eps_meas": pred["uniform_strain"]["measured"]["K"],
-            "G_eps_meas": pred["uniform_strain"]["measured"]["G"],
-            "K_sig_meas": pred["uniform_stress"]["measured"]["K"],
-            "G_sig_meas": pred["uniform_stress"]["measured"]["G"],
-            "K_heu_ideal": pred["heuristic"]["idealised"]["K"],
-            "G_heu_ideal": pred["heuristic"]["idealised"]["G"],
-            "K_aff": aff["K"], "G_aff": aff["G"],
+    return {**{k: cols[k] for k in THEORY_COLUMNS},
             "K_relaxed_rot": rel["K"], "G_relaxed_rot": rel["G"],
-            "affine_scale": affine_scale(bn, KN)}
+            "affine_scale": cols["affine_scale"]}
 
 
 def rotating_sweep(n: int, gammas, lambdas, seeds: int, lammps_lambdas, lammps_gammas,
@@ -58,44 +55,39 @@ def rotating_sweep(n: int, gammas, lambdas, seeds: int, lammps_lambdas, lammps_g
     """The gamma x lambda sweep with and without rotations (module docstring)."""
     import pandas as pd
     rows = []
-    for seed in range(seeds):
-        pk = jammed_packing(n, phi=PHI, seed=seed)
-        for gamma in gammas:
-            a = make_assembly(0, gamma, packing=pk)
-            snap = a.snapshot()
-            bn = BondNetwork.from_snapshot(snap)
-            base = {"seed": seed, "gamma_target": gamma, "gamma": bn.network.coordination,
-                    "n_particles": a.n_particles, "n_network": len(bn.rows),
-                    "n_bonds_network": len(bn.l)}
-            for lam in lambdas:
-                th = _theory(bn, lam)
-                runs = [("fixed", dict()), ("rotating", dict(rotations=True))]
-                lmp_here = (use_lammps and seed == 0
-                            and any(np.isclose(lam, x) for x in lammps_lambdas)
-                            and any(np.isclose(gamma, x) for x in lammps_gammas))
-                if lmp_here:
-                    runs.append(("rotating_midpoint",
-                                 dict(rotations=True, contact_point="midpoint")))
-                for model, kw in runs:
-                    r = solve_linear(snap, KN, lam * KN, network=bn, **kw)
-                    rows.append({**base, "lambda": lam, "model": model, "solver": "linear",
-                                 "K": r.K, "G": r.G, "G_35": r.G_35, "status": r.status,
-                                 "floppy_modes": r.floppy_modes, "steps": np.nan,
-                                 "wall_time_s": r.wall_time_s, **th})
-                    _say(quiet, f"seed {seed} gamma {gamma:5.2f} lambda {lam:4.2f} {model}: "
-                                f"K {r.K:.5g} G {r.G:.5g} {r.status} floppy "
-                                f"{r.floppy_modes} ({r.wall_time_s:.2f} s)")
-                if lmp_here:
-                    from .lammps_solver import solve_lammps
-                    q = solve_lammps(snap, KN, lam * KN, steps=lammps_steps, workdir=workdir,
-                                     count_floppy=False, rotations=True, rtol=lammps_rtol)
-                    rows.append({**base, "lambda": lam, "model": "lammps", "solver": "lammps",
-                                 "K": q.K, "G": q.G, "G_35": np.nan, "status": q.status,
-                                 "floppy_modes": np.nan,
-                                 "steps": max(q.extra["steps"].values()),
-                                 "wall_time_s": q.wall_time_s, **th})
-                    _say(quiet, f"    lammps (rotating): K {q.K:.5g} G {q.G:.5g} {q.status} "
-                                f"steps {q.extra['steps']} ({q.wall_time_s:.1f} s)")
+    for seed, _, gamma, a, snap, bn in sweep_networks(n, gammas, seeds):
+        base = {"seed": seed, "gamma_target": gamma, "gamma": bn.network.coordination,
+                "n_particles": a.n_particles, "n_network": len(bn.rows),
+                "n_bonds_network": len(bn.l)}
+        for lam in lambdas:
+            th = _theory(bn, lam)
+            runs = [("fixed", dict()), ("rotating", dict(rotations=True))]
+            lmp_here = (use_lammps and seed == 0
+                        and any(np.isclose(lam, x) for x in lammps_lambdas)
+                        and any(np.isclose(gamma, x) for x in lammps_gammas))
+            if lmp_here:
+                runs.append(("rotating_midpoint",
+                             dict(rotations=True, contact_point="midpoint")))
+            for model, kw in runs:
+                r = solve_linear(snap, KN, lam * KN, network=bn, **kw)
+                rows.append({**base, "lambda": lam, "model": model, "solver": "linear",
+                             "K": r.K, "G": r.G, "G_35": r.G_35, "status": r.status,
+                             "floppy_modes": r.floppy_modes, "steps": np.nan,
+                             "wall_time_s": r.wall_time_s, **th})
+                say(quiet, f"seed {seed} gamma {gamma:5.2f} lambda {lam:4.2f} {model}: "
+                           f"K {r.K:.5g} G {r.G:.5g} {r.status} floppy "
+                           f"{r.floppy_modes} ({r.wall_time_s:.2f} s)")
+            if lmp_here:
+                from .lammps_solver import solve_lammps
+                q = solve_lammps(snap, KN, lam * KN, steps=lammps_steps, workdir=workdir,
+                                 count_floppy=False, rotations=True, rtol=lammps_rtol)
+                rows.append({**base, "lambda": lam, "model": "lammps", "solver": "lammps",
+                             "K": q.K, "G": q.G, "G_35": np.nan, "status": q.status,
+                             "floppy_modes": np.nan,
+                             "steps": max(q.extra["steps"].values()),
+                             "wall_time_s": q.wall_time_s, **th})
+                say(quiet, f"    lammps (rotating): K {q.K:.5g} G {q.G:.5g} {q.status} "
+                           f"steps {q.extra['steps']} ({q.wall_time_s:.1f} s)")
     return pd.DataFrame(rows)
 
 
@@ -129,16 +121,16 @@ def readme(df, meta: dict) -> str:
             f"* **Rotations lower the moduli.** Over the {len(pos)} points with lambda > 0 "
             "where both are rigid, G(rotating) < G(non-rotating) at "
             f"{100 * (pos.G_rot < pos.G).mean():.0f} % of them (ratio "
-            f"{_fmt(rg.min())} to {_fmt(rg.max())}, median {_fmt(rg.median())}) and "
+            f"{fmt(rg.min())} to {fmt(rg.max())}, median {fmt(rg.median())}) and "
             f"K(rotating) <= K(non-rotating) at {100 * (pos.K_rot <= pos.K * (1 + 1e-12)).mean():.0f} % "
-            f"(ratio {_fmt(rk.min())} to {_fmt(rk.max())}). More freedom, less stored "
+            f"(ratio {fmt(rk.min())} to {fmt(rk.max())}). More freedom, less stored "
             "energy for the same strain: the rotating moduli can only be lower.")
         per = []
         for gamma in sorted(pos.index.get_level_values("gamma_target").unique()):
             d = pos.xs(gamma, level="gamma_target")
             d5 = d[np.isclose(d.index.get_level_values("lambda"), 0.5)]
             if len(d5):
-                per.append(f"gamma {gamma:g}: {_fmt((d5.G_rot / d5.G).mean())}")
+                per.append(f"gamma {gamma:g}: {fmt((d5.G_rot / d5.G).mean())}")
         if per:
             lines.append("* G(rotating)/G(non-rotating) at lambda 0.5 by gamma: "
                          + "; ".join(per) + ". The loss grows as gamma falls towards 3.")
@@ -148,7 +140,7 @@ def readme(df, meta: dict) -> str:
         if len(okl0):
             d = (okl0.G_rot / okl0.G - 1).abs().max()
             lines.append(f"* lambda = 0: no tangential force, so rotations change nothing "
-                         f"(largest relative difference of G {_fmt(d, 2)}); each rotation "
+                         f"(largest relative difference of G {fmt(d, 2)}); each rotation "
                          "is then a floppy mode of its own.")
     # rigidity threshold
     thr = []
@@ -163,13 +155,13 @@ def readme(df, meta: dict) -> str:
     for lam in sorted(df["lambda"].unique()):
         f = [t for t in thr if t[0] == lam]
         rows.append(f"lambda {lam:g}: non-rotating rigid from gamma "
-                    f"{_fmt(f[0][2])}" + (f" (mechanism at {_fmt(f[0][3])})"
+                    f"{fmt(f[0][2])}" + (f" (mechanism at {fmt(f[0][3])})"
                                           if np.isfinite(f[0][3]) else "")
-                    + f", rotating rigid from {_fmt(f[1][2])}"
-                    + (f" (mechanism at {_fmt(f[1][3])})" if np.isfinite(f[1][3]) else ""))
+                    + f", rotating rigid from {fmt(f[1][2])}"
+                    + (f" (mechanism at {fmt(f[1][3])})" if np.isfinite(f[1][3]) else ""))
     lines.append("* **Rigidity threshold** (status over every packing at the target gamma; "
                  "the sweep's lowest gamma is "
-                 f"{_fmt(min(df.gamma_target))}): " + "; ".join(rows) + ".")
+                 f"{fmt(min(df.gamma_target))}): " + "; ".join(rows) + ".")
     lmp = df[df.model == "lammps"].set_index(["seed", "gamma_target", "lambda"])
     mid = df[df.model == "rotating_midpoint"].set_index(["seed", "gamma_target", "lambda"])
     if len(lmp):
@@ -184,11 +176,11 @@ def readme(df, meta: dict) -> str:
             lines.append(
                 f"* **LAMMPS with rotations integrated** (bpm/rotational, nve/bpm/sphere, "
                 f"{len(jo)} of {len(j)} points ok): against the exact solve of its own law "
-                f"(bond at the midpoint) it agrees to {_fmt(dk.max() * 100, 2)} % (K) and "
-                f"{_fmt(dg.max() * 100, 2)} % (G) at worst (median "
-                f"{_fmt(dk.median() * 100, 2)} %, {_fmt(dg.median() * 100, 2)} %); against "
-                f"the radius-proportional law at worst {_fmt(rk.max() * 100, 2)} % (K), "
-                f"{_fmt(rg.max() * 100, 2)} % (G): the contact-point difference, for radii "
+                f"(bond at the midpoint) it agrees to {fmt(dk.max() * 100, 2)} % (K) and "
+                f"{fmt(dg.max() * 100, 2)} % (G) at worst (median "
+                f"{fmt(dk.median() * 100, 2)} %, {fmt(dg.median() * 100, 2)} %); against "
+                f"the radius-proportional law at worst {fmt(rk.max() * 100, 2)} % (K), "
+                f"{fmt(rg.max() * 100, 2)} % (G): the contact-point difference, for radii "
                 "within 20 % of the mean.")
             bad = j[j.status != "ok"]
             if len(bad):
@@ -219,9 +211,9 @@ def readme(df, meta: dict) -> str:
             h = (mid_range.G_heu_ideal / mid_range.G_rot - 1).abs()
             lines.append(
                 "* **The non-rotating heuristic (55)** over-predicts the rotating G: for "
-                f"gamma >= 4.5 it deviates by {_fmt(h.median() * 100, 2)} % (median), "
-                f"{_fmt(h.max() * 100, 2)} % at worst (over all points with lambda > 0: "
-                f"median {_fmt(heu.median() * 100, 2)} %).")
+                f"gamma >= 4.5 it deviates by {fmt(h.median() * 100, 2)} % (median), "
+                f"{fmt(h.max() * 100, 2)} % at worst (over all points with lambda > 0: "
+                f"median {fmt(heu.median() * 100, 2)} %).")
     lines.append(
         "* **Maxwell counting with rotations.** Three degrees of freedom per disk, two "
         "constraints per bond (k_t > 0): isostatic at gamma = 3, against gamma = 2 for "
@@ -241,7 +233,14 @@ def readme(df, meta: dict) -> str:
               "(19); tested to 1e-9 against a dense solve written from the law as stated.",
               "* LAMMPS: `lammps_inputs/moduli.in -var rotate 1`: fix nve/bpm/sphere disc, "
               "fix viscous + viscous/sphere, relaxation to max(|F|, |torque|/r) < rtol k_n "
-              "e l0; the stress is LAMMPS's own bond virial, central differences at +-e. "
+              "e l0 plus, on each disk, the slack of its bonds' angle resolution: "
+              "bpm/rotational's shear angle and relative rotation are acos of a cosine, "
+              "resolved to ~6e-8 rad near zero, and a bond whose angle ends there leaves its "
+              "disks a residual ~1e-8 k_t |l| that no relaxation removes (measured: "
+              "without this allowance 2 of 15 400-disk networks at lambda 1, gamma 3.75 "
+              "and 5, never met the strict criterion in 150000 steps; on two disks and on a "
+              "triangular lattice, tests/test_moduli_lammps.py, "
+              "tests/test_moduli_rotating_lammps.py); the stress is LAMMPS's own bond virial, central differences at +-e. "
               "Its law, measured on two disks (tests/test_moduli_rotating_lammps.py), puts "
               "the contact point at the bond midpoint whatever the radii; no Kr, Ks, Kt, Kb "
               "moves it (the radius-proportional law's energy has a cross term between the "
@@ -302,11 +301,10 @@ def run_rotating_study(gammas=None, lambdas=None, particles: int = 400, seeds: i
             df = rotating_sweep(particles, gammas, lambdas, seeds, lammps_lambdas,
                                 lammps_gammas, lammps_steps, use_lammps, Path(tmp), quiet,
                                 lammps_rtol)
-        atomic_write_text(csv, df.to_csv(index=False, float_format="%.10g"))
-        cmd = (f"--particles {particles} --seeds {seeds} --gammas "
-               f"{' '.join(map(str, gammas))} --lambdas {' '.join(map(str, lambdas))} "
-               f"--lammps-lambdas {' '.join(map(str, lammps_lambdas))} --lammps-gammas "
-               f"{' '.join(map(str, lammps_gammas))} --lammps-steps {lammps_steps} "
+        write_csv(csv, df)
+        cmd = (sweep_args(particles, seeds, gammas, lambdas, lammps_lambdas)
+               + f" --lammps-gammas {' '.join(map(str, lammps_gammas))} "
+               f"--lammps-steps {lammps_steps} "
                f"--lammps-rtol {lammps_rtol:g}"
                + ("" if use_lammps else " --no-lammps"))
         meta = {"cmd": cmd, "wall": time.perf_counter() - t0, "n": particles,

@@ -44,13 +44,35 @@ VIRIAL = "stress from LAMMPS's own bond virial, central differences at +-e"
 KN = 1.0
 
 
-def _say(quiet, *a):
+def say(quiet, *a):
+    """Progress line on stdout unless ``quiet`` (both studies)."""
     if not quiet:
         print(*a, flush=True)
 
 
-def _write_csv(path: Path, df) -> None:
+def write_csv(path: Path, df) -> None:
+    """A study table, written whole (both studies)."""
     atomic_write_text(path, df.to_csv(index=False, float_format="%.10g"))
+
+
+def sweep_networks(n: int, gammas, seeds: int):
+    """The bonded networks both studies solve: for each packing seed one jammed packing of
+    ``n`` disks at packing fraction PHI (:func:`.assemblies.jammed_packing`), thinned to
+    each gamma (:func:`.assemblies.make_assembly`). Yields (seed, packing, gamma, assembly,
+    snapshot, BondNetwork)."""
+    for seed in range(seeds):
+        pk = jammed_packing(n, phi=PHI, seed=seed)
+        for gamma in gammas:
+            a = make_assembly(0, gamma, packing=pk)
+            snap = a.snapshot()
+            yield seed, pk, gamma, a, snap, BondNetwork.from_snapshot(snap)
+
+
+def sweep_args(particles: int, seeds: int, gammas, lambdas, lammps_lambdas) -> str:
+    """The command-line words that both studies' sweeps share (for the recorded command)."""
+    return (f"--particles {particles} --seeds {seeds} --gammas {' '.join(map(str, gammas))} "
+            f"--lambdas {' '.join(map(str, lambdas))} --lammps-lambdas "
+            f"{' '.join(map(str, lammps_lambdas))}")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -75,12 +97,15 @@ def packing_density_table(n: int, quiet: bool = False):
                          "overlap_mean": cd.get("overlap_mean", np.nan),
                          "overlap_max": cd.get("overlap_max", np.nan),
                          "wall_time_s": time.perf_counter() - t0})
-            _say(quiet, f"packing spread {spread} phi {phi}: gamma {g:.3f}, "
-                        f"eta {rows[-1]['packing_density']:.4f}")
+            say(quiet, f"packing spread {spread} phi {phi}: gamma {g:.3f}, "
+                       f"eta {rows[-1]['packing_density']:.4f}")
     return pd.DataFrame(rows)
 
 
-def _theory_columns(bn: BondNetwork, lam: float) -> dict:
+def theory_columns(bn: BondNetwork, lam: float) -> dict:
+    """Every theory value of a network at lambda: (39)-(42) geometry, the discrete
+    uniform-strain (27) and uniform-stress (28) moduli of the actual contacts, and (46),
+    (47), (50), (51), (52)-(55) with the measured and the idealised geometry."""
     geo = theory.measured_geometry(bn.network)
     pred = theory.predictions(geo, geo.gamma, KN, lam * KN)
     aff = theory.affine_moduli(bn.network, KN, lam * KN)
@@ -102,49 +127,46 @@ def sweep(n: int, gammas, lambdas, seeds: int, lammps_lambdas, lammps_steps: int
     """The gamma x lambda sweep: linear on every packing seed, LAMMPS on seed 0."""
     import pandas as pd
     rows = []
-    for seed in range(seeds):
-        pk = jammed_packing(n, phi=PHI, seed=seed)
-        eta = pk.packing_density()
-        for gamma in gammas:
-            a = make_assembly(0, gamma, packing=pk)
-            snap = a.snapshot()
-            bn = BondNetwork.from_snapshot(snap)
-            base = {"seed": seed, "gamma_target": gamma, "gamma": bn.network.coordination,
-                    "n_particles": a.n_particles, "n_network": len(bn.rows),
-                    "n_bonds": a.n_bonds, "n_rattlers": bn.network.n_rattlers,
-                    "packing_density": eta, "anisotropy": a.anisotropy(),
-                    "max_gap": a.info["max_gap"]}
-            floppy = {}     # nullity of A is the nullity of C for every k_t > 0
-            for lam in lambdas:
-                th = _theory_columns(bn, lam)
-                r = solve_linear(snap, KN, lam * KN, network=bn,
-                                 count_floppy=(lam > 0) not in floppy)
-                if r.floppy_modes is not None:
-                    floppy[lam > 0] = r.floppy_modes
-                fm = floppy[lam > 0]
-                rows.append({**base, "lambda": lam, "solver": "linear", "K": r.K, "G": r.G,
-                             "G_35": r.G_35, "status": r.status,
-                             "floppy_modes": fm, "steps_bulk": np.nan,
-                             "steps_shear": np.nan, "residual": r.extra["residual"],
-                             "wall_time_s": r.wall_time_s, **th})
-                _say(quiet, f"seed {seed} gamma {gamma:5.2f} lambda {lam:4.2f} linear: "
-                            f"K {r.K:.5g} G {r.G:.5g} {r.status} floppy {fm} "
-                            f"({r.wall_time_s:.2f} s)")
-                if use_lammps and seed == 0 and any(abs(lam - x) < 1e-12
-                                                    for x in lammps_lambdas):
-                    from .lammps_solver import solve_lammps
-                    q = solve_lammps(snap, KN, lam * KN, steps=lammps_steps,
-                                     workdir=workdir, count_floppy=False)
-                    rows.append({**base, "lambda": lam, "solver": "lammps", "K": q.K,
-                                 "G": q.G, "G_35": np.nan, "status": q.status,
-                                 "floppy_modes": fm,
-                                 "steps_bulk": q.extra["steps"]["bulk"],
-                                 "steps_shear": q.extra["steps"]["shear"],
-                                 "residual": max(q.extra["fmax_lammps"].values())
-                                 / q.extra["ftol"],
-                                 "eps": q.extra["eps"], "wall_time_s": q.wall_time_s, **th})
-                    _say(quiet, f"    lammps: K {q.K:.5g} G {q.G:.5g} {q.status} steps "
-                                f"{q.extra['steps']} ({q.wall_time_s:.1f} s)")
+    eta = {}
+    for seed, pk, gamma, a, snap, bn in sweep_networks(n, gammas, seeds):
+        if seed not in eta:
+            eta[seed] = pk.packing_density()
+        base = {"seed": seed, "gamma_target": gamma, "gamma": bn.network.coordination,
+                "n_particles": a.n_particles, "n_network": len(bn.rows),
+                "n_bonds": a.n_bonds, "n_rattlers": bn.network.n_rattlers,
+                "packing_density": eta[seed], "anisotropy": a.anisotropy(),
+                "max_gap": a.info["max_gap"]}
+        floppy = {}     # nullity of A is the nullity of C for every k_t > 0
+        for lam in lambdas:
+            th = theory_columns(bn, lam)
+            r = solve_linear(snap, KN, lam * KN, network=bn,
+                             count_floppy=(lam > 0) not in floppy)
+            if r.floppy_modes is not None:
+                floppy[lam > 0] = r.floppy_modes
+            fm = floppy[lam > 0]
+            rows.append({**base, "lambda": lam, "solver": "linear", "K": r.K, "G": r.G,
+                         "G_35": r.G_35, "status": r.status,
+                         "floppy_modes": fm, "steps_bulk": np.nan,
+                         "steps_shear": np.nan, "residual": r.extra["residual"],
+                         "wall_time_s": r.wall_time_s, **th})
+            say(quiet, f"seed {seed} gamma {gamma:5.2f} lambda {lam:4.2f} linear: "
+                       f"K {r.K:.5g} G {r.G:.5g} {r.status} floppy {fm} "
+                       f"({r.wall_time_s:.2f} s)")
+            if use_lammps and seed == 0 and any(abs(lam - x) < 1e-12
+                                                for x in lammps_lambdas):
+                from .lammps_solver import solve_lammps
+                q = solve_lammps(snap, KN, lam * KN, steps=lammps_steps,
+                                 workdir=workdir, count_floppy=False)
+                rows.append({**base, "lambda": lam, "solver": "lammps", "K": q.K,
+                             "G": q.G, "G_35": np.nan, "status": q.status,
+                             "floppy_modes": fm,
+                             "steps_bulk": q.extra["steps"]["bulk"],
+                             "steps_shear": q.extra["steps"]["shear"],
+                             "residual": max(q.extra["fmax_lammps"].values())
+                             / q.extra["ftol"],
+                             "eps": q.extra["eps"], "wall_time_s": q.wall_time_s, **th})
+                say(quiet, f"    lammps: K {q.K:.5g} G {q.G:.5g} {q.status} steps "
+                           f"{q.extra['steps']} ({q.wall_time_s:.1f} s)")
     return pd.DataFrame(rows)
 
 
@@ -164,8 +186,8 @@ def speed_accuracy(n: int, workdir: Path, quiet: bool = False, use_lammps: bool 
             err = max(abs(K / ref.K - 1), abs(G / ref.G - 1))
             rows.append({"gamma": gamma, "lambda": lam, "method": method, "K": K, "G": G,
                          "error": err, "wall_time_s": wall, **kw})
-            _say(quiet, f"speed/accuracy gamma {gamma} lambda {lam} {method}: error "
-                        f"{err:.3g} in {wall:.3g} s")
+            say(quiet, f"speed/accuracy gamma {gamma} lambda {lam} {method}: error "
+                       f"{err:.3g} in {wall:.3g} s")
 
         add("linear", ref.K, ref.G, t_lin, residual=ref.extra["residual"])
         # theory: the tessellation (measured geometry) is part of its cost
@@ -207,7 +229,7 @@ def jammed(table):
 # README
 # ---------------------------------------------------------------------------------------------
 
-def _fmt(x, p=3):
+def fmt(x, p=3):
     return "n/a" if x is None or not np.isfinite(x) else f"{x:.{p}g}"
 
 
@@ -287,21 +309,21 @@ def readme(df, pdt, sa, args: dict) -> str:
     lines.append(
         "* **\"Fairly good\" agreement of (54), (55).** For gamma >= 4.5 and lambda >= 0.25 "
         "the closed forms deviate from the linear solve by at most "
-        f"{_fmt(dev(mid, 'K', 'K_heu_ideal').max() * 100, 2)} % "
-        f"(K) and {_fmt(dev(mid, 'G', 'G_heu_ideal').max() * 100, 2)} % (G) "
-        f"(median {_fmt(dev(mid, 'K', 'K_heu_ideal').median() * 100, 2)} % and "
-        f"{_fmt(dev(mid, 'G', 'G_heu_ideal').median() * 100, 2)} %); "
+        f"{fmt(dev(mid, 'K', 'K_heu_ideal').max() * 100, 2)} % "
+        f"(K) and {fmt(dev(mid, 'G', 'G_heu_ideal').max() * 100, 2)} % (G) "
+        f"(median {fmt(dev(mid, 'K', 'K_heu_ideal').median() * 100, 2)} % and "
+        f"{fmt(dev(mid, 'G', 'G_heu_ideal').median() * 100, 2)} %); "
         "with the measured geometry, (52), (53): at most "
-        f"{_fmt(dev(mid, 'K', 'K_heu_meas').max() * 100, 2)} % and "
-        f"{_fmt(dev(mid, 'G', 'G_heu_meas').max() * 100, 2)} %.")
+        f"{fmt(dev(mid, 'K', 'K_heu_meas').max() * 100, 2)} % and "
+        f"{fmt(dev(mid, 'G', 'G_heu_meas').max() * 100, 2)} %.")
     rows = []
     for lam in sorted(ok["lambda"].unique()):
         d = low[np.isclose(low["lambda"], lam)]
         if len(d):
-            rows.append(f"lambda {lam:g}: K {_fmt(dev(d, 'K', 'K_heu_ideal').max() * 100, 2)} %, "
-                        f"G {_fmt(dev(d, 'G', 'G_heu_ideal').max() * 100, 2)} % (exact K "
-                        f"{_fmt(d.K.min())}-{_fmt(d.K.max())}, G {_fmt(d.G.min())}-"
-                        f"{_fmt(d.G.max())})")
+            rows.append(f"lambda {lam:g}: K {fmt(dev(d, 'K', 'K_heu_ideal').max() * 100, 2)} %, "
+                        f"G {fmt(dev(d, 'G', 'G_heu_ideal').max() * 100, 2)} % (exact K "
+                        f"{fmt(d.K.min())}-{fmt(d.K.max())}, G {fmt(d.G.min())}-"
+                        f"{fmt(d.G.max())})")
     lines.append(
         "* **Largest deviations at low gamma and low lambda.** For 4 <= gamma <= 4.25 the "
         "largest deviations of (54), (55) from the linear solve are: " + "; ".join(rows) +
@@ -330,8 +352,8 @@ def readme(df, pdt, sa, args: dict) -> str:
             f"On the {len(okb)} points where both are ok, LAMMPS "
             f"(bpm/rotational, rotations frozen; {args.get('lammps_stress', VIRIAL)}) "
             f"and the linear solve agree to "
-            f"{_fmt(dk.median() * 100, 2)} % / {_fmt(dg.median() * 100, 2)} % (median, K / G), "
-            f"at worst {_fmt(dk.max() * 100, 2)} % / {_fmt(dg.max() * 100, 2)} %; "
+            f"{fmt(dk.median() * 100, 2)} % / {fmt(dg.median() * 100, 2)} % (median, K / G), "
+            f"at worst {fmt(dk.max() * 100, 2)} % / {fmt(dg.max() * 100, 2)} %; "
             f"{within} of {len(okb)} within 1 %.")
         worst = okb.assign(d=np.maximum(dk, dg)).sort_values("d", ascending=False).head(3)
         for _, w in worst.iterrows():
@@ -353,7 +375,7 @@ def readme(df, pdt, sa, args: dict) -> str:
         lines.append(
             "* lambda = 0: the linear solve reports `mechanism` (a modulus below 1e-8 of the "
             "affine one) for gamma < "
-            f"{_fmt(first_ok)} (all packings rigid from there up); the floppy-mode count "
+            f"{fmt(first_ok)} (all packings rigid from there up); the floppy-mode count "
             "(nullity of the stiffness matrix minus 2 translations) rises below gamma = 4 "
             "along Maxwell's count 2N - M; "
             "local floppy modes above the threshold leave K, G defined (status ok).")
@@ -386,7 +408,7 @@ def readme(df, pdt, sa, args: dict) -> str:
               ""]
     if sa is not None and len(sa):
         for (gamma, lam), d in sa.groupby(["gamma", "lambda"]):
-            parts = [f"{r.method}: {_fmt(r.error, 2)} in {_fmt(r.wall_time_s, 2)} s"
+            parts = [f"{r.method}: {fmt(r.error, 2)} in {fmt(r.wall_time_s, 2)} s"
                      for _, r in d.iterrows()]
             lines.append(f"* gamma {gamma}, lambda {lam}: " + "; ".join(parts) + ".")
     lines += ["", "## Packing density (Fig. 3)", "",
@@ -473,7 +495,7 @@ def replot(out: str = "docs/moduli", quiet: bool = False, figures=None) -> int:
     sa = pd.read_csv(outdir / "speed_accuracy.csv")
     meta = json.loads((outdir / "study.json").read_text())
     draw(outdir, df, pdt, sa, meta, figures)
-    _say(quiet, f"redrew {outdir}/")
+    say(quiet, f"redrew {outdir}/")
     return 0
 
 
@@ -513,15 +535,14 @@ def run_study(gammas=None, lambdas=None, particles: int = 400, seeds: int = 2,
     with tempfile.TemporaryDirectory(prefix="dem_strain_study_") as tmp:
         work = Path(tmp)
         pdt = packing_density_table(packing_particles, quiet)
-        _write_csv(outdir / "packing_density.csv", pdt)
+        write_csv(outdir / "packing_density.csv", pdt)
         df = sweep(particles, gammas, lambdas, seeds, lammps_lambdas, lammps_steps,
                    use_lammps, work, quiet)
-        _write_csv(outdir / "sweep.csv", df)
+        write_csv(outdir / "sweep.csv", df)
         sa = speed_accuracy(particles, work, quiet, use_lammps=use_lammps)
-        _write_csv(outdir / "speed_accuracy.csv", sa)
-    cmd = (f"--particles {particles} --seeds {seeds} --gammas {' '.join(map(str, gammas))} "
-           f"--lambdas {' '.join(map(str, lambdas))} --lammps-lambdas "
-           f"{' '.join(map(str, lammps_lambdas))} --lammps-steps {lammps_steps}"
+        write_csv(outdir / "speed_accuracy.csv", sa)
+    cmd = (sweep_args(particles, seeds, gammas, lambdas, lammps_lambdas)
+           + f" --lammps-steps {lammps_steps}"
            + ("" if packing_particles == particles
               else f" --packing-particles {packing_particles}")
            + ("" if use_lammps else " --no-lammps"))
@@ -531,10 +552,11 @@ def run_study(gammas=None, lambdas=None, particles: int = 400, seeds: int = 2,
     from ..reports import atomic_write_json
     atomic_write_json(outdir / "study.json", meta)
     draw(outdir, df, pdt, sa, meta, figures)
-    _say(quiet, f"wrote {outdir}/ ({time.perf_counter() - t0:.0f} s)")
+    say(quiet, f"wrote {outdir}/ ({time.perf_counter() - t0:.0f} s)")
     return 0
 
 
 __all__ = ["DEFAULT_GAMMAS", "DEFAULT_LAMBDAS", "DEFAULT_LAMMPS_LAMBDAS", "PACKING_PHIS", "PHI",
-           "KN", "check_sweep", "jammed", "packing_density_table", "sweep", "speed_accuracy", "readme", "draw", "replot",
+           "KN", "check_sweep", "say", "fmt", "write_csv", "sweep_networks", "sweep_args",
+           "theory_columns", "jammed", "packing_density_table", "sweep", "speed_accuracy", "readme", "draw", "replot",
            "run_study"]
