@@ -209,8 +209,11 @@ def speed_accuracy(n: int, workdir: Path, quiet: bool = False, use_lammps: bool 
         if use_lammps:
             from .lammps_solver import solve_lammps
             for steps in (0, 100, 200, 400, 800, 1600, 3200, 6400):
+                # a fixed relaxation length: the tolerance is never met, and no slack or
+                # overdamping of the disks at the acos floor changes the dynamics
                 q = solve_lammps(snap, KN, lam * KN, steps=steps, rtol=1e-12 if lam == 0
-                                 else 1e-9, workdir=workdir, count_floppy=False)
+                                 else 1e-9, workdir=workdir, count_floppy=False,
+                                 resolution_slack=False)
                 add(f"lammps {steps} steps", q.K, q.G, q.wall_time_s, steps=steps,
                     status=q.status)
             q = solve_lammps(snap, KN, lam * KN, workdir=workdir, count_floppy=False)
