@@ -60,8 +60,8 @@ on a disk with a bond within ~1e-6 rad of zero; a run that meets the strict crit
 first chunk (all the non-rotating ones measured) is unchanged.
 
 Status: ``ok``; ``not-converged`` when a load's relaxation hits its step budget with
-residual >= ftol plus the slack (the numbers are still reported, flagged); ``mechanism`` when a modulus is
-below what the residual can resolve, 100 rtol times the affine normal modulus
+residual >= ftol plus the slack (the numbers are still reported, flagged); ``mechanism``
+when a modulus is below what the residual can resolve, 100 rtol times the affine normal modulus
 (1/4S) sum k_n |l|^2 (the linear solver's threshold is 1e-8).
 """
 
@@ -162,8 +162,8 @@ class BondReference:
         ``large`` atom's frame) and the disks' relative rotation theta are known only to
         d = :func:`acos_resolution` (torque: the same times |r| / (2 radius)). theta enters
         only with ``rotations`` (frozen quaternions give an exactly zero relative rotation).
-        Zero in effect except on a disk one of whose bonds has an angle within ~1e-5 rad of
-        zero."""
+        Negligible (~1e-11 Ks |l| with angles ~1e-3 rad) except on a disk one of whose bonds
+        has an angle within ~1e-5 rad of zero."""
         ids = np.asarray(ids, dtype=np.int64)
         where = np.full(int(ids.max()) + 1, -1, np.int64)
         where[ids] = np.arange(len(ids))

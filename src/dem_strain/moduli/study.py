@@ -561,5 +561,5 @@ def run_study(gammas=None, lambdas=None, particles: int = 400, seeds: int = 2,
 
 __all__ = ["DEFAULT_GAMMAS", "DEFAULT_LAMBDAS", "DEFAULT_LAMMPS_LAMBDAS", "PACKING_PHIS", "PHI",
            "KN", "check_sweep", "say", "fmt", "write_csv", "sweep_networks", "sweep_args",
-           "theory_columns", "jammed", "packing_density_table", "sweep", "speed_accuracy", "readme", "draw", "replot",
-           "run_study"]
+           "theory_columns", "jammed", "packing_density_table", "sweep", "speed_accuracy",
+           "readme", "draw", "replot", "run_study"]
