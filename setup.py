@@ -7,7 +7,7 @@ uses its numpy code paths (dem_strain.kernel)."""
 from setuptools import Extension, setup
 
 setup(ext_modules=[Extension(
-    "dem_strain._kernel", ["src/dem_strain/_kernel.c"], depends=["src/dem_strain/_pow5.h"],
+    "dem_strain._kernel", ["src/dem_strain/_kernel.c"], depends=["src/dem_strain/_pow5.h", "src/dem_strain/_kernel_frames.h"],
     # no FMA contraction or fast-math: the parse must be correctly rounded
     extra_compile_args=["-O2", "-ffp-contract=off", "-fno-fast-math", "-pthread"],
     extra_link_args=["-pthread"], optional=True)])

@@ -1682,7 +1682,10 @@ static PyObject *line_end(PyObject *self, PyObject *args)
     return Py_BuildValue("nn", found, count);
 }
 
+#include "_kernel_frames.h" /* the in-situ frame's kernels */
+
 static PyMethodDef methods[] = {
+    FRAME_METHODS
     {"keep_freed_memory", keep_freed_memory, METH_VARARGS,
      "keep_freed_memory(mmap_threshold, trim_threshold[, mmap_max]) -> bool"},
     {"parse_rows", parse_rows, METH_VARARGS,

@@ -629,8 +629,8 @@ class Snapshot:
         return self
 
     def _check_duplicate_contacts(self) -> None:
-        if self.n_contacts < 2:
-            return
+        if self.n_contacts < 2 or self._cache.get("canonical_contacts"):
+            return  # (a LAMMPS runner frame says so when its sort found them canonical)
         # Contacts in canonical order (id1 < id2, rows sorted by (id1, id2) without a
         # repeat, as the LAMMPS runner's frames and our dumps are) name every pair once
         id1, id2 = self.contacts.id1, self.contacts.id2

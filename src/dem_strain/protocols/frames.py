@@ -18,6 +18,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from .. import kernel
 from ..snapshot import WALL_NAMES, Cell, Contacts, Snapshot, WallBox, WallContacts
 
 # Image flags: 32-bit imageint packs 3 x 10 bits, each offset by 512 (LAMMPS lmptype.h).
@@ -67,13 +68,15 @@ def build_frame(raw: Mapping[str, np.ndarray], meta: Mapping) -> Frame:
     Every array of the frame is new (the gathers copy), so ``raw`` may hold views into
     LAMMPS memory."""
     ids = np.asarray(raw["id"], dtype=np.int64)
-    order = id_order(ids)
+    order, dense = _id_order(ids)
     ids = np.take(ids, order)
     x = np.take(np.asarray(raw["x"], dtype=float), order, axis=0)
     radius = np.take(np.asarray(raw["radius"], dtype=float), order)
     types = np.take(np.asarray(raw["type"], dtype=np.int64), order)
     img = np.take(np.asarray(raw["image"], dtype=np.int64), order)
-    contacts = canonical_contacts(raw["pairs"], raw["forces"])
+    lo = int(ids[0]) if dense else 0
+    contacts, rows, canonical = _frame_contacts(raw["pairs"], raw["forces"], lo,
+                                                len(ids) if dense else 0)
     xlo, xhi, ylo, yhi, xy = meta["bounds"]
     periodic = meta["periodic"]
     cell = Cell.from_bounds(xlo, xhi, ylo, yhi, xy, periodic=periodic)
@@ -99,6 +102,18 @@ def build_frame(raw: Mapping[str, np.ndarray], meta: Mapping) -> Frame:
                                  ((img >> _IMGBITS) & _IMGMASK) - _IMGMAX])
     snap = Snapshot(cell, ids, x, contacts, radii=radius, image=image, walls=walls,
                     wall_contacts=wall_contacts, timestep=int(meta["timestep"]))
+    # What this frame is by construction, so that Snapshot.validated() need not find it
+    # out again (each entry is what the snapshot's own lookup would compute; a frame from
+    # a dump has none of them and gets every search): the ids are the sorted permutation of
+    # lo .. lo + N - 1 (LAMMPS atom ids, checked by _id_order), so row = id - lo; the
+    # contacts' rows are their ids - lo (checked in range by the kernel); and the contacts
+    # are canonical, id1 < id2 and no pair twice (the kernel's sort checked it).
+    if dense:
+        snap._cache["id_table"] = (lo, None)
+        if rows is not None:
+            snap._cache["contact_indices"] = rows
+    if canonical:
+        snap._cache["canonical_contacts"] = True
     return Frame(snap, np.array(meta["pressure"], dtype=float), int(meta["natoms"]),
                  float(meta["kinetic_energy"]), types, tuple(meta["bounds"]),
                  tuple(meta.get("wall_fixes") or ()))
@@ -118,15 +133,7 @@ def blowup_reason(frame: Frame, max_overlap: float, kn: float | None) -> str | N
         # the snapshot's dense id table (LAMMPS ids are 1..N): a gather, no search; the
         # analysis reuses the cached indices
         i1, i2 = snap.contact_indices()
-        r1, r2 = np.take(snap.radii, i1), np.take(snap.radii, i2)
-        bx, by = c.branch[:, 0], c.branch[:, 1]
-        dist = bx * bx
-        dist += by * by
-        np.sqrt(dist, out=dist)  # |branch|; hypot's care for overflow costs 10x here
-        ratio = r1 + r2
-        ratio -= dist
-        ratio /= np.minimum(r1, r2)
-        worst = float(ratio.max())
+        worst = _max_overlap(snap.radii, i1, i2, c.branch)
         if worst > max_overlap:
             return f"overlap {worst:.3g} of the smaller radius (limit {max_overlap:g})"
     ke = frame.kinetic_energy
@@ -139,9 +146,35 @@ def blowup_reason(frame: Frame, max_overlap: float, kn: float | None) -> str | N
     return None
 
 
+def _max_overlap(radii: np.ndarray, i1: np.ndarray, i2: np.ndarray,
+                 branch: np.ndarray) -> float:
+    """max over the contacts of (r1 + r2 - |branch|) / min(r1, r2) (NaN if any is): one
+    pass of the compiled kernel, else numpy, the same operations."""
+    compiled = kernel.get()
+    if compiled is not None:
+        return compiled.max_overlap(np.ascontiguousarray(radii, np.float64),
+                                    np.ascontiguousarray(i1, np.int64),
+                                    np.ascontiguousarray(i2, np.int64),
+                                    np.ascontiguousarray(branch, np.float64))
+    r1, r2 = np.take(radii, i1), np.take(radii, i2)
+    bx, by = branch[:, 0], branch[:, 1]
+    dist = bx * bx
+    dist += by * by
+    np.sqrt(dist, out=dist)  # |branch|; hypot's care for overflow costs 10x here
+    ratio = r1 + r2
+    ratio -= dist
+    ratio /= np.minimum(r1, r2)
+    return float(ratio.max())
+
+
 def id_order(ids: np.ndarray) -> np.ndarray:
     """The permutation sorting ``ids`` (stable). LAMMPS numbers atoms 1..N: then one
     scatter does it, else an argsort."""
+    return _id_order(ids)[0]
+
+
+def _id_order(ids: np.ndarray) -> tuple[np.ndarray, bool]:
+    """:func:`id_order` and whether ``ids`` are lo .. lo + n - 1, each once."""
     n = len(ids)
     if n:
         lo = int(ids.min())
@@ -149,8 +182,30 @@ def id_order(ids: np.ndarray) -> np.ndarray:
             order = np.empty(n, np.int64)
             order[ids - lo] = np.arange(n, dtype=np.int64)
             if np.array_equal(ids[order], np.arange(lo, lo + n, dtype=np.int64)):
-                return order  # every id once: this is the sorted order
-    return np.argsort(ids, kind="stable")
+                return order, True  # every id once: this is the sorted order
+    return np.argsort(ids, kind="stable"), False
+
+
+def _frame_contacts(pairs: np.ndarray, forces: np.ndarray, lo: int, n: int
+                    ) -> tuple[Contacts, tuple[np.ndarray, np.ndarray] | None, bool]:
+    """:func:`canonical_contacts` by the compiled kernel where it applies (one counting
+    sort and one pass instead of ~25 numpy calls), with what it learnt on the way: the
+    contacts' rows (id - lo, when every id lies in lo .. lo + n - 1; else None) and
+    whether the contacts are canonical (id1 < id2, no pair twice). Without the kernel, or
+    where it declines (ids beyond its range, see ``frame_contacts``): the numpy path."""
+    compiled = kernel.get()
+    pairs = np.ascontiguousarray(pairs, dtype=np.float64).reshape(-1, 2)
+    forces = np.ascontiguousarray(forces, dtype=np.float64).reshape(-1, 6)
+    if compiled is not None and len(pairs) == len(forces):
+        m = len(pairs)
+        id1, id2, rows1, rows2 = (np.empty(m, np.int64) for _ in range(4))
+        force, branch = np.empty((m, 2)), np.empty((m, 2))
+        status, flags = compiled.frame_contacts(pairs, forces, lo, n, id1, id2, force,
+                                                branch, rows1, rows2)
+        if status == 0:
+            return (Contacts(id1, id2, force, branch),
+                    (rows1, rows2) if flags & 1 else None, bool(flags & 2))
+    return canonical_contacts(pairs, forces), None, False
 
 
 def canonical_contacts(pairs: np.ndarray, forces: np.ndarray) -> Contacts:

@@ -1,0 +1,221 @@
+"""The LAMMPS runner's frame assembly (dem_strain.protocols.frames) on raw arrays shaped as
+LAMMPS hands them over: the compiled kernels against the numpy path they replace, and what a
+frame records about itself against what its snapshot would find out."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from dem_strain import kernel
+from dem_strain.errors import InputError
+from dem_strain.protocols.frames import (_frame_contacts, _max_overlap, blowup_reason,
+                                         build_frame, canonical_contacts)
+
+compiled = kernel.get()
+needs_kernel = pytest.mark.skipif(compiled is None, reason="compiled kernel not built")
+
+
+def _raw_rows(rng, n_ids: int, m: int, lo: int = 1, repeats: int = 0, self_contact=False):
+    """property/local rows (float64 ids, either order) and pair/local rows (fnx fny ftx fty
+    dx dy) in a shuffled, partly sorted order, as a neighbour list gives them; ``repeats``
+    pairs listed a second time with another branch (a pair seen through two images)."""
+    a = rng.integers(lo, lo + n_ids, m)
+    b = a + rng.integers(1, 7, m)
+    b = np.where(b >= lo + n_ids, a - rng.integers(1, 7, m), b)
+    _, once = np.unique(np.minimum(a, b) * 10 ** 6 + np.maximum(a, b), return_index=True)
+    once = np.sort(once)  # each pair once (then ``repeats`` of them twice)
+    a, b = a[once], b[once]
+    m = len(a)
+    pairs = np.column_stack([a, b]).astype(float)
+    flip = rng.random(m) < 0.5
+    pairs[flip] = pairs[flip][:, ::-1]
+    forces = rng.standard_normal((m, 6))
+    forces[:, :4] *= 10.0 ** rng.integers(-3, 4, (m, 1))
+    if repeats:
+        k = rng.integers(0, m, repeats)
+        pairs = np.concatenate([pairs, pairs[k][:, ::-1]])
+        extra = rng.standard_normal((repeats, 6))
+        extra[: repeats // 2, 4] = -forces[k[: repeats // 2], 4]  # equal x: y decides
+        forces = np.concatenate([forces, extra])
+    if self_contact:
+        pairs[len(pairs) // 2, 1] = pairs[len(pairs) // 2, 0]
+    order = np.argsort(rng.random(len(pairs)) + 0.02 * np.arange(len(pairs)))
+    return pairs[order], forces[order]
+
+
+def _same(a, b) -> bool:
+    return (a.dtype == b.dtype and a.shape == b.shape
+            and np.array_equal(np.asarray(a).view(np.uint8), np.asarray(b).view(np.uint8)))
+
+
+def _numpy_canonical(c) -> bool:
+    """The numpy duplicate check's canonical test (Snapshot._check_duplicate_contacts)."""
+    id1, id2 = c.id1, c.id2
+    if not (np.all(id1[1:] >= id1[:-1]) and np.all(id1 < id2)):
+        return False
+    return not np.any((id1[1:] == id1[:-1]) & (id2[1:] <= id2[:-1]))
+
+
+@needs_kernel
+@pytest.mark.parametrize("n_ids,m,lo,repeats,self_contact", [
+    (500, 1400, 1, 0, False), (500, 1400, 1, 40, False), (300, 900, 1000, 0, False),
+    (300, 900, 1, 0, True), (50, 3, 7, 0, False), (40, 1, 1, 0, False),
+    (20, 300, 1, 30, False)])  # a hub (>32 contacts of one id1): its sort is qsort's
+def test_frame_contacts_by_the_kernel_equal_the_numpy_path(n_ids, m, lo, repeats,
+                                                           self_contact):
+    rng = np.random.default_rng(n_ids + m + repeats)
+    pairs, forces = _raw_rows(rng, n_ids, m, lo, repeats, self_contact)
+    want = canonical_contacts(pairs, forces)
+    got, rows, canonical = _frame_contacts(pairs, forces, lo, n_ids)
+    for name in ("id1", "id2", "force", "branch"):
+        assert _same(getattr(got, name), getattr(want, name)), name
+    assert rows is not None
+    assert _same(rows[0], want.id1 - lo) and _same(rows[1], want.id2 - lo)
+    assert canonical == _numpy_canonical(want) == (not repeats and not self_contact)
+    # ids outside lo .. lo + n - 1 (or no dense ids): the same contacts, no rows
+    got, rows, _ = _frame_contacts(pairs, forces, lo + n_ids, n_ids)
+    assert rows is None and _same(got.id1, want.id1) and _same(got.branch, want.branch)
+    assert _frame_contacts(pairs, forces, lo, 0)[1] is None
+
+
+@needs_kernel
+def test_what_the_frame_kernel_declines_goes_the_numpy_way():
+    rng = np.random.default_rng(5)
+    pairs, forces = _raw_rows(rng, 200, 600, repeats=10)
+    m = len(pairs)
+    # a repeated pair with a NaN branch (numpy's lexsort puts NaN last), ids spread wider
+    # than the counting sort takes, an id beyond 2^53
+    nan = forces.copy()
+    a, b = pairs[:, 0], pairs[:, 1]
+    key = np.minimum(a, b) * 1000 + np.maximum(a, b)
+    _, first, counts = np.unique(key, return_index=True, return_counts=True)
+    nan[first[counts > 1][0], 4] = np.nan
+    wide = pairs.copy()
+    wide[0] = [1e12 + 1, 1e12]  # id1 spread over 10^12
+    huge = pairs.copy()
+    huge[2, 1] = 2.0 ** 60
+    for p, f in ((pairs, nan), (wide, forces), (huge, forces)):
+        out = [np.empty(m, np.int64) for _ in range(4)]
+        status, _ = compiled.frame_contacts(np.ascontiguousarray(p), np.ascontiguousarray(f),
+                                            1, 200, out[0], out[1], np.empty((m, 2)),
+                                            np.empty((m, 2)), out[2], out[3])
+        assert status == 1
+        got, rows, canonical = _frame_contacts(p, f, 1, 200)
+        want = canonical_contacts(p, f)
+        assert rows is None and not canonical
+        for name in ("id1", "id2", "force", "branch"):
+            assert np.array_equal(getattr(got, name), getattr(want, name), equal_nan=True)
+
+
+@needs_kernel
+def test_no_contacts_in_a_frame():
+    got, rows, canonical = _frame_contacts(np.zeros((0, 2)), np.zeros((0, 6)), 1, 10)
+    want = canonical_contacts(np.zeros((0, 2)), np.zeros((0, 6)))
+    assert len(got) == 0 and got.branch.shape == want.branch.shape == (0, 2)
+    assert rows is not None and len(rows[0]) == 0 and canonical
+
+
+@needs_kernel
+def test_largest_overlap_by_the_kernel_equals_numpy():
+    rng = np.random.default_rng(2)
+    n, m = 300, 900
+    radii = rng.uniform(0.4, 0.6, n)
+    i1, i2 = rng.integers(0, n, m), rng.integers(0, n, m)
+    branch = rng.standard_normal((m, 2))
+    want = _max_overlap(radii, i1, i2, branch)
+    with kernel.disabled():
+        numpy_value = _max_overlap(radii, i1, i2, branch)
+    assert want == numpy_value
+    radii[i1[5]] = np.nan
+    assert np.isnan(_max_overlap(radii, i1, i2, branch))
+    with kernel.disabled():
+        assert np.isnan(_max_overlap(radii, i1, i2, branch))
+    with pytest.raises(ValueError, match="row out of range"):
+        compiled.max_overlap(radii, np.array([n]), np.array([0]), np.zeros((1, 2)))
+
+
+def _raw_frame(rng, n: int = 400, shuffle_ids: bool = True, id_offset: int = 1):
+    """Raw arrays of a small periodic frame as LAMMPS gives them: a jittered triangular
+    lattice, neighbours in contact, ids in a spatial order, branch = x_i - x_j of the
+    interacting image (one image of a pair)."""
+    from dem_strain.scenes import SQRT3_2
+    nx = int(np.sqrt(n))
+    ny = nx + (nx % 2)
+    i, j = np.meshgrid(np.arange(nx), np.arange(ny), indexing="xy")
+    x = np.column_stack([(i + 0.5 * (j % 2)).ravel(), (j * SQRT3_2).ravel()])
+    x += rng.uniform(-1e-3, 1e-3, x.shape)
+    lx, ly = float(nx), float(ny * SQRT3_2)
+    N = len(x)
+    ids = np.arange(id_offset, id_offset + N)
+    if shuffle_ids:
+        ids = rng.permutation(ids)
+    H = np.array([[lx, 0.0], [0.0, ly]])
+    sep = x[None, :, :] - x[:, None, :]  # x_j - x_i
+    sep -= np.rint(sep / [lx, ly]) * [lx, ly]
+    d = np.hypot(sep[..., 0], sep[..., 1])
+    a, b = np.nonzero(np.triu(d < 1.05, 1))
+    branch = -sep[a, b]  # x_i - x_j(image)
+    forces = np.column_stack([rng.standard_normal((len(a), 4)), branch])
+    pairs = np.column_stack([ids[a], ids[b]]).astype(float)
+    swap = rng.random(len(a)) < 0.5
+    pairs[swap] = pairs[swap][:, ::-1]
+    forces[swap] *= -1.0  # the pair seen from the other side
+    image = np.full(N, 512 | (512 << 10) | (512 << 20), np.int64)
+    raw = {"id": ids.astype(np.int32), "type": np.ones(N, np.int32), "x": x,
+           "radius": np.full(N, 0.51), "image": image.astype(np.int32), "pairs": pairs,
+           "forces": forces}
+    meta = {"timestep": 10, "bounds": (0.0, lx, 0.0, ly, 0.0), "periodic": True,
+            "natoms": N, "pressure": (1.0, 1.0, 0.0), "kinetic_energy": 0.0,
+            "walls": None, "n_walls": 0}
+    return raw, meta, H
+
+
+@pytest.mark.parametrize("shuffle_ids,id_offset", [(True, 1), (False, 1), (True, 500)])
+def test_a_frame_knows_what_its_snapshot_would_find(shuffle_ids, id_offset):
+    rng = np.random.default_rng(11)
+    raw, meta, _ = _raw_frame(rng, shuffle_ids=shuffle_ids, id_offset=id_offset)
+    frame = build_frame(raw, meta)
+    snap = frame.snapshot
+    fresh = replace(snap, _cache={})  # the same arrays, nothing known
+    if compiled is not None:
+        assert snap._cache["id_table"] == (id_offset, None)
+        assert snap._cache.get("canonical_contacts") is True
+        i1, i2 = snap._cache["contact_indices"]
+        f1, f2 = fresh.contact_indices()
+        assert _same(i1, f1) and _same(i2, f2)
+    assert fresh._id_table() == snap._id_table()
+    with kernel.disabled():
+        reference = build_frame(raw, meta).snapshot
+    for name in ("id1", "id2", "force", "branch"):
+        assert _same(getattr(snap.contacts, name), getattr(reference.contacts, name))
+    assert _same(snap.ids, reference.ids) and _same(snap.positions, reference.positions)
+    snap.validated()
+    assert _same(snap.contact_shifts(), fresh.validated().contact_shifts())
+    assert blowup_reason(frame, 0.5, 1e4) is None
+
+
+def test_a_frame_with_a_pair_twice_still_gets_the_duplicate_check():
+    rng = np.random.default_rng(12)
+    raw, meta, _ = _raw_frame(rng)
+    raw["pairs"] = np.concatenate([raw["pairs"], raw["pairs"][:1]])
+    raw["forces"] = np.concatenate([raw["forces"], raw["forces"][:1]])
+    frame = build_frame(raw, meta)
+    assert "canonical_contacts" not in frame.snapshot._cache
+    with pytest.raises(InputError, match="duplicate contact"):
+        frame.snapshot.validated()
+
+
+def test_a_blown_up_frame_is_named_with_and_without_the_kernel():
+    rng = np.random.default_rng(13)
+    raw, meta, _ = _raw_frame(rng)
+    raw["forces"][3, 4:6] *= 0.1  # a pair 10x closer: (1.02 - 0.1) / 0.51 = 1.8 radii
+    for disabled in (False, True):
+        if disabled:
+            with kernel.disabled():
+                bad = blowup_reason(build_frame(raw, meta), 0.5, 1e4)
+        else:
+            bad = blowup_reason(build_frame(raw, meta), 0.5, 1e4)
+        assert bad is not None and bad.startswith("overlap 1.8 of the smaller radius")
