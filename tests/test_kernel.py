@@ -471,6 +471,42 @@ def test_pruning_by_the_kernel_equals_the_numpy_passes():
 
 
 @needs_kernel
+@pytest.mark.parametrize("fused", [True, False])
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_pruning_with_floating_clusters_by_the_kernel_equals_numpy_and_scipy(seed, fused,
+                                                                            monkeypatch):
+    """Periodic and free assemblies cut into pieces (floating clusters, ties of size among
+    them), with and without the floating search: the kernel's one call (``fused``, below
+    _FUSED_PRUNE_ROWS contacts) and its separate kernels (above) against numpy's passes and
+    scipy's connected components."""
+    from dem_strain.network import graph
+    from dem_strain.network.graph import prune
+    if not fused:
+        monkeypatch.setattr(graph, "_FUSED_PRUNE_ROWS", 0)
+    for snap in (disordered_lattice(400, seed=seed, removed=0.1),
+                 random_planar_network(300, seed=seed)):
+        c = snap.contacts
+        mid = snap.positions[:, 0].mean()
+        x1, x2 = snap.index_of(c.id1), snap.index_of(c.id2)
+        # cut along two vertical lines: the strips between them float (or tie)
+        a, b = snap.positions[x1, 0], snap.positions[x2, 0]
+        cut = ((a < mid) != (b < mid)) | ((a < mid + 3) != (b < mid + 3))
+        keep = ~cut & (np.random.default_rng(seed).random(len(c)) < 0.9)
+        sparse = replace(snap, contacts=Contacts(c.id1[keep], c.id2[keep], c.force[keep],
+                                                 None if c.branch is None else c.branch[keep]),
+                         _cache={})
+        for floating in (True, False):
+            got = prune(sparse, floating)
+            with kernel.disabled():
+                want = prune(replace(sparse, _cache={}), floating)
+            assert np.array_equal(got.kept, want.kept)
+            assert (got.n_rattlers, got.n_dangling, got.n_floating) == (
+                want.n_rattlers, want.n_dangling, want.n_floating)
+            if floating:
+                assert want.n_floating > 0
+
+
+@needs_kernel
 def test_duplicate_check_keys_and_what_does_not_fit_them():
     i1, i2 = np.array([0, 1, 2, 2]), np.array([1, 2, 0, 0])
     shift = np.array([[0, 0], [0, 0], [1, 0], [0, 1]])

@@ -85,6 +85,11 @@ class NetworkGraph:
         return len(self.tail)
 
 
+# Below this many contacts prune() takes the kernel's one call (int64 incidence lists);
+# above, the separate kernels with their int32 buffers (memory at 10^6 disks).
+_FUSED_PRUNE_ROWS = 1 << 20
+
+
 def prune(snapshot: Snapshot, floating: bool = True) -> Pruning:
     """Drop rattlers, dangling chains (repeatedly) and floating clusters; count each.
 
@@ -96,6 +101,17 @@ def prune(snapshot: Snapshot, floating: bool = True) -> Pruning:
     n = snapshot.n_particles
     i1, i2 = snapshot.contact_indices()
     wall_rows = snapshot.wall_indices()
+    compiled = kernel.get()
+    if compiled is not None and len(i1) < _FUSED_PRUNE_ROWS:
+        # all of the below in one call (the same sets; ~20 numpy calls and three kernel
+        # calls less: at ~3x10^4 contacts, in situ, the calls cost more than the work)
+        alive = np.empty(n, bool)
+        n_rattlers, n_dangling, n_floating = compiled.prune_contacts(
+            np.ascontiguousarray(i1, np.int64), np.ascontiguousarray(i2, np.int64),
+            np.ascontiguousarray(wall_rows, np.int64), bool(floating), alive,
+            np.empty(len(i1), bool))
+        return Pruning(kept=alive, n_rattlers=n_rattlers, n_dangling=n_dangling,
+                       n_floating=n_floating)
     compiled = kernel.get()
     if compiled is not None and 2 * len(i1) + len(wall_rows) < 2 ** 31 - 1:
         # the 2-core does not depend on the order of removal: a queue of leaves instead
