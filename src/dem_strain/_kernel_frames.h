@@ -10,6 +10,8 @@
  *                  flips; and, when the atom ids are lo .. lo + n - 1, each contact's rows.
  *  max_overlap     the blow-up check's largest overlap / smaller radius.
  *  prune_contacts  graph.prune in one call: degrees, the 2-core, the floating clusters.
+ *  tilt_fit_sums, unwrapped_displacements  the increment's box-flip fit and displacements
+ *                  with image flags, one pass each.
  */
 
 /* One contact as it is sorted: the sort keys and what the output needs (read from the
@@ -396,6 +398,135 @@ done:
     return ret;
 }
 
+/* unwrap(x, y, ix, iy, H): x + H (ix, iy), as x += cell.shift(image) computes it
+ * (snapshot._times: ix a + b iy; iy d, + c ix when c != 0). */
+static inline void unwrap(const double *H, double x, double y, int64_t ix, int64_t iy,
+                          double *ox, double *oy)
+{
+    double fx = (double)ix, fy = (double)iy;
+    double sx = fx * H[0] + H[1] * fy, sy = fy * H[3];
+    if (H[2] != 0.0)
+        sy += H[2] * fx;
+    *ox = x + sx;
+    *oy = y + sy;
+}
+
+/* tilt_fit_sums(pos0 float64[2N0], img0 int64[2N0], H0 float64[4], rows0 int64[s], pos1
+ *               float64[2N1], img1 int64[2N1], H1 float64[4], rows1 int64[s]) ->
+ *               (sxx, sxy, syy, rx, ry)
+ *
+ * The sums of snapshot.continue_cell's affine fit of the unwrapped positions X = x + H
+ * image, sampled at rows0 (reference) and rows1 (current): with a = X0 - mean, b = X1_x -
+ * mean, sxx = a_x.a_x, sxy = a_x.a_y, syy = a_y.a_y, rx = a_x.b, ry = a_y.b. Summed in
+ * order (numpy's means and dot products sum pairwise or by BLAS: the same to round-off;
+ * the fit only has to find xy to within half a cell). */
+static PyObject *tilt_fit_sums(PyObject *self, PyObject *args)
+{
+    Py_buffer p0b, i0b, h0b, r0b, p1b, i1b, h1b, r1b;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*y*y*", &p0b, &i0b, &h0b, &r0b, &p1b, &i1b,
+                          &h1b, &r1b))
+        return NULL;
+    Py_buffer *all[] = {&p0b, &i0b, &h0b, &r0b, &p1b, &i1b, &h1b, &r1b};
+    PyObject *ret = NULL;
+    Py_ssize_t n0 = p0b.len / 16, n1 = p1b.len / 16, ns = r0b.len / 8;
+    if (check_buffer(&i0b, 2 * n0, 8, "img0") || check_buffer(&h0b, 4, 8, "H0") ||
+        check_buffer(&i1b, 2 * n1, 8, "img1") || check_buffer(&h1b, 4, 8, "H1") ||
+        check_buffer(&r1b, ns, 8, "rows1"))
+        goto done;
+    const double *p0 = p0b.buf, *p1 = p1b.buf, *H0 = h0b.buf, *H1 = h1b.buf;
+    const int64_t *g0 = i0b.buf, *g1 = i1b.buf, *r0 = r0b.buf, *r1 = r1b.buf;
+    for (Py_ssize_t k = 0; k < ns; k++) {
+        if (r0[k] < 0 || r0[k] >= n0 || r1[k] < 0 || r1[k] >= n1) {
+            PyErr_SetString(PyExc_ValueError, "tilt_fit_sums: row out of range");
+            goto done;
+        }
+    }
+    double sxx = 0.0, sxy = 0.0, syy = 0.0, rx = 0.0, ry = 0.0;
+    if (ns) {
+        double max = 0.0, may = 0.0, mbx = 0.0;
+        for (Py_ssize_t k = 0; k < ns; k++) {
+            double ax, ay, bx, by;
+            unwrap(H0, p0[2 * r0[k]], p0[2 * r0[k] + 1], g0[2 * r0[k]], g0[2 * r0[k] + 1],
+                   &ax, &ay);
+            unwrap(H1, p1[2 * r1[k]], p1[2 * r1[k] + 1], g1[2 * r1[k]], g1[2 * r1[k] + 1],
+                   &bx, &by);
+            max += ax;
+            may += ay;
+            mbx += bx;
+        }
+        max /= (double)ns;
+        may /= (double)ns;
+        mbx /= (double)ns;
+        for (Py_ssize_t k = 0; k < ns; k++) {
+            double ax, ay, bx, by;
+            unwrap(H0, p0[2 * r0[k]], p0[2 * r0[k] + 1], g0[2 * r0[k]], g0[2 * r0[k] + 1],
+                   &ax, &ay);
+            unwrap(H1, p1[2 * r1[k]], p1[2 * r1[k] + 1], g1[2 * r1[k]], g1[2 * r1[k] + 1],
+                   &bx, &by);
+            ax -= max;
+            ay -= may;
+            bx -= mbx;
+            sxx += ax * ax;
+            sxy += ax * ay;
+            syy += ay * ay;
+            rx += ax * bx;
+            ry += ay * bx;
+        }
+    }
+    ret = Py_BuildValue("ddddd", sxx, sxy, syy, rx, ry);
+done:
+    for (size_t i = 0; i < sizeof all / sizeof all[0]; i++)
+        PyBuffer_Release(all[i]);
+    return ret;
+}
+
+/* unwrapped_displacements(pos0 float64[2N0], img0 int64[2N0], H0 float64[4], rows0
+ *                         int64[n], pos1 float64[2N1], img1 int64[2N1], H1 float64[4],
+ *                         rows1 int64[n], u out float64[2n]) -> whether any image flag of
+ * the reference rows is non-zero: u = X1 - X0 with X = x + H image, as
+ * strain._unwrapped_pair and Increment.compute compute it with image flags in both
+ * snapshots, operation for operation (the same numbers). */
+static PyObject *unwrapped_displacements(PyObject *self, PyObject *args)
+{
+    Py_buffer p0b, i0b, h0b, r0b, p1b, i1b, h1b, r1b, ub;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*y*y*w*", &p0b, &i0b, &h0b, &r0b, &p1b, &i1b,
+                          &h1b, &r1b, &ub))
+        return NULL;
+    Py_buffer *all[] = {&p0b, &i0b, &h0b, &r0b, &p1b, &i1b, &h1b, &r1b, &ub};
+    PyObject *ret = NULL;
+    Py_ssize_t n0 = p0b.len / 16, n1 = p1b.len / 16, n = r0b.len / 8;
+    if (check_buffer(&i0b, 2 * n0, 8, "img0") || check_buffer(&h0b, 4, 8, "H0") ||
+        check_buffer(&i1b, 2 * n1, 8, "img1") || check_buffer(&h1b, 4, 8, "H1") ||
+        check_buffer(&r1b, n, 8, "rows1") || check_buffer(&ub, 2 * n, 8, "u"))
+        goto done;
+    const double *p0 = p0b.buf, *p1 = p1b.buf, *H0 = h0b.buf, *H1 = h1b.buf;
+    const int64_t *g0 = i0b.buf, *g1 = i1b.buf, *r0 = r0b.buf, *r1 = r1b.buf;
+    double *u = ub.buf;
+    for (Py_ssize_t k = 0; k < n; k++) {
+        if (r0[k] < 0 || r0[k] >= n0 || r1[k] < 0 || r1[k] >= n1) {
+            PyErr_SetString(PyExc_ValueError, "unwrapped_displacements: row out of range");
+            goto done;
+        }
+    }
+    int any = 0;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t k = 0; k < n; k++) {
+        const int64_t a = r0[k], b = r1[k];
+        double X0, Y0, X1, Y1;
+        unwrap(H0, p0[2 * a], p0[2 * a + 1], g0[2 * a], g0[2 * a + 1], &X0, &Y0);
+        unwrap(H1, p1[2 * b], p1[2 * b + 1], g1[2 * b], g1[2 * b + 1], &X1, &Y1);
+        any |= (g0[2 * a] | g0[2 * a + 1]) != 0;
+        u[2 * k] = X1 - X0;
+        u[2 * k + 1] = Y1 - Y0;
+    }
+    Py_END_ALLOW_THREADS
+    ret = PyBool_FromLong(any);
+done:
+    for (size_t i = 0; i < sizeof all / sizeof all[0]; i++)
+        PyBuffer_Release(all[i]);
+    return ret;
+}
+
 #define FRAME_METHODS                                                                      \
     {"frame_contacts", frame_contacts, METH_VARARGS,                                       \
      "frame_contacts(pairs, forces, lo, n, id1, id2, force, branch, rows1, rows2) -> "     \
@@ -404,4 +535,10 @@ done:
      "max_overlap(radii, rows1, rows2, branch) -> largest overlap / smaller radius"},        \
     {"prune_contacts", prune_contacts, METH_VARARGS,                                       \
      "prune_contacts(i1, i2, wall_rows, floating, alive, edge_alive) -> (rattlers, "        \
-     "dangling, floating)"},
+     "dangling, floating)"},                                                              \
+    {"tilt_fit_sums", tilt_fit_sums, METH_VARARGS,                                         \
+     "tilt_fit_sums(pos0, img0, H0, rows0, pos1, img1, H1, rows1) -> (sxx, sxy, syy, rx, "  \
+     "ry)"},                                                                                \
+    {"unwrapped_displacements", unwrapped_displacements, METH_VARARGS,                     \
+     "unwrapped_displacements(pos0, img0, H0, rows0, pos1, img1, H1, rows1, u) -> any "     \
+     "reference image flag"},

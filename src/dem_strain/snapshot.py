@@ -704,17 +704,28 @@ def continue_cell(reference: Snapshot, current: Snapshot) -> Snapshot:
             return current
         # the first row of the affine fit b = F a (centred unwrapped positions), from its
         # 2x2 normal equations: xy of the current cell continued is (F H0)_xy
-        a = np.take(reference.positions, r0, axis=0)
-        a += c0.shift(np.take(reference.image, r0, axis=0))
-        b = np.take(current.positions, r1, axis=0)[:, 0]
-        b += c1.shift(np.take(current.image, r1, axis=0))[:, 0]
-        ax, ay, bx = a[:, 0], a[:, 1], b
-        ax -= ax.mean()
-        ay -= ay.mean()
-        bx -= bx.mean()
-        sxx, sxy, syy = float(ax @ ax), float(ax @ ay), float(ay @ ay)
-        rx, ry = float(ax @ bx), float(ay @ bx)
-        det = sxx * syy - sxy * sxy
+        compiled = kernel.get()
+        if compiled is not None:  # the sums in one pass (the same to round-off)
+            sxx, sxy, syy, rx, ry = compiled.tilt_fit_sums(
+                np.ascontiguousarray(reference.positions, np.float64),
+                np.ascontiguousarray(reference.image, np.int64),
+                np.ascontiguousarray(c0.matrix), r0,
+                np.ascontiguousarray(current.positions, np.float64),
+                np.ascontiguousarray(current.image, np.int64),
+                np.ascontiguousarray(c1.matrix), np.ascontiguousarray(r1, np.int64))
+            det = sxx * syy - sxy * sxy
+        if compiled is None or not det > 1e-12 * sxx * syy:
+            a = np.take(reference.positions, r0, axis=0)
+            a += c0.shift(np.take(reference.image, r0, axis=0))
+            b = np.take(current.positions, r1, axis=0)[:, 0]
+            b += c1.shift(np.take(current.image, r1, axis=0))[:, 0]
+            ax, ay, bx = a[:, 0], a[:, 1], b
+            ax -= ax.mean()
+            ay -= ay.mean()
+            bx -= bx.mean()
+            sxx, sxy, syy = float(ax @ ax), float(ax @ ay), float(ay @ ay)
+            rx, ry = float(ax @ bx), float(ay @ bx)
+            det = sxx * syy - sxy * sxy
         if det > 1e-12 * sxx * syy:
             f00, f01 = (rx * syy - ry * sxy) / det, (ry * sxx - rx * sxy) / det
         else:  # the sample lies on a line: the least-squares fit of least norm

@@ -77,6 +77,25 @@ def _periodic_displacements(ref: Snapshot, cur: Snapshot, rows_ref: np.ndarray):
     return u
 
 
+def _unwrapped_displacements(ref: Snapshot, cur: Snapshot, rows_ref: np.ndarray):
+    """The displacements X1 - X0 of :func:`_unwrapped_pair` on a periodic cell with image
+    flags in both snapshots, in one pass of the compiled kernel (the same operations, the
+    same numbers), and whether any reference image flag is non-zero; None where that
+    function takes another route or there is no kernel."""
+    compiled = kernel.get()
+    if compiled is None or not ref.cell.periodic or ref.image is None or cur.image is None:
+        return None
+    rows_cur = cur.index_of(np.take(ref.ids, rows_ref),
+                            "reference network particle (missing now)")
+    u = np.empty((len(rows_ref), 2))
+    any_image = compiled.unwrapped_displacements(
+        np.ascontiguousarray(ref.positions, np.float64), np.ascontiguousarray(ref.image, np.int64),
+        np.ascontiguousarray(ref.cell.matrix), np.ascontiguousarray(rows_ref, np.int64),
+        np.ascontiguousarray(cur.positions, np.float64), np.ascontiguousarray(cur.image, np.int64),
+        np.ascontiguousarray(cur.cell.matrix), np.ascontiguousarray(rows_cur, np.int64), u)
+    return u, any_image
+
+
 class Increment:
     """Displacement gradient between a reference snapshot (its network) and a current one.
 
@@ -117,8 +136,15 @@ class Increment:
         rows_ref = g.particle if all_particles else g.particle[is_particle]
         # no boundary vertices (periodic cell): the kernel's one pass, where it applies
         u = _periodic_displacements(ref, current, rows_ref) if all_particles else None
+        unwrapped = (_unwrapped_displacements(ref, current, rows_ref)
+                     if u is None and all_particles else None)
         if u is not None:
             img0 = vertex_image = None  # no image flags: every edge keeps its shift
+        elif unwrapped is not None:
+            u, any_image = unwrapped
+            # all image flags zero: every edge keeps its shift, as without them
+            img0 = vertex_image = (np.take(ref.image, rows_ref, axis=0) if any_image
+                                   else None)
         elif len(rows_ref) == g.n_vertices:
             X0, X1, img0 = _unwrapped_pair(ref, current, rows_ref)
             u = X1
