@@ -4,6 +4,7 @@ frame records about itself against what its snapshot would find out."""
 
 from __future__ import annotations
 
+from contextlib import nullcontext
 from dataclasses import replace
 
 import numpy as np
@@ -192,9 +193,57 @@ def test_a_frame_knows_what_its_snapshot_would_find(shuffle_ids, id_offset):
     for name in ("id1", "id2", "force", "branch"):
         assert _same(getattr(snap.contacts, name), getattr(reference.contacts, name))
     assert _same(snap.ids, reference.ids) and _same(snap.positions, reference.positions)
+    if compiled is not None:  # what the frame's one pass cached, recomputed
+        assert set(snap._cache["finite"]) == {"positions", "radii", "force", "branch"}
+        want = fresh.validated().contact_shifts()
+        assert _same(snap._cache["contact_shifts"], want)
+        assert "branch_vectors" not in snap._cache  # the contacts carry them
+        with kernel.disabled():
+            numpy_fresh = replace(snap, _cache={}).validated()
+            assert _same(numpy_fresh.contact_shifts(), want)
+            i1, i2 = numpy_fresh.contact_indices()
+            assert snap._cache["max_overlap"] == _max_overlap(snap.radii, i1, i2,
+                                                              snap.contacts.branch)
     snap.validated()
     assert _same(snap.contact_shifts(), fresh.validated().contact_shifts())
     assert blowup_reason(frame, 0.5, 1e4) is None
+
+
+@pytest.mark.parametrize("edit,msg", [
+    ("branch", "branch vector of contact .* does not match the positions"),
+    ("nan_branch", "contact branch vectors contain NaN"),
+    ("nan_force", "contact forces contain NaN"),
+    ("nan_position", "particle positions contain NaN"),
+    ("nan_radius", "radii contain NaN"),
+    ("self", "contact of particle .* with itself")])
+def test_a_bad_frame_gets_the_same_error_with_and_without_the_kernel(edit, msg):
+    rng = np.random.default_rng(14)
+    raw, meta, _ = _raw_frame(rng)
+    if edit == "branch":
+        raw["forces"][7, 4] += 0.3
+    elif edit == "nan_branch":
+        raw["forces"][7, 5] = np.nan
+    elif edit == "nan_force":
+        raw["forces"][7, 2] = np.inf
+    elif edit == "nan_position":
+        raw["x"][5, 1] = np.nan
+    elif edit == "nan_radius":
+        raw["radius"][5] = np.nan
+    else:
+        raw["pairs"][7, 1] = raw["pairs"][7, 0]
+    errors = []
+    for disabled in (False, True):
+        with (kernel.disabled() if disabled else nullcontext()):
+            with pytest.raises(InputError, match=msg) as err:
+                build_frame(raw, meta).snapshot.validated()
+            errors.append(str(err.value))
+    assert errors[0] == errors[1]
+    if edit in ("nan_force", "nan_position"):
+        for disabled in (False, True):
+            with (kernel.disabled() if disabled else nullcontext()):
+                bad = blowup_reason(build_frame(raw, meta), 0.5, 1e4)
+            assert bad == ("non-finite contact forces" if edit == "nan_force"
+                           else "non-finite positions")
 
 
 def test_a_frame_with_a_pair_twice_still_gets_the_duplicate_check():

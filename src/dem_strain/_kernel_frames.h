@@ -10,6 +10,8 @@
  *                  flips; and, when the atom ids are lo .. lo + n - 1, each contact's rows.
  *  max_overlap     the blow-up check's largest overlap / smaller radius.
  *  prune_contacts  graph.prune in one call: degrees, the 2-core, the floating clusters.
+ *  frame_geometry  contact_geometry, max_overlap and the finiteness checks of a frame in one
+ *                  pass.
  *  tilt_fit_sums, unwrapped_displacements  the increment's box-flip fit and displacements
  *                  with image flags, one pass each.
  */
@@ -527,6 +529,117 @@ done:
     return ret;
 }
 
+/* frame_geometry(pos float64[2N], radii float64[N] or empty, rows1 int64[M], rows2
+ *                int64[M], branch float64[2M], force float64[2M], periodic, H float64[4],
+ *                Hinv float64[4], shift out int64[2M], l out float64[2M] or empty, tolerance,
+ *                absolute) -> (bad, first, worst, flags)
+ *
+ * What Snapshot.validated and frames.blowup_reason compute on a frame's contacts, in one
+ * pass: the image shifts and contact vectors of contact_geometry (the same operations, the
+ * same numbers; bad branch vectors counted, the first named), the largest overlap of
+ * max_overlap (NaN if any is; -inf without contacts or radii), and flags: 1 = every
+ * position finite, 2 = every radius finite (or no radii), 4 = every force finite, 8 =
+ * every branch finite. */
+static PyObject *frame_geometry(PyObject *self, PyObject *args)
+{
+    Py_buffer pb, qb, ab, bb, brb, fb, Hb, Ib, sb, lb;
+    int periodic;
+    double tol, abs_tol;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*py*y*w*w*dd", &pb, &qb, &ab, &bb, &brb, &fb,
+                          &periodic, &Hb, &Ib, &sb, &lb, &tol, &abs_tol))
+        return NULL;
+    Py_buffer *all[] = {&pb, &qb, &ab, &bb, &brb, &fb, &Hb, &Ib, &sb, &lb};
+    PyObject *ret = NULL;
+    Py_ssize_t n = pb.len / 16, m = ab.len / 8;
+    int has_radii = qb.len != 0;
+    if ((has_radii && check_buffer(&qb, n, 8, "radii")) || check_buffer(&bb, m, 8, "rows2") ||
+        check_buffer(&brb, 2 * m, 8, "branch") || check_buffer(&fb, 2 * m, 8, "force") ||
+        check_buffer(&Hb, 4, 8, "H") || check_buffer(&Ib, 4, 8, "Hinv") ||
+        check_buffer(&sb, 2 * m, 8, "shift") || (lb.len && check_buffer(&lb, 2 * m, 8, "l")))
+        goto done;
+    const int keep_l = lb.len != 0;
+    const double *pos = pb.buf, *radii = qb.buf, *br = brb.buf, *f = fb.buf;
+    const double *H = Hb.buf, *Hi = Ib.buf;
+    const int64_t *i1 = ab.buf, *i2 = bb.buf;
+    int64_t *sh = sb.buf;
+    double *l = lb.buf;
+    for (Py_ssize_t k = 0; k < m; k++) {
+        if (i1[k] < 0 || i1[k] >= n || i2[k] < 0 || i2[k] >= n) {
+            PyErr_SetString(PyExc_ValueError, "frame_geometry: row out of range");
+            goto done;
+        }
+    }
+    Py_ssize_t bad = 0, first = -1;
+    double worst = -INFINITY;
+    int nan = 0, flags = 0;
+    Py_BEGIN_ALLOW_THREADS
+    int finite_pos = 1, finite_radii = 1, finite_force = 1, finite_branch = 1;
+    for (Py_ssize_t i = 0; i < 2 * n; i++)
+        finite_pos &= isfinite(pos[i]) != 0;
+    for (Py_ssize_t i = 0; has_radii && i < n; i++)
+        finite_radii &= isfinite(radii[i]) != 0;
+    const double ia = Hi[0], ib = Hi[1], ic = Hi[2], id = Hi[3];
+    const double ha = H[0], hb = H[1], hc = H[2], hd = H[3];
+    for (Py_ssize_t k = 0; k < m; k++) {
+        /* contact_geometry, with a branch */
+        double sx = pos[2 * i2[k]] - pos[2 * i1[k]];
+        double sy = pos[2 * i2[k] + 1] - pos[2 * i1[k] + 1];
+        int64_t nx = 0, ny = 0;
+        double lx = sx, ly = sy;
+        if (periodic) {
+            double rx = sx + br[2 * k], ry = sy + br[2 * k + 1];
+            double fx = rx * ia + ib * ry;
+            double fy = ry * id;
+            if (ic != 0.0)
+                fy += ic * rx;
+            nx = round_to_int(-fx);
+            ny = round_to_int(-fy);
+            double tx = (double)nx * ha + hb * (double)ny;
+            double ty = (double)ny * hd;
+            if (hc != 0.0)
+                ty += hc * (double)nx;
+            lx = sx + tx;
+            ly = sy + ty;
+        }
+        sh[2 * k] = nx;
+        sh[2 * k + 1] = ny;
+        if (keep_l) {
+            l[2 * k] = lx;
+            l[2 * k + 1] = ly;
+        }
+        double ex = fabs(lx + br[2 * k]), ey = fabs(ly + br[2 * k + 1]);
+        double err = ex > ey ? ex : ey;
+        double bx = fabs(br[2 * k]), by = fabs(br[2 * k + 1]);
+        double size = bx > by ? bx : by;
+        if (err > tol * size + abs_tol) {
+            if (!bad)
+                first = k;
+            bad++;
+        }
+        finite_force &= (isfinite(f[2 * k]) && isfinite(f[2 * k + 1])) != 0;
+        finite_branch &= (isfinite(br[2 * k]) && isfinite(br[2 * k + 1])) != 0;
+        if (has_radii) { /* max_overlap */
+            double a = radii[i1[k]], b = radii[i2[k]];
+            double dist = br[2 * k] * br[2 * k];
+            dist += br[2 * k + 1] * br[2 * k + 1];
+            dist = sqrt(dist);
+            double small = (a != a || b != b) ? NAN : (a <= b ? a : b);
+            double ratio = ((a + b) - dist) / small;
+            if (ratio != ratio)
+                nan = 1;
+            else if (ratio > worst)
+                worst = ratio;
+        }
+    }
+    flags = finite_pos | (finite_radii << 1) | (finite_force << 2) | (finite_branch << 3);
+    Py_END_ALLOW_THREADS
+    ret = Py_BuildValue("nndi", bad, first, nan ? NAN : worst, flags);
+done:
+    for (size_t i = 0; i < sizeof all / sizeof all[0]; i++)
+        PyBuffer_Release(all[i]);
+    return ret;
+}
+
 #define FRAME_METHODS                                                                      \
     {"frame_contacts", frame_contacts, METH_VARARGS,                                       \
      "frame_contacts(pairs, forces, lo, n, id1, id2, force, branch, rows1, rows2) -> "     \
@@ -541,4 +654,7 @@ done:
      "ry)"},                                                                                \
     {"unwrapped_displacements", unwrapped_displacements, METH_VARARGS,                     \
      "unwrapped_displacements(pos0, img0, H0, rows0, pos1, img1, H1, rows1, u) -> any "     \
-     "reference image flag"},
+     "reference image flag"},                                                             \
+    {"frame_geometry", frame_geometry, METH_VARARGS,                                       \
+     "frame_geometry(pos, radii, rows1, rows2, branch, force, periodic, H, Hinv, shift, l, " \
+     "tolerance, absolute) -> (bad, first, largest overlap, finite flags)"},

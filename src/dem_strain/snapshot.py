@@ -593,12 +593,14 @@ class Snapshot:
         """Check the snapshot once; raise :class:`InputError` naming the problem."""
         if self.n_particles == 0:
             raise self.error("no particles")
-        if not _all_finite(self.positions):
+        # arrays found finite already (a LAMMPS runner frame checks them as it is built)
+        finite = self._cache.get("finite", ())
+        if "positions" not in finite and not _all_finite(self.positions):
             raise self.error("particle positions contain NaN or infinite values")
         if self.radii is not None:
             if len(self.radii) != self.n_particles:
                 raise self.error("radii and positions have different lengths")
-            if not _all_finite(self.radii):
+            if "radii" not in finite and not _all_finite(self.radii):
                 raise self.error("radii contain NaN or infinite values")
         if self.image is not None and len(self.image) != self.n_particles:
             raise self.error("image flags and positions have different lengths")
@@ -607,13 +609,15 @@ class Snapshot:
             raise self.error(f"duplicate particle id {int(vals[counts > 1][0])} "
                              f"({int((counts > 1).sum())} ids repeated)")
         c = self.contacts
-        if not _all_finite(c.force):
+        if "force" not in finite and not _all_finite(c.force):
             raise self.error("contact forces contain NaN or infinite values")
-        if c.branch is not None and not _all_finite(c.branch):
+        if (c.branch is not None and "branch" not in finite
+                and not _all_finite(c.branch)):
             raise self.error("contact branch vectors contain NaN or infinite values")
-        self_contact = c.id1 == c.id2
-        if np.any(self_contact):
-            raise self.error(f"contact of particle {int(c.id1[self_contact][0])} with itself")
+        if not self._cache.get("canonical_contacts"):  # canonical: id1 < id2 everywhere
+            self_contact = c.id1 == c.id2
+            if np.any(self_contact):
+                raise self.error(f"contact of particle {int(c.id1[self_contact][0])} with itself")
         self.contact_indices()
         self.contact_shifts()
         self._check_duplicate_contacts()

@@ -19,7 +19,8 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from .. import kernel
-from ..snapshot import WALL_NAMES, Cell, Contacts, Snapshot, WallBox, WallContacts
+from ..snapshot import (BRANCH_TOLERANCE, WALL_NAMES, Cell, Contacts, Snapshot, WallBox,
+                        WallContacts)
 
 # Image flags: 32-bit imageint packs 3 x 10 bits, each offset by 512 (LAMMPS lmptype.h).
 _IMGBITS, _IMGMASK, _IMGMAX = 10, 1023, 512
@@ -112,6 +113,7 @@ def build_frame(raw: Mapping[str, np.ndarray], meta: Mapping) -> Frame:
         snap._cache["id_table"] = (lo, None)
         if rows is not None:
             snap._cache["contact_indices"] = rows
+            _frame_geometry(snap)
     if canonical:
         snap._cache["canonical_contacts"] = True
     return Frame(snap, np.array(meta["pressure"], dtype=float), int(meta["natoms"]),
@@ -125,15 +127,18 @@ def blowup_reason(frame: Frame, max_overlap: float, kn: float | None) -> str | N
     beyond the elastic energy of every disk overlapping by that much (needs ``kn``)."""
     snap = frame.snapshot
     c = snap.contacts
-    if not np.all(np.isfinite(snap.positions)):
+    finite = snap._cache.get("finite", ())  # found finite as the frame was built
+    if "positions" not in finite and not np.all(np.isfinite(snap.positions)):
         return "non-finite positions"
-    if len(c) and not np.all(np.isfinite(c.force)):
+    if len(c) and "force" not in finite and not np.all(np.isfinite(c.force)):
         return "non-finite contact forces"
     if len(c) and snap.radii is not None and c.branch is not None:
-        # the snapshot's dense id table (LAMMPS ids are 1..N): a gather, no search; the
-        # analysis reuses the cached indices
-        i1, i2 = snap.contact_indices()
-        worst = _max_overlap(snap.radii, i1, i2, c.branch)
+        worst = snap._cache.get("max_overlap")
+        if worst is None:
+            # the snapshot's dense id table (LAMMPS ids are 1..N): a gather, no search;
+            # the analysis reuses the cached indices
+            i1, i2 = snap.contact_indices()
+            worst = _max_overlap(snap.radii, i1, i2, c.branch)
         if worst > max_overlap:
             return f"overlap {worst:.3g} of the smaller radius (limit {max_overlap:g})"
     ke = frame.kinetic_energy
@@ -144,6 +149,36 @@ def blowup_reason(frame: Frame, max_overlap: float, kn: float | None) -> str | N
             return (f"kinetic energy {ke:.3g} exceeds the elastic energy of all disks "
                     f"overlapping by {max_overlap:g} radii ({limit * snap.n_particles:.3g})")
     return None
+
+
+def _frame_geometry(snap: Snapshot) -> None:
+    """What validated() and blowup_reason() compute on the contacts, in one pass of the
+    compiled kernel while the frame's arrays are in cache, put in the snapshot's cache:
+    the image shifts (those of Snapshot.contact_shifts, the same numbers; left to it when a
+    branch vector is bad, so that it names the contact), the
+    largest overlap, and which arrays are finite. Nothing without the kernel."""
+    compiled = kernel.get()
+    c = snap.contacts
+    if compiled is None or c.branch is None:
+        return
+    i1, i2 = snap._cache["contact_indices"]
+    m = len(i1)
+    shifts = np.empty((m, 2), np.int64)
+    cell = snap.cell
+    bad, _, worst, flags = compiled.frame_geometry(
+        np.ascontiguousarray(snap.positions, np.float64),
+        b"" if snap.radii is None else np.ascontiguousarray(snap.radii, np.float64),
+        i1, i2, np.ascontiguousarray(c.branch, np.float64),
+        np.ascontiguousarray(c.force, np.float64), bool(cell.periodic),
+        np.ascontiguousarray(cell.matrix), np.ascontiguousarray(cell.inverse), shifts,
+        np.empty(0), BRANCH_TOLERANCE, 1e-9 * max(cell.lx, cell.ly))
+    if not bad:  # (no contact vectors kept: the contacts carry the branch vectors)
+        snap._cache["contact_shifts"] = shifts
+    if snap.radii is not None and m:
+        snap._cache["max_overlap"] = worst
+    snap._cache["finite"] = tuple(name for bit, name in ((1, "positions"), (2, "radii"),
+                                                          (4, "force"), (8, "branch"))
+                                  if flags & bit)
 
 
 def _max_overlap(radii: np.ndarray, i1: np.ndarray, i2: np.ndarray,
