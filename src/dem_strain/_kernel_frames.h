@@ -132,8 +132,9 @@ static PyObject *frame_contacts(PyObject *self, PyObject *args)
         key->fy = (f[1] + f[3]) * s;
         key->k = k;
     }
-    /* start[v] is now the end of id1 = lo + v's run: sort each run by (id2, branch, row) */
-    int canonical = 1, self_contact = 0;
+    /* start[v] is now the end of id1 = lo + v's run: sort each run by (id2, branch, row)
+     * and write it out while it is in cache */
+    int canonical = 1, self_contact = 0, in_range = n_ids > 0;
     int64_t run = 0;
     for (Py_ssize_t v = 0; v < range && !status; v++) {
         int64_t end = start[v], d = end - run;
@@ -150,41 +151,34 @@ static PyObject *frame_contacts(PyObject *self, PyObject *args)
                 keys[j + 1] = key;
             }
         }
-        const int64_t first = lo + v;
+        const int64_t first = lo + v, r1 = first - (int64_t)lo_id;
+        const int r1_ok = r1 >= 0 && r1 < n_ids;
         for (int64_t i = run; i < end; i++) {
-            if (keys[i].id2 == first)
+            const ContactKey *key = &keys[i];
+            if (key->id2 == first)
                 self_contact = 1;
-            if (i > run && keys[i].id2 == keys[i - 1].id2) {
+            if (i > run && key->id2 == keys[i - 1].id2) {
                 canonical = 0; /* a pair twice: only a finite branch orders it like numpy */
-                if (!(isfinite(keys[i].bx) && isfinite(keys[i].by) &&
-                      isfinite(keys[i - 1].bx) && isfinite(keys[i - 1].by)))
+                if (!(isfinite(key->bx) && isfinite(key->by) && isfinite(keys[i - 1].bx) &&
+                      isfinite(keys[i - 1].by)))
                     status = 1;
             }
+            id1[i] = first;
+            id2[i] = key->id2;
+            force[2 * i] = key->fx;
+            force[2 * i + 1] = key->fy;
+            branch[2 * i] = key->bx;
+            branch[2 * i + 1] = key->by;
+            const int64_t r2 = key->id2 - (int64_t)lo_id;
+            rows1[i] = r1;
+            rows2[i] = r2;
+            if (!(r1_ok && r2 >= 0 && r2 < n_ids))
+                in_range = 0;
         }
         run = end;
     }
-    if (!status) {
-        int in_range = n_ids > 0;
-        int64_t i = 0;
-        for (Py_ssize_t v = 0; v < range; v++) {
-            const int64_t first = lo + v;
-            for (; i < start[v]; i++) {
-                const ContactKey *key = &keys[i];
-                id1[i] = first;
-                id2[i] = key->id2;
-                force[2 * i] = key->fx;
-                force[2 * i + 1] = key->fy;
-                branch[2 * i] = key->bx;
-                branch[2 * i + 1] = key->by;
-                const int64_t r1 = first - (int64_t)lo_id, r2 = key->id2 - (int64_t)lo_id;
-                rows1[i] = r1;
-                rows2[i] = r2;
-                if (!(r1 >= 0 && r1 < n_ids && r2 >= 0 && r2 < n_ids))
-                    in_range = 0;
-            }
-        }
+    if (!status)
         flags = in_range | (canonical && !self_contact ? 2 : 0) | (self_contact ? 4 : 0);
-    }
     Py_END_ALLOW_THREADS
     ret = Py_BuildValue("ii", status, flags);
 done:
