@@ -268,3 +268,13 @@ def test_a_blown_up_frame_is_named_with_and_without_the_kernel():
         else:
             bad = blowup_reason(build_frame(raw, meta), 0.5, 1e4)
         assert bad is not None and bad.startswith("overlap 1.8 of the smaller radius")
+
+
+@needs_kernel
+def test_rows_with_a_non_zero_shift_by_the_kernel_equal_numpy():
+    rng = np.random.default_rng(15)
+    for e in (0, 1, 7, 2000):
+        a = rng.integers(-2, 3, (e, 2)) * (rng.random((e, 1)) < 0.1)
+        out = np.empty(e, np.int64)
+        k = compiled.nonzero_rows(np.ascontiguousarray(a, np.int64), out)
+        assert np.array_equal(out[:k], np.flatnonzero((a[:, 0] != 0) | (a[:, 1] != 0)))

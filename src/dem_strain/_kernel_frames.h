@@ -12,6 +12,7 @@
  *  prune_contacts  graph.prune in one call: degrees, the 2-core, the floating clusters.
  *  frame_geometry  contact_geometry, max_overlap and the finiteness checks of a frame in one
  *                  pass.
+ *  nonzero_rows    the edges with a non-zero image shift.
  *  tilt_fit_sums, unwrapped_displacements  the increment's box-flip fit and displacements
  *                  with image flags, one pass each.
  */
@@ -634,6 +635,32 @@ done:
     return ret;
 }
 
+/* nonzero_rows(a int64[2E], out int64[E]) -> k: the rows of an (E, 2) integer array with
+ * a non-zero entry (the edges crossing the cell: non-zero image shift), in order, in the
+ * first k entries of out; np.flatnonzero((a[:, 0] != 0) | (a[:, 1] != 0)) in one pass. */
+static PyObject *nonzero_rows(PyObject *self, PyObject *args)
+{
+    Py_buffer ab, ob;
+    if (!PyArg_ParseTuple(args, "y*w*", &ab, &ob))
+        return NULL;
+    PyObject *ret = NULL;
+    Py_ssize_t ne = ab.len / 16;
+    if (check_buffer(&ob, ne, 8, "out"))
+        goto done;
+    const int64_t *a = ab.buf;
+    int64_t *out = ob.buf;
+    Py_ssize_t k = 0;
+    for (Py_ssize_t e = 0; e < ne; e++) {
+        out[k] = e;
+        k += (a[2 * e] | a[2 * e + 1]) != 0;
+    }
+    ret = PyLong_FromSsize_t(k);
+done:
+    PyBuffer_Release(&ab);
+    PyBuffer_Release(&ob);
+    return ret;
+}
+
 #define FRAME_METHODS                                                                      \
     {"frame_contacts", frame_contacts, METH_VARARGS,                                       \
      "frame_contacts(pairs, forces, lo, n, id1, id2, force, branch, rows1, rows2) -> "     \
@@ -651,4 +678,5 @@ done:
      "reference image flag"},                                                             \
     {"frame_geometry", frame_geometry, METH_VARARGS,                                       \
      "frame_geometry(pos, radii, rows1, rows2, branch, force, periodic, H, Hinv, shift, l, " \
-     "tolerance, absolute) -> (bad, first, largest overlap, finite flags)"},
+     "tolerance, absolute) -> (bad, first, largest overlap, finite flags)"},              \
+    {"nonzero_rows", nonzero_rows, METH_VARARGS, "nonzero_rows(a, out) -> count"},

@@ -179,7 +179,13 @@ class Increment:
             dl = np.take(u, g.head, axis=0)  # u[head] - u[tail], one temporary, not two
             dl -= np.take(u, g.tail, axis=0)
         if dH.any():
-            crossing = np.flatnonzero((shift_unwrapped[:, 0] != 0) | (shift_unwrapped[:, 1] != 0))
+            if compiled is not None:  # the same rows, one pass
+                shift_unwrapped = np.ascontiguousarray(shift_unwrapped, np.int64)
+                crossing = np.empty(len(shift_unwrapped), np.int64)
+                crossing = crossing[:compiled.nonzero_rows(shift_unwrapped, crossing)]
+            else:
+                crossing = np.flatnonzero((shift_unwrapped[:, 0] != 0)
+                                          | (shift_unwrapped[:, 1] != 0))
             dl[crossing] += np.take(shift_unwrapped, crossing, axis=0) @ dH.T
         self._dl = dl
         self._u = u
