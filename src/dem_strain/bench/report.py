@@ -315,7 +315,8 @@ def markdown(r: dict, figs: list[str], json_name: str) -> str:
                  "y radius ix iy; `dump local` id1 id2 fx fy dx dy; 17 significant digits). "
                  "Each command is a fresh process, timed from start to exit: the interpreter, "
                  "the imports and the work. `analyze` is run "
-                 f"{r['files']['steady_runs']} times (median, and the slowest against it); "
+                 f"{r['files']['steady_runs']} times after one run not counted (median, and "
+                 "the slowest against it); "
                  "the pandas baseline is the **fastest** of its runs.\n")
         L.append("| scene | command | wall (s) | CPU (s) | system (s) | peak RSS (MB) |")
         L.append("| --- | --- | ---: | ---: | ---: | ---: |")

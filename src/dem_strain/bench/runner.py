@@ -276,9 +276,15 @@ def bench_files(n, repeat, steady_runs=10, cutoff=1.5) -> dict:
         log(f"files: {kind}, {n} disks")
         atoms, contacts = scene_dumps(kind, n)
         out_json = cache_dir() / f"analyze-out-{kind}.json"
-        analyze = repeated(lambda: child([str(BIN / "dem-strain"), "--quiet", "analyze",
-                                          "--atoms", str(atoms), "--contacts", str(contacts),
-                                          "--json", str(out_json)]), steady_runs)
+        run_analyze = lambda: child([str(BIN / "dem-strain"), "--quiet", "analyze",  # noqa: E731
+                                     "--atoms", str(atoms), "--contacts", str(contacts),
+                                     "--json", str(out_json)])
+        # one run first, not counted (as hyperfine's --warmup): the first process after the
+        # previous section pays for the page cache and the system's memory bookkeeping it
+        # left, which is the machine's state, not the command's steadiness
+        warmup = run_analyze()
+        analyze = repeated(run_analyze, steady_runs)
+        analyze["warmup_wall_s"] = warmup["process_wall_s"]
         pandas_ = repeated(lambda: child([PY, "-c", PANDAS_SCRIPT, str(atoms),
                                           str(contacts)]), repeat)
         api = repeated(lambda: child([PY, "-c", API_SCRIPT, str(atoms), str(contacts),
