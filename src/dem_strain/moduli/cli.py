@@ -21,8 +21,9 @@ def register(sub, studies) -> None:
         description="Bulk and shear moduli (Kruyt & Rothenburg 1996, eqs. 33-35) of the "
         "bonded network in a LAMMPS data file (Atoms + Bonds; periodic cell; rattlers "
         "allowed), with the contact law (31),(32), by an exact sparse linear solve, by "
-        "LAMMPS (bond_style bpm/rotational, rotations frozen) or by the heuristic theory "
-        "(52),(53); the theory (46)-(55) is always reported alongside.")
+        "LAMMPS (bond_style bpm/rotational, rotations frozen, or integrated with "
+        "--rotations) or by the heuristic theory (52),(53); the theory (46)-(55) is always "
+        "reported alongside.")
     p.add_argument("--data", required=True, help="LAMMPS data file with Atoms and Bonds")
     p.add_argument("--kn", type=float, required=True,
                    help="normal bond stiffness k_n (range [1e-100, 1e+100])")
