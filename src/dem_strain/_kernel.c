@@ -1220,6 +1220,29 @@ static inline int64_t round_to_int(double x)
     return (int64_t)nearbyint(x);
 }
 
+/* The image shift n = round(-Hinv r) of a contact whose separation is s = x2 - x1 and whose
+ * approximate vector is r (s + branch, or s), and l = s + H n, with snapshot._times'
+ * operations in its order (x a + b y; y d, + c x when c != 0): contact_geometry and
+ * frame_geometry get the same numbers. Hinv = (ia ib; ic id), H = (ha hb; hc hd). */
+static inline __attribute__((always_inline)) void
+image_shift(double ia, double ib, double ic, double id, double ha, double hb, double hc,
+            double hd, double sx, double sy, double rx, double ry, int64_t *nx, int64_t *ny,
+            double *lx, double *ly)
+{
+    double fx = rx * ia + ib * ry;
+    double fy = ry * id;
+    if (ic != 0.0)
+        fy += ic * rx;
+    *nx = round_to_int(-fx);
+    *ny = round_to_int(-fy);
+    double tx = (double)*nx * ha + hb * (double)*ny;
+    double ty = (double)*ny * hd;
+    if (hc != 0.0)
+        ty += hc * (double)*nx;
+    *lx = sx + tx;
+    *ly = sy + ty;
+}
+
 /* contact_geometry(pos float64[2N], i1 int64[M], i2 int64[M], branch float64[2M] or empty,
  *                  periodic, H float64[4], Hinv float64[4], shift out int64[2M], l out
  *                  float64[2M] or empty, tolerance, absolute) -> (number of bad branch
@@ -1272,18 +1295,7 @@ static PyObject *contact_geometry(PyObject *self, PyObject *args)
                 ry = sy + br[2 * k + 1];
             }
             /* as snapshot._times: x a + b y; y d (+ c x when c != 0) */
-            double fx = rx * ia + ib * ry;
-            double fy = ry * id;
-            if (ic != 0.0)
-                fy += ic * rx;
-            nx = round_to_int(-fx);
-            ny = round_to_int(-fy);
-            double tx = (double)nx * ha + hb * (double)ny;
-            double ty = (double)ny * hd;
-            if (hc != 0.0)
-                ty += hc * (double)nx;
-            lx = sx + tx;
-            ly = sy + ty;
+            image_shift(ia, ib, ic, id, ha, hb, hc, hd, sx, sy, rx, ry, &nx, &ny, &lx, &ly);
         }
         sh[2 * k] = nx;
         sh[2 * k + 1] = ny;

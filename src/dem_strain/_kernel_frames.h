@@ -583,18 +583,7 @@ static PyObject *frame_geometry(PyObject *self, PyObject *args)
         double lx = sx, ly = sy;
         if (periodic) {
             double rx = sx + br[2 * k], ry = sy + br[2 * k + 1];
-            double fx = rx * ia + ib * ry;
-            double fy = ry * id;
-            if (ic != 0.0)
-                fy += ic * rx;
-            nx = round_to_int(-fx);
-            ny = round_to_int(-fy);
-            double tx = (double)nx * ha + hb * (double)ny;
-            double ty = (double)ny * hd;
-            if (hc != 0.0)
-                ty += hc * (double)nx;
-            lx = sx + tx;
-            ly = sy + ty;
+            image_shift(ia, ib, ic, id, ha, hb, hc, hd, sx, sy, rx, ry, &nx, &ny, &lx, &ly);
         }
         sh[2 * k] = nx;
         sh[2 * k + 1] = ny;
