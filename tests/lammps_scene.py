@@ -6,6 +6,14 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+# The box of the two-disk bond-style tests: 2D, periodic, bpm/sphere atoms with room for one
+# bond each, bonded pairs excluded from pair forces (the disks are created by each test).
+BONDED_PAIR_BOX = ["units lj", "dimension 2", "boundary p p p", "atom_style bpm/sphere",
+                   "special_bonds lj/coul 0 1 1", "comm_modify vel yes cutoff 3.0",
+                   "region box block -5 5 -5 5 -0.5 0.5",
+                   "create_box 1 box bond/types 1 extra/bond/per/atom 2 "
+                   "extra/special/per/atom 2"]
+
 DECK = """
 units           lj
 dimension       2

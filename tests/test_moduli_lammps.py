@@ -18,6 +18,7 @@ from dem_strain.moduli import theory
 from dem_strain.protocols.decks import deck_path
 from dem_strain.readers.datafile import read_data
 from dem_strain.strain import Increment
+from lammps_scene import BONDED_PAIR_BOX
 
 lammps_env = pytest.importorskip("dem_strain.lammps_env")
 try:
@@ -33,11 +34,7 @@ def _two_disks(displacement, kn=2.0, kt=0.7):
     the tallied bond energy."""
     lmp = lammps.lammps(cmdargs=["-log", "none", "-screen", "none"])
     try:
-        for c in ["units lj", "dimension 2", "boundary p p p", "atom_style bpm/sphere",
-                  "special_bonds lj/coul 0 1 1", "comm_modify vel yes cutoff 3.0",
-                  "region box block -5 5 -5 5 -0.5 0.5",
-                  "create_box 1 box bond/types 1 extra/bond/per/atom 2 "
-                  "extra/special/per/atom 2",
+        for c in [*BONDED_PAIR_BOX,
                   "create_atoms 1 single 0 0 0", "create_atoms 1 single 1.0 0 0",
                   "set group all diameter 1.0", "set group all density/disc 1.0",
                   "pair_style zero 1.0", "pair_coeff * *",
@@ -101,11 +98,7 @@ def test_fact_bpm_rotational_angle_error_is_within_acos_resolution(mode):
     d = np.concatenate([rng.uniform(0, 3e-7, 120), rng.uniform(0, 3e-5, 30)])
     err = []
     try:
-        for c in ["units lj", "dimension 2", "boundary p p p", "atom_style bpm/sphere",
-                  "special_bonds lj/coul 0 1 1", "comm_modify vel yes cutoff 3.0",
-                  "region box block -5 5 -5 5 -0.5 0.5",
-                  "create_box 1 box bond/types 1 extra/bond/per/atom 2 "
-                  "extra/special/per/atom 2",
+        for c in [*BONDED_PAIR_BOX,
                   f"create_atoms 1 single {float(p1[0])!r} {float(p1[1])!r} 0",
                   f"create_atoms 1 single {float(p2[0])!r} {float(p2[1])!r} 0",
                   "set group all diameter 1.0", "set group all density/disc 1.0",

@@ -15,6 +15,7 @@ skip_module_without_lammps()
 
 from dem_strain.cli import main  # noqa: E402
 from dem_strain.lammps_env import import_lammps  # noqa: E402
+from lammps_scene import BONDED_PAIR_BOX
 
 
 def _two_disks(shift_y, w1, w2, kn=2.0, ks=0.7, kb=0.0, d1=1.0, d2=0.6):
@@ -24,11 +25,7 @@ def _two_disks(shift_y, w1, w2, kn=2.0, ks=0.7, kb=0.0, d1=1.0, d2=0.6):
     lammps = import_lammps()
     lmp = lammps.lammps(cmdargs=["-log", "none", "-screen", "none"])
     try:
-        for c in ["units lj", "dimension 2", "boundary p p p", "atom_style bpm/sphere",
-                  "special_bonds lj/coul 0 1 1", "comm_modify vel yes cutoff 3.0",
-                  "region box block -5 5 -5 5 -0.5 0.5",
-                  "create_box 1 box bond/types 1 extra/bond/per/atom 2 "
-                  "extra/special/per/atom 2",
+        for c in [*BONDED_PAIR_BOX,
                   "create_atoms 1 single 0 0 0", "create_atoms 1 single 1.0 0 0",
                   f"set atom 1 diameter {d1}", f"set atom 2 diameter {d2}",
                   "set group all density/disc 1.0", "pair_style zero 1.0", "pair_coeff * *",
