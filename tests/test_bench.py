@@ -50,10 +50,14 @@ def test_scene_cache_round_trip(cache):
 
 
 def test_snapshot_and_reference_tasks_in_process():
-    a = Namespace(kind="lattice", n=300, seed=0)
+    a = Namespace(kind="lattice", n=300, seed=0, frames=3)
     out = tasks.task_snapshot(a)
     assert out["increment_vs_cell"] < 1e-13 and out["identity_residual"] < 1e-12
     assert set(out["parts_s"]) == {"validate", "network", "stress+identity", "increment"}
+    # the first frame apart, the figures the median of the two after it
+    assert out["frames"] == 3 and out["steady_frames"] == 2 and len(out["all_cpu_s"]) == 3
+    assert out["first_frame"]["cpu_s"] == out["all_cpu_s"][0]
+    assert min(out["all_cpu_s"][1:]) <= out["cpu_s"] <= max(out["all_cpu_s"][1:])
     ref = tasks.task_reference(a)
     assert ref["max_polygon_vector_difference"] < 1e-12
 
@@ -117,9 +121,9 @@ def _fake_results():
 def test_report_marks_targets_and_writes_figures(tmp_path):
     r = _fake_results()
     targets = {t["target"]: t for t in report._targets(r)}
-    assert targets["10^6 disks from memory, one core: CPU time"]["met"] is True
+    assert targets["10^6 disks from memory, one core: CPU time per frame of a trajectory"]["met"] is True
     assert targets["fast / reference speed-up at 10^5"]["met"] is True
-    assert targets["10^6 disks from memory, one core: CPU time"]["limit"] == 0.5
+    assert targets["10^6 disks from memory, one core: CPU time per frame of a trajectory"]["limit"] == 0.5
     assert targets["steady: slowest / median of 10 `analyze` runs, delaunay"]["met"] is False
     name = ("`analyze` / fastest pandas parse `sep=' '` of both files, whole processes, "
             "200000 disks, lattice")
@@ -128,7 +132,7 @@ def test_report_marks_targets_and_writes_figures(tmp_path):
     figs = plot_benchmarks(r, tmp_path / "bench")
     assert "scale.png" in figs and (tmp_path / "bench" / "scale.png").stat().st_size > 1000
     text = report.markdown(r, figs, "b.json")
-    assert "| 10^6 disks from memory, one core: CPU time | 0.45 s" in text
+    assert "| 10^6 disks from memory, one core: CPU time per frame of a trajectory | 0.45 s" in text
     assert "analyze / pandas **1.25x**" in text and "files.png" in figs
     assert "not installed" in text and "Growth law" in text
 

@@ -59,9 +59,14 @@ def _targets(r: dict) -> list[dict]:
         sys_part = (f"; of the CPU time {big['frame_sys_s']:.2f} s system "
                     f"({big['frame_minor_faults']:.0f} page faults)"
                     if "frame_sys_s" in big else "")
-        add("10^6 disks from memory, one core: CPU time", big["cpu_s"], 0.5, "<=", " s",
-            f"wall {big['wall_s']:.2f} s on the shared machine; "
-            + ", ".join(f"{k} {v:.2f} s" for k, v in parts.items()) + sys_part)
+        first = big.get("first_frame")
+        first_part = (f"; the first frame of the process (fresh memory): CPU "
+                      f"{first['cpu_s']:.2f} s, {first['frame_sys_s']:.2f} s of it system "
+                      f"({first['frame_minor_faults']:.0f} page faults)" if first else "")
+        add("10^6 disks from memory, one core: CPU time per frame of a trajectory"
+            + (f" (median of frames 2-{big['frames']})" if first else ""), big["cpu_s"], 0.5,
+            "<=", " s", f"wall {big['wall_s']:.2f} s on the shared machine; "
+            + ", ".join(f"{k} {v:.2f} s" for k, v in parts.items()) + sys_part + first_part)
         add("10^6 disks from memory: peak memory of the process", big["process_peak_mb"] / 1024,
             1.0, "<=", " GB")
     else:
@@ -299,7 +304,12 @@ def markdown(r: dict, figs: list[str], json_name: str) -> str:
                  "dem_strain.bench.tasks make-scene`), the new one as a reader hands it over "
                  "(nothing validated or cached), so the process peak is what a trajectory "
                  "holds: the interpreter and imports (~90 MB), both snapshots, the previous "
-                 "frame's network, and the frame's own work.")
+                 "frame's network, and the frame's own work. Each size analyses that frame "
+                 "three times, loaded afresh each time as a trajectory's frames are: the "
+                 "times are the median of the second and third (a trajectory's per-frame "
+                 "cost: memory the frame before freed is reused), and the first frame of "
+                 "the process, which pays for the system zeroing fresh pages, is reported "
+                 "apart in the targets.")
         L.append("- Columns after wall: CPU seconds of each part. \"stress, identity, "
                  "fabric\" is `analyze_frame` (stress (8), (4), identity (25), fabric and "
                  "anisotropy); at small N it is mostly the one-off import of the fabric "

@@ -3,11 +3,12 @@
 ``python -m dem_strain.bench.tasks TASK [options]`` prints one JSON line. Tasks:
 
 * ``make-scene --kind K --n N``: build (and cache) a scene and its next frame; no timing.
-* ``snapshot --kind K --n N``: one frame from memory: validate, network, stress (8) and (4),
-  identity (25), and the increment (19) from the scene to its next frame (both loaded from
-  the cache): the steady per-frame work of a trajectory. Times are wall and process CPU
-  seconds of that work alone (with its page faults and system time); the peak memory is
-  the process's.
+* ``snapshot --kind K --n N [--frames F]``: frames from memory: validate, network, stress
+  (8) and (4), identity (25), and the increment (19) from the scene to its next frame (both
+  loaded from the cache), F times (default 3): the per-frame work of a trajectory. Times are
+  wall and process CPU seconds of that work alone (with its page faults and system time),
+  the median of the frames after the first (steady), the first frame apart; the peak memory
+  is the process's.
 * ``reference --kind K --n N``: the fast and the networkx/shapely tessellation of the same
   snapshot, and the largest difference of their polygon vectors.
 * ``pandas --atoms A --contacts C``: plain pandas parsing of the two files (the baseline).
@@ -24,6 +25,7 @@ import argparse
 import resource
 import sys
 import time
+from statistics import median
 
 from ..reports import strict_json
 
@@ -39,20 +41,14 @@ def task_make_scene(a) -> dict:
     return {"n_particles": s.n_particles, "n_contacts": s.n_contacts}
 
 
-def task_snapshot(a) -> dict:
-    """One frame of a trajectory from memory. Both frames come from the scene cache (written
-    by ``make-scene``), so the process holds what a trajectory holds when the frame starts
-    (the previous snapshot and its network, the new snapshot as a reader makes it: nothing
-    validated or cached) and its peak memory is that plus the frame's own work."""
+def _frame_work(prev, cur) -> dict:
+    """The per-frame work of a trajectory on snapshot ``cur`` (as a reader hands it over)
+    after ``prev`` (the previous frame's network): validate, network, stress and identity,
+    increment. Wall and CPU seconds of each part, page faults and system time."""
     import numpy as np
     from ..network import ContactNetwork
     from ..strain import Increment
     from ..trajectory import analyze_frame
-    from .scenes import next_frame, scene
-    ref = scene(a.kind, a.n, a.seed).validated()
-    prev = ContactNetwork().compute(ref)
-    cur = next_frame(a.kind, a.n, a.seed)
-    base_mb = _peak_mb()
     clock = time.perf_counter, time.process_time
     ru0 = resource.getrusage(resource.RUSAGE_SELF)
     stamps = [tuple(c() for c in clock)]
@@ -73,10 +69,42 @@ def task_snapshot(a) -> dict:
             "parts_s": {k: stamps[i + 1][0] - stamps[i][0] for i, k in enumerate(names)},
             "parts_cpu_s": {k: stamps[i + 1][1] - stamps[i][1] for i, k in enumerate(names)},
             "n_rattlers": frame.n_rattlers, "identity_residual": frame.identity_residual,
-            "increment_vs_cell": err, "peak_before_mb": base_mb, "peak_mb": _peak_mb(),
+            "increment_vs_cell": err,
             # the frame's own page faults and system time (the system zeroing fresh pages)
             "frame_minor_faults": ru1.ru_minflt - ru0.ru_minflt,
             "frame_sys_s": ru1.ru_stime - ru0.ru_stime}
+
+
+def task_snapshot(a) -> dict:
+    """Frames of a trajectory from memory. The scene and its next frame come from the scene
+    cache (written by ``make-scene``): the process holds what a trajectory holds when a frame
+    starts (the previous snapshot and its network, the new snapshot as a reader makes it:
+    nothing validated or cached). The new snapshot is analysed ``a.frames`` times, each time
+    loaded afresh, as the frames of a trajectory are. The first frame of a process pays for
+    fresh memory (the system zeroing the pages it touches first); the later ones reuse the
+    memory the frame before freed (glibc keeps it, see ``kernel.py``), as every frame of a
+    trajectory but its first does. The figures are the median of the frames after the first
+    (the steady per-frame cost), and ``first_frame`` is the first; the peak memory is the
+    process's over all frames."""
+    from ..network import ContactNetwork
+    from .scenes import next_frame, scene
+    ref = scene(a.kind, a.n, a.seed).validated()
+    prev = ContactNetwork().compute(ref)
+    base_mb = _peak_mb()
+    runs = []
+    for _ in range(max(a.frames, 1)):
+        runs.append(_frame_work(prev, next_frame(a.kind, a.n, a.seed)))
+    first, steady = runs[0], runs[1:] or runs[:1]
+    out = {k: first[k] for k in ("n_particles", "n_contacts", "n_rattlers",
+                                 "identity_residual", "increment_vs_cell")}
+    for key in ("wall_s", "cpu_s", "frame_minor_faults", "frame_sys_s"):
+        out[key] = median(r[key] for r in steady)
+    for key in ("parts_s", "parts_cpu_s"):
+        out[key] = {k: median(r[key][k] for r in steady) for k in first[key]}
+    out.update(frames=len(runs), steady_frames=len(steady), first_frame=first,
+               all_cpu_s=[r["cpu_s"] for r in runs], peak_before_mb=base_mb,
+               peak_mb=_peak_mb())
+    return out
 
 
 def task_reference(a) -> dict:
@@ -253,6 +281,8 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=int, default=0)
     p.add_argument("--cutoff", type=float, default=1.5)
     p.add_argument("--sample", type=int, default=8)
+    p.add_argument("--frames", type=int, default=3,
+                   help="snapshot: frames analysed (the first, then the steady ones)")
     a = p.parse_args(argv)
     print(strict_json(TASKS[a.task](a), indent=None), end="")
     return 0
