@@ -114,6 +114,9 @@ def _insitu_note(ins: dict) -> str:
         note += (f", of which making the frames (LAMMPS computes, frame, blow-up check) "
                  f"{100 * ins['10-extract']['cpu_overhead']:.0f} %")
     note += f"; analysis {1e3 * k['analysis_per_frame_s']:.1f} ms per frame"
+    if k.get("all_overhead"):
+        note += ("; each round against its bare run: "
+                 + ", ".join(f"{100 * x:+.0f} %" for x in k["all_overhead"]))
     loads = (ins.get("0", {}).get("all_load_1min_at_end", [])
              + k.get("all_load_1min_at_end", []))
     if loads:
@@ -461,7 +464,12 @@ def markdown(r: dict, figs: list[str], json_name: str) -> str:
                  f"`shear.in` and one `run {lam['steps']}` with "
                  "`LammpsRun.run(steps, analyze_every=k, callback=...)`; the callback does "
                  "the full per-frame analysis (network, stress, identity, increment from the "
-                 "previous frame). Bare = the same run without extraction.\n")
+                 "previous frame). Bare = the same run without extraction. The runs are "
+                 "interleaved, round after round (every mode once per round; the bare run "
+                 "and k = 10 in the callback two rounds more), so a drift of the machine "
+                 "falls on all modes alike: wall and CPU are medians over the rounds, and "
+                 "the added time is the median over the rounds of the run's time over the "
+                 "bare run's of the same round.\n")
         L.append("| k | wall (s) | CPU (s) | frames | added wall time | added CPU | "
                  "analysis per frame (s) |")
         L.append("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")

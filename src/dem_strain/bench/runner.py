@@ -386,29 +386,47 @@ def _insitu(restart, steps, every, ranks=1, dump_every=None, dump_dir=None,
     return out
 
 
+# Extra rounds of the bare run and the target's callback run in the in-situ section.
+INSITU_EXTRA_ROUNDS = 2
+
+
 def bench_lammps(n, steps, everies, repeat, mpi_every, strain_steps, strain_dump) -> dict:
     log(f"lammps: preparing {n} disks (cached)")
     r = child([PY, "-m", "dem_strain.bench.insitu", "--prepare", str(n)])
     restart = r["restart"]
     res = {"n": n, "steps": steps, "restart": Path(restart).name}
-    insitu = {}
-    for k in [0] + list(everies):
-        log(f"in-situ every {k or 'bare'}")
-        insitu[str(k)] = repeated(lambda: _insitu(restart, steps, k), repeat)
     e = mpi_every
-    # the callback mode's extraction alone; the worker mode (LammpsRun.run(..., worker=...)),
-    # with the analysis and with the hand-over alone
-    modes = {f"{e}-extract": {"extract_only": True}, f"{e}-worker": {"worker": True},
-             f"{e}-worker-extract": {"worker": True, "extract_only": True}}
-    for key, kw in modes.items():
-        log(f"in-situ every {e}, {key.split('-', 1)[1]}")
-        insitu[key] = repeated(lambda: _insitu(restart, steps, e, **kw), repeat)
-    bare = insitu["0"]["wall_s"]
-    for k in list(everies) + list(modes):
-        insitu[str(k)]["overhead"] = insitu[str(k)]["wall_s"] / bare - 1.0
-        insitu[str(k)]["cpu_overhead"] = insitu[str(k)]["cpu_s"] / insitu["0"]["cpu_s"] - 1.0
-        insitu[str(k)]["analysis_per_frame_s"] = insitu[str(k)]["analysis_s"] / \
-            max(insitu[str(k)]["frames"], 1)
+    # every k in the callback; the callback mode's extraction alone; the worker mode
+    # (LammpsRun.run(..., worker=...)), with the analysis and with the hand-over alone
+    modes = {"0": (0, {})}
+    modes.update({str(k): (k, {}) for k in everies})
+    modes.update({f"{e}-extract": (e, {"extract_only": True}),
+                  f"{e}-worker": (e, {"worker": True}),
+                  f"{e}-worker-extract": (e, {"worker": True, "extract_only": True})})
+    # Interleaved: round after round, each mode once, so a drift of the machine between
+    # minutes (+-30 % on the VMs this was measured on) falls on every mode alike; the bare
+    # run and the callback every mpi_every steps (the target) get INSITU_EXTRA_ROUNDS more.
+    # The overhead of a mode is the median over the rounds of its wall time over the bare
+    # run's of the same round.
+    runs = {key: [] for key in modes}
+    for rnd in range(repeat + INSITU_EXTRA_ROUNDS):
+        for key, (k, kw) in modes.items():
+            if rnd >= repeat and key not in ("0", str(e)):
+                continue
+            log(f"in-situ round {rnd + 1}: every {k or 'bare'}"
+                f"{' ' + key.split('-', 1)[1] if '-' in key else ''}")
+            runs[key].append(_insitu(restart, steps, k, **kw))
+    insitu = {key: summarized(r) for key, r in runs.items()}
+    bare_runs = runs["0"]
+    for key in modes:
+        if key == "0":
+            continue
+        pairs = list(zip(runs[key], bare_runs))
+        insitu[key]["overhead"] = median(a["wall_s"] / b["wall_s"] for a, b in pairs) - 1.0
+        insitu[key]["cpu_overhead"] = median(a["cpu_s"] / b["cpu_s"] for a, b in pairs) - 1.0
+        insitu[key]["all_overhead"] = [a["wall_s"] / b["wall_s"] - 1.0 for a, b in pairs]
+        insitu[key]["analysis_per_frame_s"] = insitu[key]["analysis_s"] / \
+            max(insitu[key]["frames"], 1)
     res["insitu"] = insitu
     # MPI
     mpi = {"available": shutil.which("mpiexec", path=str(BIN)) is not None}
