@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 from argparse import Namespace
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -66,6 +68,8 @@ def test_child_reports_json_time_and_peak_memory():
     out = runner.task("make-scene", "--n", "100")
     assert out["n_particles"] > 50
     assert out["process_peak_mb"] > 10 and out["process_wall_s"] > 0
+    if Path("/proc/stat").exists():  # the hypervisor's share of the run, both cores
+        assert 0 <= out["process_steal_s"] <= 2 * out["process_wall_s"] + 0.05
     with pytest.raises(runner.ChildError):
         runner.child([runner.PY, "-c", "raise SystemExit(3)"])
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from statistics import median
 
 import numpy as np
 
@@ -133,6 +134,12 @@ def _steady_note(f: dict) -> str:
                      f"{max(a['all_process_sys_s']):.2f} s")
     if "steady_cpu" in f:
         parts.append(f"CPU time slowest / median {f['steady_cpu']:.2f}x")
+    steal = a.get("all_process_steal_s")
+    walls = a.get("all_process_wall_s")
+    if steal and walls and len(steal) == len(walls):
+        slowest = max(range(len(walls)), key=walls.__getitem__)
+        parts.append(f"CPU time taken by the hypervisor (steal, both cores) during the "
+                     f"slowest run {steal[slowest]:.2f} s, median run {median(steal):.2f} s")
     if "all_load_1min_at_end" in a:
         parts.append(f"1-min load {min(a['all_load_1min_at_end']):.1f}-"
                      f"{max(a['all_load_1min_at_end']):.1f}")

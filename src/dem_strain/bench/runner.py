@@ -41,6 +41,7 @@ def child(cmd: list[str], env: dict | None = None, timeout: float = 3600.0,
     full_env.update(ONE_THREAD)
     if env:
         full_env.update(env)
+    steal0 = steal_seconds()
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=full_env,
                             cwd=cwd, text=True)
@@ -57,6 +58,7 @@ def child(cmd: list[str], env: dict | None = None, timeout: float = 3600.0,
         t.start()
     _, status, ru = os.wait4(proc.pid, 0)
     wall = time.perf_counter() - t0
+    steal1 = steal_seconds()
     for t in threads:
         t.join(timeout=10)
     proc.returncode = os.waitstatus_to_exitcode(status)
@@ -76,7 +78,20 @@ def child(cmd: list[str], env: dict | None = None, timeout: float = 3600.0,
     data["process_peak_mb"] = ru.ru_maxrss / 1024.0
     data["process_minflt"] = ru.ru_minflt
     data["load_1min_at_end"] = os.getloadavg()[0]
+    if steal0 is not None and steal1 is not None:
+        data["process_steal_s"] = steal1 - steal0
     return data
+
+
+def steal_seconds() -> float | None:
+    """CPU seconds the hypervisor took from this VM so far, all cores summed (the steal
+    column of /proc/stat's cpu line); None where there is no such file."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
 
 
 def task(*args: str, env: dict | None = None) -> dict:
@@ -101,7 +116,7 @@ def summarized(runs: list[dict]) -> dict:
     med["runs"] = len(runs)
     med["all_wall_s"] = [r.get("wall_s", r.get("process_wall_s")) for r in runs]
     for key in ("process_wall_s", "process_cpu_s", "process_sys_s", "process_minflt",
-                "load_1min_at_end"):
+                "process_steal_s", "load_1min_at_end"):
         if all(key in r for r in runs):
             med[f"all_{key}"] = [r[key] for r in runs]
     return med
