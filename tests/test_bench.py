@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 from argparse import Namespace
-
 from pathlib import Path
 
 import numpy as np
