@@ -12,8 +12,10 @@ import pytest
 
 from dem_strain import kernel
 from dem_strain.errors import InputError
-from dem_strain.protocols.frames import (_frame_contacts, _max_overlap, blowup_reason,
+from dem_strain.protocols.frames import (_frame_contacts, _frame_contacts_geometry,
+                                         _frame_geometry, _max_overlap, blowup_reason,
                                          build_frame, canonical_contacts)
+from dem_strain.snapshot import Cell, Snapshot
 
 compiled = kernel.get()
 needs_kernel = pytest.mark.skipif(compiled is None, reason="compiled kernel not built")
@@ -109,6 +111,55 @@ def test_what_the_frame_kernel_declines_goes_the_numpy_way():
         assert rows is None and not canonical
         for name in ("id1", "id2", "force", "branch"):
             assert np.array_equal(getattr(got, name), getattr(want, name), equal_nan=True)
+
+
+@needs_kernel
+@pytest.mark.parametrize("n_ids,m,lo,repeats,self_contact,periodic,tilt", [
+    (500, 1400, 1, 0, False, True, 0.0), (500, 1400, 1, 40, False, True, 3.1),
+    (300, 900, 1000, 0, False, False, 0.0), (300, 900, 1, 0, True, True, -2.0),
+    (50, 3, 7, 0, False, True, 0.0), (20, 300, 1, 30, False, True, 0.5),
+    (40, 0, 1, 0, False, True, 0.0)])
+def test_one_pass_frame_kernel_equals_the_two_kernels(n_ids, m, lo, repeats, self_contact,
+                                                      periodic, tilt):
+    """frame_contacts_geometry = frame_contacts, then frame_geometry on the snapshot: the
+    same arrays to the bit, the same cache entries (shifts, largest overlap, finiteness),
+    with bad branch vectors (not cached), a NaN force and NaN radius among them."""
+    rng = np.random.default_rng(n_ids + m + repeats + int(periodic))
+    pairs, forces = _raw_rows(rng, n_ids, m, lo, repeats, self_contact)
+    cell = Cell.from_bounds(0.0, 17.0, -1.0, 12.0, tilt, periodic=periodic)
+    x = rng.uniform(-5.0, 20.0, (n_ids, 2))
+    radius = rng.uniform(0.4, 0.6, n_ids)
+    if len(pairs) > 10:
+        forces[5, 4] += 100.0  # a branch vector off the positions
+        forces[6, 1] = np.nan
+        radius[3] = np.nan
+    for radii in (radius, None):
+        got = _frame_contacts_geometry(pairs, forces, lo, x, radii, cell)
+        assert got is not None
+        contacts, rows, canonical, cache = got
+        want, want_rows, want_canonical = _frame_contacts(pairs, forces, lo, n_ids)
+        for name in ("id1", "id2", "force", "branch"):
+            assert _same(getattr(contacts, name), getattr(want, name)), name
+        assert _same(rows[0], want_rows[0]) and _same(rows[1], want_rows[1])
+        assert canonical == want_canonical
+        snap = Snapshot(cell, np.arange(lo, lo + n_ids), x, want, radii=radii)
+        snap._cache["contact_indices"] = want_rows
+        _frame_geometry(snap)
+        want_cache = {k: snap._cache[k] for k in ("finite", "contact_shifts", "max_overlap")
+                      if k in snap._cache}
+        assert set(cache) == set(want_cache)
+        assert cache["finite"] == want_cache["finite"]
+        if "contact_shifts" in cache:
+            assert _same(cache["contact_shifts"], want_cache["contact_shifts"])
+        if "max_overlap" in cache:
+            assert np.array_equal(cache["max_overlap"], want_cache["max_overlap"],
+                                  equal_nan=True)
+    # an id outside the atoms' range, or not finite: declined, for the two-step path
+    for bad in (lo + n_ids, lo - 1, np.nan):
+        if len(pairs):
+            beyond = pairs.copy()
+            beyond[len(pairs) // 2, 1] = bad
+            assert _frame_contacts_geometry(beyond, forces, lo, x, radius, cell) is None
 
 
 @needs_kernel

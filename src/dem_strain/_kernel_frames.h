@@ -190,6 +190,201 @@ done:
     return ret;
 }
 
+/* frame_contacts_geometry(pairs float64[2M], forces float64[6M], lo, pos float64[2n],
+ *                         radii float64[n] or empty, periodic, H float64[4], Hinv float64[4],
+ *                         tolerance, absolute, id1 out int64[M], id2 out int64[M], force
+ *                         out float64[2M], branch out float64[2M], rows1 out int64[M], rows2
+ *                         out int64[M], shift out int64[2M])
+ *   -> (status, flags, bad, first, worst)
+ *
+ * frame_contacts and frame_geometry in one call, for a frame whose atoms are the ids lo ..
+ * lo + n - 1 in row order (pos and radii sorted by id): the same outputs, operation for
+ * operation (the same numbers to the bit), in three passes over the contacts instead of
+ * five and one call instead of two. Every id must lie in lo .. lo + n - 1 (then the
+ * counting sort's range is the atoms' and every row is in range: no separate scans);
+ * status 1 when one does not, or is not finite, or a repeated pair has a non-finite
+ * branch: nothing is written that the caller may use, and it takes the two-kernel (or
+ * numpy) path, which names the problem. flags: 2 = canonical (id1 < id2, no pair twice),
+ * 4 = a contact joins a particle to itself, and frame_geometry's finite flags shifted by 4
+ * (16 = every position finite, 32 = every radius, 64 = every force, 128 = every branch).
+ * bad / first / worst: frame_geometry's (the bad branch vectors' count, the first one, the
+ * largest overlap / smaller radius: NaN if any is, -inf without contacts or radii). */
+static PyObject *frame_contacts_geometry(PyObject *self, PyObject *args)
+{
+    Py_buffer pb, fb, xb, qb, Hb, Ib, ab, bb, ob, rb, r1b, r2b, sb;
+    long long lo_id;
+    int periodic;
+    double tol, abs_tol;
+    if (!PyArg_ParseTuple(args, "y*y*Ly*y*py*y*ddw*w*w*w*w*w*w*", &pb, &fb, &lo_id, &xb, &qb,
+                          &periodic, &Hb, &Ib, &tol, &abs_tol, &ab, &bb, &ob, &rb, &r1b, &r2b,
+                          &sb))
+        return NULL;
+    Py_buffer *all[] = {&pb, &fb, &xb, &qb, &Hb, &Ib, &ab, &bb, &ob, &rb, &r1b, &r2b, &sb};
+    PyObject *ret = NULL;
+    Py_ssize_t m = pb.len / 16, n = xb.len / 16;
+    int64_t *start = NULL;
+    ContactKey *keys = NULL;
+    const int has_radii = qb.len != 0;
+    if (check_buffer(&fb, 6 * m, 8, "forces") || (has_radii && check_buffer(&qb, n, 8, "radii")) ||
+        check_buffer(&Hb, 4, 8, "H") || check_buffer(&Ib, 4, 8, "Hinv") ||
+        check_buffer(&ab, m, 8, "id1") || check_buffer(&bb, m, 8, "id2") ||
+        check_buffer(&ob, 2 * m, 8, "force") || check_buffer(&rb, 2 * m, 8, "branch") ||
+        check_buffer(&r1b, m, 8, "rows1") || check_buffer(&r2b, m, 8, "rows2") ||
+        check_buffer(&sb, 2 * m, 8, "shift"))
+        goto done;
+    if (n <= 0) {
+        ret = Py_BuildValue("iinnd", 1, 0, (Py_ssize_t)0, (Py_ssize_t)-1, -INFINITY);
+        goto done;
+    }
+    const double *pairs = pb.buf, *fr = fb.buf, *pos = xb.buf, *radii = qb.buf;
+    const double *H = Hb.buf, *Hi = Ib.buf;
+    int64_t *id1 = ab.buf, *id2 = bb.buf, *rows1 = r1b.buf, *rows2 = r2b.buf, *sh = sb.buf;
+    double *force = ob.buf, *branch = rb.buf;
+    /* ids as exact doubles: lo .. lo + n - 1, compared as doubles (NaN fails) */
+    const double dlo = (double)lo_id, dhi = (double)lo_id + (double)(n - 1);
+    if (!(fabs(dlo) < 9007199254740992.0 && fabs(dhi) < 9007199254740992.0)) {
+        ret = Py_BuildValue("iinnd", 1, 0, (Py_ssize_t)0, (Py_ssize_t)-1, -INFINITY);
+        goto done;
+    }
+    start = scratch(((size_t)n + 1) * sizeof(int64_t), 1);
+    keys = scratch(sizeof(ContactKey) * (size_t)(m ? m : 1), 0);
+    if (!start || !keys) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    int status = 0, flags = 0, canonical = 1, self_contact = 0, nan = 0;
+    Py_ssize_t bad = 0, first = -1;
+    double worst = -INFINITY;
+    Py_BEGIN_ALLOW_THREADS
+    /* pass 1: every id in range, and the counts of the counting sort by id1 (the smaller,
+     * truncated as numpy's astype: the ids are whole numbers in range, so exactly) */
+    for (Py_ssize_t k = 0; k < m; k++) {
+        double x = pairs[2 * k], y = pairs[2 * k + 1];
+        if (!(x >= dlo && x <= dhi && y >= dlo && y <= dhi)) {
+            status = 1;
+            break;
+        }
+        int64_t a = (int64_t)x, b = (int64_t)y;
+        start[(a < b ? a : b) - lo_id + 1]++;
+    }
+    if (!status) {
+        for (Py_ssize_t v = 0; v < n; v++)
+            start[v + 1] += start[v];
+        /* pass 2: the keys, stable in the input row (frame_contacts' operations) */
+        for (Py_ssize_t k = 0; k < m; k++) {
+            int64_t a = (int64_t)pairs[2 * k], b = (int64_t)pairs[2 * k + 1];
+            double s = a > b ? -1.0 : 1.0;
+            const double *f = fr + 6 * k;
+            ContactKey *key = &keys[start[(a < b ? a : b) - lo_id]++];
+            key->id2 = a > b ? a : b;
+            key->bx = f[4] * s;
+            key->by = f[5] * s;
+            key->fx = (f[0] + f[2]) * s;
+            key->fy = (f[1] + f[3]) * s;
+            key->k = k;
+        }
+    }
+    int finite_pos = 1, finite_radii = 1, finite_force = 1, finite_branch = 1;
+    if (!status) {
+        for (Py_ssize_t i = 0; i < 2 * n; i++)
+            finite_pos &= isfinite(pos[i]) != 0;
+        for (Py_ssize_t i = 0; has_radii && i < n; i++)
+            finite_radii &= isfinite(radii[i]) != 0;
+    }
+    const double ia = Hi[0], ib = Hi[1], ic = Hi[2], id = Hi[3];
+    const double ha = H[0], hb = H[1], hc = H[2], hd = H[3];
+    /* pass 3: each id1's run sorted by (id2, branch, row), written out, and the geometry of
+     * each contact (frame_geometry's loop body) while it is in cache */
+    int64_t run = 0;
+    for (Py_ssize_t v = 0; v < n && !status; v++) {
+        int64_t end = start[v], d = end - run;
+        if (d > 32) {
+            qsort(keys + run, (size_t)d, sizeof(ContactKey), contact_key_cmp);
+        } else {
+            for (int64_t i = run + 1; i < end; i++) {
+                ContactKey key = keys[i];
+                int64_t j = i - 1;
+                while (j >= run && contact_key_less(&key, &keys[j])) {
+                    keys[j + 1] = keys[j];
+                    j--;
+                }
+                keys[j + 1] = key;
+            }
+        }
+        const int64_t r1 = (int64_t)v, first_id = lo_id + (int64_t)v;
+        const double x1 = pos[2 * r1], y1 = pos[2 * r1 + 1];
+        const double a = has_radii ? radii[r1] : 0.0;
+        for (int64_t i = run; i < end; i++) {
+            const ContactKey *key = &keys[i];
+            if (key->id2 == first_id)
+                self_contact = 1;
+            if (i > run && key->id2 == keys[i - 1].id2) {
+                canonical = 0;
+                if (!(isfinite(key->bx) && isfinite(key->by) && isfinite(keys[i - 1].bx) &&
+                      isfinite(keys[i - 1].by)))
+                    status = 1;
+            }
+            const int64_t r2 = key->id2 - lo_id;
+            const double bx = key->bx, by = key->by;
+            id1[i] = first_id;
+            id2[i] = key->id2;
+            force[2 * i] = key->fx;
+            force[2 * i + 1] = key->fy;
+            branch[2 * i] = bx;
+            branch[2 * i + 1] = by;
+            rows1[i] = r1;
+            rows2[i] = r2;
+            /* frame_geometry */
+            double sx = pos[2 * r2] - x1;
+            double sy = pos[2 * r2 + 1] - y1;
+            int64_t nx = 0, ny = 0;
+            double lx = sx, ly = sy;
+            if (periodic) {
+                double rx = sx + bx, ry = sy + by;
+                image_shift(ia, ib, ic, id, ha, hb, hc, hd, sx, sy, rx, ry, &nx, &ny, &lx, &ly);
+            }
+            sh[2 * i] = nx;
+            sh[2 * i + 1] = ny;
+            double ex = fabs(lx + bx), ey = fabs(ly + by);
+            double err = ex > ey ? ex : ey;
+            double ax = fabs(bx), ay = fabs(by);
+            double size = ax > ay ? ax : ay;
+            if (err > tol * size + abs_tol) {
+                if (!bad)
+                    first = i;
+                bad++;
+            }
+            finite_force &= (isfinite(key->fx) && isfinite(key->fy)) != 0;
+            finite_branch &= (isfinite(bx) && isfinite(by)) != 0;
+            if (has_radii) {
+                double b = radii[r2];
+                double dist = bx * bx;
+                dist += by * by;
+                dist = sqrt(dist);
+                double small = (a != a || b != b) ? NAN : (a <= b ? a : b);
+                double ratio = ((a + b) - dist) / small;
+                if (ratio != ratio)
+                    nan = 1;
+                else if (ratio > worst)
+                    worst = ratio;
+            }
+        }
+        run = end;
+    }
+    if (!status)
+        flags = (canonical && !self_contact ? 2 : 0) | (self_contact ? 4 : 0) |
+                ((finite_pos | (finite_radii << 1) | (finite_force << 2) | (finite_branch << 3))
+                 << 4);
+    Py_END_ALLOW_THREADS
+    ret = Py_BuildValue("iinnd", status, flags, bad, first, nan ? NAN : worst);
+done:
+    free(start);
+    free(keys);
+    for (size_t i = 0; i < sizeof all / sizeof all[0]; i++)
+        PyBuffer_Release(all[i]);
+    return ret;
+}
+
 /* max_overlap(radii float64[N], rows1 int64[M], rows2 int64[M], branch float64[2M]) ->
  * float: the largest (r1 + r2 - |branch|) / min(r1, r2) over the contacts, as
  * frames.blowup_reason computes it (|branch| = sqrt(bx bx + by by)); NaN if any term is
@@ -654,6 +849,10 @@ done:
     {"frame_contacts", frame_contacts, METH_VARARGS,                                       \
      "frame_contacts(pairs, forces, lo, n, id1, id2, force, branch, rows1, rows2) -> "     \
      "(status, flags)"},                                                                   \
+    {"frame_contacts_geometry", frame_contacts_geometry, METH_VARARGS,                     \
+     "frame_contacts_geometry(pairs, forces, lo, pos, radii, periodic, H, Hinv, tolerance, " \
+     "absolute, id1, id2, force, branch, rows1, rows2, shift) -> (status, flags, bad, "     \
+     "first, largest overlap)"},                                                           \
     {"max_overlap", max_overlap, METH_VARARGS,                                             \
      "max_overlap(radii, rows1, rows2, branch) -> largest overlap / smaller radius"},        \
     {"prune_contacts", prune_contacts, METH_VARARGS,                                       \

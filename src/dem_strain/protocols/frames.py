@@ -76,11 +76,17 @@ def build_frame(raw: Mapping[str, np.ndarray], meta: Mapping) -> Frame:
     types = np.take(np.asarray(raw["type"], dtype=np.int64), order)
     img = np.take(np.asarray(raw["image"], dtype=np.int64), order)
     lo = int(ids[0]) if dense else 0
-    contacts, rows, canonical = _frame_contacts(raw["pairs"], raw["forces"], lo,
-                                                len(ids) if dense else 0)
     xlo, xhi, ylo, yhi, xy = meta["bounds"]
     periodic = meta["periodic"]
     cell = Cell.from_bounds(xlo, xhi, ylo, yhi, xy, periodic=periodic)
+    fused = _frame_contacts_geometry(raw["pairs"], raw["forces"], lo, x, radius,
+                                     cell) if dense else None
+    if fused is not None:
+        contacts, rows, canonical, geometry = fused
+    else:
+        geometry = None
+        contacts, rows, canonical = _frame_contacts(raw["pairs"], raw["forces"], lo,
+                                                    len(ids) if dense else 0)
     walls = wall_contacts = None
     if meta.get("walls") is not None:
         w = [np.asarray(raw[f"wall{i}"], dtype=float).reshape(-1, 5)
@@ -113,7 +119,10 @@ def build_frame(raw: Mapping[str, np.ndarray], meta: Mapping) -> Frame:
         snap._cache["id_table"] = (lo, None)
         if rows is not None:
             snap._cache["contact_indices"] = rows
-            _frame_geometry(snap)
+            if geometry is not None:
+                snap._cache.update(geometry)
+            else:
+                _frame_geometry(snap)
     if canonical:
         snap._cache["canonical_contacts"] = True
     return Frame(snap, np.array(meta["pressure"], dtype=float), int(meta["natoms"]),
@@ -149,6 +158,41 @@ def blowup_reason(frame: Frame, max_overlap: float, kn: float | None) -> str | N
             return (f"kinetic energy {ke:.3g} exceeds the elastic energy of all disks "
                     f"overlapping by {max_overlap:g} radii ({limit * snap.n_particles:.3g})")
     return None
+
+
+def _frame_contacts_geometry(pairs: np.ndarray, forces: np.ndarray, lo: int, x: np.ndarray,
+                             radius: np.ndarray, cell: Cell):
+    """:func:`_frame_contacts` and :func:`_frame_geometry` in one call of the compiled
+    kernel, for atoms that are the ids lo .. lo + N - 1 in row order (``x`` and ``radius``
+    sorted by id): the contacts, their rows, whether they are canonical, and the snapshot
+    cache entries of :func:`_frame_geometry`, the same numbers. None without the kernel or
+    where it declines (an id outside the atoms' range, a pair twice with a non-finite
+    branch): the caller takes the two-step path, which names the problem."""
+    compiled = kernel.get()
+    pairs = np.ascontiguousarray(pairs, dtype=np.float64).reshape(-1, 2)
+    forces = np.ascontiguousarray(forces, dtype=np.float64).reshape(-1, 6)
+    if compiled is None or len(pairs) != len(forces) or not len(x):
+        return None
+    m = len(pairs)
+    id1, id2, rows1, rows2 = (np.empty(m, np.int64) for _ in range(4))
+    force, branch = np.empty((m, 2)), np.empty((m, 2))
+    shifts = np.empty((m, 2), np.int64)
+    status, flags, bad, _, worst = compiled.frame_contacts_geometry(
+        pairs, forces, lo, np.ascontiguousarray(x, np.float64),
+        b"" if radius is None else np.ascontiguousarray(radius, np.float64),
+        bool(cell.periodic), np.ascontiguousarray(cell.matrix),
+        np.ascontiguousarray(cell.inverse), BRANCH_TOLERANCE, 1e-9 * max(cell.lx, cell.ly),
+        id1, id2, force, branch, rows1, rows2, shifts)
+    if status:
+        return None
+    cache = {"finite": tuple(name for bit, name in ((16, "positions"), (32, "radii"),
+                                                     (64, "force"), (128, "branch"))
+                             if flags & bit)}
+    if not bad:  # else Snapshot.contact_shifts finds the bad branch vector and names it
+        cache["contact_shifts"] = shifts
+    if radius is not None and m:
+        cache["max_overlap"] = worst
+    return Contacts(id1, id2, force, branch), (rows1, rows2), bool(flags & 2), cache
 
 
 def _frame_geometry(snap: Snapshot) -> None:
