@@ -12,7 +12,7 @@ import pytest
 
 from dem_strain import kernel
 from dem_strain.errors import InputError
-from dem_strain.protocols.frames import (_frame_contacts, _frame_contacts_geometry,
+from dem_strain.protocols.frames import (_frame_atoms, _frame_contacts, _frame_contacts_geometry,
                                          _frame_geometry, _max_overlap, blowup_reason,
                                          build_frame, canonical_contacts)
 from dem_strain.snapshot import Cell, Snapshot
@@ -160,6 +160,44 @@ def test_one_pass_frame_kernel_equals_the_two_kernels(n_ids, m, lo, repeats, sel
             beyond = pairs.copy()
             beyond[len(pairs) // 2, 1] = bad
             assert _frame_contacts_geometry(beyond, forces, lo, x, radius, cell) is None
+
+
+@needs_kernel
+@pytest.mark.parametrize("int_type,columns,lo", [(np.int32, 3, 1), (np.int64, 2, 1000),
+                                                 (np.int32, 3, -5)])
+def test_frame_atoms_by_the_kernel_equal_the_numpy_path(int_type, columns, lo):
+    """Atoms as LAMMPS hands them over (positions an (N, 2) view of an (nmax, 3) array,
+    int32 or int64 ids, types and packed image flags): the same frame with and without
+    the kernel; ids that are not lo .. lo + N - 1 once each go the numpy way."""
+    rng = np.random.default_rng(abs(int(lo)) + columns)
+    raw, meta, _ = _raw_frame(rng, shuffle_ids=True, id_offset=lo)
+    n = len(raw["id"])
+    store = rng.standard_normal((n + 7, columns))  # LAMMPS's nmax rows
+    store[:n, :2] = raw["x"]
+    raw["x"] = store[:n, :2]
+    raw["id"] = raw["id"].astype(int_type)
+    raw["type"] = rng.integers(1, 4, n).astype(int_type)
+    ix, iy = rng.integers(-3, 4, n), rng.integers(-3, 4, n)
+    raw["image"] = ((ix + 512) | ((iy + 512) << 10) | (512 << 20)).astype(int_type)
+    got = _frame_atoms(raw)
+    assert got is not None and got[0] == lo
+    frame = build_frame(raw, meta)
+    with kernel.disabled():
+        want = build_frame(raw, meta)
+    a, b = frame.snapshot, want.snapshot
+    for name in ("ids", "positions", "radii", "image"):
+        assert _same(getattr(a, name), getattr(b, name)), name
+    assert _same(frame.atom_types, want.atom_types)
+    assert np.array_equal(a.image, np.column_stack([ix, iy])[np.argsort(raw["id"])])
+    for edit in ("twice", "gap"):
+        bad = dict(raw, id=raw["id"].copy())
+        bad["id"][3] = bad["id"][4] if edit == "twice" else lo + n + 10
+        assert _frame_atoms(bad) is None
+        frame = build_frame(bad, meta)
+        with kernel.disabled():
+            want = build_frame(bad, meta)
+        assert _same(frame.snapshot.ids, want.snapshot.ids)
+        assert _same(frame.snapshot.positions, want.snapshot.positions)
 
 
 @needs_kernel

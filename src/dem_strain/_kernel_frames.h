@@ -385,6 +385,108 @@ done:
     return ret;
 }
 
+/* an integer of 4 or 8 bytes, widened */
+static inline int64_t int_at(const void *base, int bytes, Py_ssize_t k)
+{
+    return bytes == 4 ? (int64_t)((const int32_t *)base)[k] : ((const int64_t *)base)[k];
+}
+
+/* frame_atoms(ids int32/int64[n], id bytes, x float64 (rows of ``stride`` doubles, the first
+ *             two x y), stride, radius float64[n], types int32/int64[n], type bytes, image
+ *             int32/int64[n], image bytes, ids out int64[n], x out float64[2n], radius out
+ *             float64[n], types out int64[n], image out int64[2n]) -> lo, or None
+ *
+ * The atom part of frames.build_frame when the ids are lo .. lo + n - 1, each once (LAMMPS
+ * atom ids): every array gathered into id order (row = id - lo; np.take's copies, so the
+ * same numbers) and the packed image flags unpacked as build_frame does ((img & 1023) -
+ * 512, ((img >> 10) & 1023) - 512, on the int64 value). None when the ids are not that
+ * (nothing usable written: the caller sorts by numpy). One pass over the atoms instead of
+ * ~20 numpy calls. */
+static PyObject *frame_atoms(PyObject *self, PyObject *args)
+{
+    Py_buffer ib, xb, rb, tb, gb, iob, xob, rob, tob, gob;
+    int id_bytes, stride, type_bytes, image_bytes;
+    if (!PyArg_ParseTuple(args, "y*iy*iy*y*iy*iw*w*w*w*w*", &ib, &id_bytes, &xb, &stride, &rb,
+                          &tb, &type_bytes, &gb, &image_bytes, &iob, &xob, &rob, &tob, &gob))
+        return NULL;
+    Py_buffer *all[] = {&ib, &xb, &rb, &tb, &gb, &iob, &xob, &rob, &tob, &gob};
+    PyObject *ret = NULL;
+    int64_t *row_of = NULL;
+    if ((id_bytes != 4 && id_bytes != 8) || (type_bytes != 4 && type_bytes != 8) ||
+        (image_bytes != 4 && image_bytes != 8) || stride < 2) {
+        PyErr_SetString(PyExc_ValueError, "frame_atoms: bad item sizes or stride");
+        goto done;
+    }
+    Py_ssize_t n = ib.len / id_bytes;
+    if (check_buffer(&xb, n ? (n - 1) * (Py_ssize_t)stride + 2 : 0, 8, "x") ||
+        check_buffer(&rb, n, 8, "radius") || check_buffer(&tb, n, type_bytes, "types") ||
+        check_buffer(&gb, n, image_bytes, "image") || check_buffer(&iob, n, 8, "ids out") ||
+        check_buffer(&xob, 2 * n, 8, "x out") || check_buffer(&rob, n, 8, "radius out") ||
+        check_buffer(&tob, n, 8, "types out") || check_buffer(&gob, 2 * n, 8, "image out"))
+        goto done;
+    if (n == 0) {
+        Py_INCREF(Py_None);
+        ret = Py_None;
+        goto done;
+    }
+    const void *ids = ib.buf, *types = tb.buf, *image = gb.buf;
+    const double *x = xb.buf, *radius = rb.buf;
+    int64_t *ids_out = iob.buf, *types_out = tob.buf, *image_out = gob.buf;
+    double *x_out = xob.buf, *radius_out = rob.buf;
+    int64_t lo = INT64_MAX, hi = INT64_MIN;
+    for (Py_ssize_t k = 0; k < n; k++) {
+        int64_t v = int_at(ids, id_bytes, k);
+        if (v < lo)
+            lo = v;
+        if (v > hi)
+            hi = v;
+    }
+    if ((uint64_t)hi - (uint64_t)lo != (uint64_t)(n - 1)) { /* also catches overflow */
+        Py_INCREF(Py_None);
+        ret = Py_None;
+        goto done;
+    }
+    row_of = scratch(sizeof(int64_t) * (size_t)n, 0);
+    if (!row_of) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    memset(row_of, 0xff, sizeof(int64_t) * (size_t)n); /* -1: no atom with this id yet */
+    int dense = 1;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t k = 0; k < n; k++) {
+        int64_t r = int_at(ids, id_bytes, k) - lo;
+        if (row_of[r] >= 0) { /* an id twice (so another one missing) */
+            dense = 0;
+            break;
+        }
+        row_of[r] = k;
+    }
+    for (Py_ssize_t r = 0; dense && r < n; r++) {
+        const Py_ssize_t k = (Py_ssize_t)row_of[r];
+        ids_out[r] = lo + r;
+        x_out[2 * r] = x[k * stride];
+        x_out[2 * r + 1] = x[k * stride + 1];
+        radius_out[r] = radius[k];
+        types_out[r] = int_at(types, type_bytes, k);
+        const int64_t img = int_at(image, image_bytes, k);
+        image_out[2 * r] = (img & 1023) - 512;
+        image_out[2 * r + 1] = ((img >> 10) & 1023) - 512;
+    }
+    Py_END_ALLOW_THREADS
+    if (dense) {
+        ret = PyLong_FromLongLong(lo);
+    } else {
+        Py_INCREF(Py_None);
+        ret = Py_None;
+    }
+done:
+    free(row_of);
+    for (size_t i = 0; i < sizeof all / sizeof all[0]; i++)
+        PyBuffer_Release(all[i]);
+    return ret;
+}
+
 /* max_overlap(radii float64[N], rows1 int64[M], rows2 int64[M], branch float64[2M]) ->
  * float: the largest (r1 + r2 - |branch|) / min(r1, r2) over the contacts, as
  * frames.blowup_reason computes it (|branch| = sqrt(bx bx + by by)); NaN if any term is
@@ -853,6 +955,9 @@ done:
      "frame_contacts_geometry(pairs, forces, lo, pos, radii, periodic, H, Hinv, tolerance, " \
      "absolute, id1, id2, force, branch, rows1, rows2, shift) -> (status, flags, bad, "     \
      "first, largest overlap)"},                                                           \
+    {"frame_atoms", frame_atoms, METH_VARARGS,                                             \
+     "frame_atoms(ids, id_bytes, x, stride, radius, types, type_bytes, image, image_bytes, " \
+     "ids_out, x_out, radius_out, types_out, image_out) -> lo or None"},                    \
     {"max_overlap", max_overlap, METH_VARARGS,                                             \
      "max_overlap(radii, rows1, rows2, branch) -> largest overlap / smaller radius"},        \
     {"prune_contacts", prune_contacts, METH_VARARGS,                                       \

@@ -68,14 +68,20 @@ def build_frame(raw: Mapping[str, np.ndarray], meta: Mapping) -> Frame:
     flags unpacked. Independent of the rank layout, so 1 and N ranks give the same frame.
     Every array of the frame is new (the gathers copy), so ``raw`` may hold views into
     LAMMPS memory."""
-    ids = np.asarray(raw["id"], dtype=np.int64)
-    order, dense = _id_order(ids)
-    ids = np.take(ids, order)
-    x = np.take(np.asarray(raw["x"], dtype=float), order, axis=0)
-    radius = np.take(np.asarray(raw["radius"], dtype=float), order)
-    types = np.take(np.asarray(raw["type"], dtype=np.int64), order)
-    img = np.take(np.asarray(raw["image"], dtype=np.int64), order)
-    lo = int(ids[0]) if dense else 0
+    atoms = _frame_atoms(raw)
+    if atoms is not None:  # ids lo .. lo + N - 1: one pass of the kernel
+        lo, ids, x, radius, types, unpacked = atoms
+        dense = True
+    else:
+        ids = np.asarray(raw["id"], dtype=np.int64)
+        order, dense = _id_order(ids)
+        ids = np.take(ids, order)
+        x = np.take(np.asarray(raw["x"], dtype=float), order, axis=0)
+        radius = np.take(np.asarray(raw["radius"], dtype=float), order)
+        types = np.take(np.asarray(raw["type"], dtype=np.int64), order)
+        img = np.take(np.asarray(raw["image"], dtype=np.int64), order)
+        lo = int(ids[0]) if dense else 0
+        unpacked = None
     xlo, xhi, ylo, yhi, xy = meta["bounds"]
     periodic = meta["periodic"]
     cell = Cell.from_bounds(xlo, xhi, ylo, yhi, xy, periodic=periodic)
@@ -105,8 +111,8 @@ def build_frame(raw: Mapping[str, np.ndarray], meta: Mapping) -> Frame:
                                names=[f"{n} (fix {f})" for n, f in zip(WALL_NAMES, fixes)])
     image = None
     if periodic:
-        image = np.column_stack([(img & _IMGMASK) - _IMGMAX,
-                                 ((img >> _IMGBITS) & _IMGMASK) - _IMGMAX])
+        image = unpacked if unpacked is not None else np.column_stack(
+            [(img & _IMGMASK) - _IMGMAX, ((img >> _IMGBITS) & _IMGMASK) - _IMGMAX])
     snap = Snapshot(cell, ids, x, contacts, radii=radius, image=image, walls=walls,
                     wall_contacts=wall_contacts, timestep=int(meta["timestep"]))
     # What this frame is by construction, so that Snapshot.validated() need not find it
@@ -158,6 +164,39 @@ def blowup_reason(frame: Frame, max_overlap: float, kn: float | None) -> str | N
             return (f"kinetic energy {ke:.3g} exceeds the elastic energy of all disks "
                     f"overlapping by {max_overlap:g} radii ({limit * snap.n_particles:.3g})")
     return None
+
+
+def _frame_atoms(raw: Mapping[str, np.ndarray]):
+    """The atom part of :func:`build_frame` by the compiled kernel (``frame_atoms``) when
+    the ids are lo .. lo + N - 1, each once: (lo, ids, x, radius, types, image flags
+    unpacked), the same arrays as the numpy path. Reads LAMMPS's (N, 2) view of its (nmax,
+    3) positions in place, through a flat view that ends at the last y (no byte beyond the
+    view's own). None without the kernel, for other ids or layouts (the numpy path)."""
+    compiled = kernel.get()
+    if compiled is None:
+        return None
+    ids, x, radius = np.asarray(raw["id"]), np.asarray(raw["x"]), np.asarray(raw["radius"])
+    types, image = np.asarray(raw["type"]), np.asarray(raw["image"])
+    n = len(ids)
+    ints = (ids, types, image)
+    if not (n and x.shape == (n, 2) and x.dtype == np.float64 and x.strides[1] == 8
+            and x.strides[0] % 8 == 0 and x.strides[0] >= 16 and radius.shape == (n,)
+            and radius.dtype == np.float64
+            and all(a.shape == (n,) and a.dtype.kind == "i" and a.dtype.itemsize in (4, 8)
+                    for a in ints)):
+        return None
+    stride = x.strides[0] // 8
+    flat = np.lib.stride_tricks.as_strided(x, shape=((n - 1) * stride + 2,), strides=(8,),
+                                           writeable=False)
+    out_ids, out_types = np.empty(n, np.int64), np.empty(n, np.int64)
+    out_x, out_radius, out_image = np.empty((n, 2)), np.empty(n), np.empty((n, 2), np.int64)
+    ids, types, image = (np.ascontiguousarray(a) for a in ints)
+    lo = compiled.frame_atoms(ids, ids.itemsize, flat, stride,
+                              np.ascontiguousarray(radius), types, types.itemsize, image,
+                              image.itemsize, out_ids, out_x, out_radius, out_types, out_image)
+    if lo is None:
+        return None
+    return lo, out_ids, out_x, out_radius, out_types, out_image
 
 
 def _frame_contacts_geometry(pairs: np.ndarray, forces: np.ndarray, lo: int, x: np.ndarray,
@@ -258,7 +297,9 @@ def _id_order(ids: np.ndarray) -> tuple[np.ndarray, bool]:
     if n:
         lo = int(ids.min())
         if int(ids.max()) - lo + 1 == n:
-            order = np.empty(n, np.int64)
+            # zeros, not empty: with an id twice some other id is missing and its slot is
+            # never written; 0 points at an atom whose id cannot be the missing one
+            order = np.zeros(n, np.int64)
             order[ids - lo] = np.arange(n, dtype=np.int64)
             if np.array_equal(ids[order], np.arange(lo, lo + n, dtype=np.int64)):
                 return order, True  # every id once: this is the sorted order
