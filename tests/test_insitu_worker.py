@@ -203,3 +203,14 @@ def test_mpi_worker_mode_gathers_to_rank_0_and_matches_serial(prepared, tmp_path
     assert np.abs(a["force"] - b["force"]).max() <= 1e-9 * scale
     assert np.abs(a["x"] - b["x"]).max() <= 1e-9
     assert np.abs(a["pressure"] - b["pressure"]).max() <= 1e-9 * np.abs(a["pressure"]).max()
+
+
+def test_the_in_situ_bench_times_its_callback_and_runs_the_fixes_alone(prepared):
+    from dem_strain.bench.insitu import run
+    full = run(str(prepared), 20, 10)
+    assert full["frames"] == 3 and full["callback_s"] > full["analysis_s"] > 0.0
+    fixes = run(str(prepared), 20, 10, fixes_only=True)  # the fixes, an empty callback
+    assert fixes["frames"] == 0 and fixes["callback_s"] == 0.0 and fixes["fixes_only"]
+    assert fixes["natoms"] == full["natoms"]
+    with pytest.raises(ValueError, match="fixes_only"):
+        run(str(prepared), 20, 0, fixes_only=True)

@@ -10,6 +10,10 @@ InSituTrajectory`): network, stress (8) and (4), fabric, identity (25) and the i
 (19), (15) from the previous frame; in the fix-external callback, or with ``--worker`` in the runner's
 analysis worker process (``LammpsRun.run(..., worker=...)``). ``--extract-only`` makes the
 frames and skips the analysis (with ``--worker``: the cost of the hand-over alone).
+``--fixes-only`` runs the callback's fixes (fix external, the virial tally, fix halt) and an
+empty callback: what they cost LAMMPS on their own. ``callback_s`` is the time spent in the
+runner's fix-external callback (serial callback mode): the wall time added beyond it is what
+the run costs LAMMPS otherwise.
 """
 
 from __future__ import annotations
@@ -102,24 +106,47 @@ def _nothing(frame) -> None:
     """The extraction-only callback: the frame is made, then dropped."""
 
 
+def _bench_run(fixes_only: bool):
+    """LammpsRun with the time spent in its fix-external callback summed
+    (``callback_s``); with ``fixes_only`` the callback makes no frame (it returns at once
+    on every step), so the run has the fixes and nothing else."""
+    from ..protocols import LammpsRun
+
+    class BenchRun(LammpsRun):
+        callback_s = 0.0
+
+        def _on_step(self, *args) -> None:
+            if fixes_only:
+                args[-1][:] = 0.0  # fix external adds this array to the forces: nothing
+                return
+            t0 = time.perf_counter()
+            super()._on_step(*args)
+            self.callback_s += time.perf_counter() - t0
+
+    return BenchRun
+
+
 def run(restart: str, steps: int, every: int, gammadot: float = 1e-3,
         dump_every: int | None = None, dump_dir: str | None = None,
-        worker: bool = False, extract_only: bool = False) -> dict:
+        worker: bool = False, extract_only: bool = False, fixes_only: bool = False) -> dict:
     """One LAMMPS run of ``steps``; analysis every ``every`` steps (0: bare run), in the
     callback, or with ``worker`` in the runner's analysis worker process on another core
     (``LammpsRun.run(..., worker=AnalysisWorker(analysis))``: the callback only copies the
     raw arrays into shared memory; rank 0 only under MPI). ``extract_only``: the frames are
     made (in the callback, or in the worker) and the analysis is skipped. The worker is
     started before the clock (once per worker; ``worker_start_s``); the wall time runs
-    until the worker has finished the last frame."""
-    from ..protocols import LammpsRun, deck_path
+    until the worker has finished the last frame. ``fixes_only``: the callback's fixes and
+    an empty callback (no frame, no analysis)."""
+    if fixes_only and (worker or extract_only or dump_every or not every):
+        raise ValueError("fixes_only needs every > 0, without worker, extract_only or dumps")
+    from ..protocols import deck_path
     from ..protocols.insitu import InSituTrajectory
     from ..protocols.worker import AnalysisWorker
-    analysis = None if extract_only else InSituTrajectory()
+    analysis = None if extract_only or fixes_only else InSituTrajectory()
     wk = AnalysisWorker(analysis) if every and worker else None
     out = {}
-    with LammpsRun(deck_path("shear"), {"restart": restart, "steps": 0,
-                                        "gammadot": gammadot}) as lr:
+    with _bench_run(fixes_only)(deck_path("shear"), {"restart": restart, "steps": 0,
+                                                     "gammadot": gammadot}) as lr:
         if wk is not None and lr.rank == 0:
             t0 = time.perf_counter()
             wk.start()
@@ -143,7 +170,8 @@ def run(restart: str, steps: int, every: int, gammadot: float = 1e-3,
         analysis = wk.finish()  # the analysis as the worker left it (None off rank 0)
     out.update({"steps": steps, "every": every, "ranks": ranks, "wall_s": wall,
                 "cpu_s": cpu, "natoms": natoms, "worker": wk is not None,
-                "extract_only": extract_only})
+                "extract_only": extract_only, "fixes_only": fixes_only,
+                "callback_s": lr.callback_s})
     if analysis is not None:
         out.update(summary(analysis))
     else:
@@ -168,13 +196,18 @@ def main(argv=None) -> int:
                    help="analyse in the runner's worker process (rank 0), beside LAMMPS")
     p.add_argument("--extract-only", action="store_true",
                    help="make the frames, analyse nothing")
+    p.add_argument("--fixes-only", action="store_true",
+                   help="the callback's fixes and an empty callback: no frame")
     a = p.parse_args(argv)
     if a.prepare:
         make = lattice_restart if a.packing == "lattice" else prepared_restart
         print(json.dumps({"restart": str(make(a.prepare))}, allow_nan=False))
         return 0
+    if a.fixes_only and (a.worker or a.extract_only or a.dump_every or not a.every):
+        p.error("--fixes-only needs --every k and goes with no --worker, --extract-only or "
+                "--dump-every")
     out = run(a.restart, a.steps, a.every, a.gammadot, a.dump_every, a.dump_dir,
-              a.worker, a.extract_only)
+              a.worker, a.extract_only, a.fixes_only)
     if out.pop("rank") == 0:
         print(strict_json(out, indent=None), end="")
     return 0
