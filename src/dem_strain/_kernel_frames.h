@@ -12,6 +12,9 @@
  *  prune_contacts  graph.prune in one call: degrees, the 2-core, the floating clusters.
  *  frame_geometry  contact_geometry, max_overlap and the finiteness checks of a frame in one
  *                  pass.
+ *  frame_contacts_geometry  frame_contacts and frame_geometry in one call, for atoms that
+ *                  are the ids lo .. lo + N - 1 (three passes over the contacts, not five).
+ *  frame_atoms     the atom part of build_frame (id order, gathers, image flags) in one pass.
  *  nonzero_rows    the edges with a non-zero image shift.
  *  tilt_fit_sums, unwrapped_displacements  the increment's box-flip fit and displacements
  *                  with image flags, one pass each.
