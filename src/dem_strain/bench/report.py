@@ -115,6 +115,12 @@ def _insitu_note(ins: dict) -> str:
         note += (f", of which making the frames (LAMMPS computes, frame, blow-up check) "
                  f"{100 * ins['10-extract']['cpu_overhead']:.0f} %")
     note += f"; analysis {1e3 * k['analysis_per_frame_s']:.1f} ms per frame"
+    if k.get("callback_s") and k.get("frames"):
+        note += (f", the whole callback (frame, blow-up check, analysis) "
+                 f"{1e3 * k['callback_s'] / k['frames']:.1f} ms")
+    fx = ins.get("10-fixes", {})
+    if "overhead" in fx:
+        note += f"; the callback's fixes alone (empty callback) {100 * fx['overhead']:+.0f} %"
     if k.get("all_overhead"):
         note += ("; each round against its bare run: "
                  + ", ".join(f"{100 * x:+.0f} %" for x in k["all_overhead"]))
@@ -481,7 +487,8 @@ def markdown(r: dict, figs: list[str], json_name: str) -> str:
                  "analysis per frame (s) |")
         L.append("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
         names = {"-worker-extract": " (worker process, frames made, no analysis)",
-                 "-worker": " (worker process)", "-extract": " (extraction only, no analysis)"}
+                 "-worker": " (worker process)", "-extract": " (extraction only, no analysis)",
+                 "-fixes": " (the callback's fixes, empty callback: no frame)"}
         for k, x in lam["insitu"].items():
             add = "" if k == "0" else f"{100 * x['overhead']:.0f} %"
             cpu = "" if k == "0" else f"{100 * x['cpu_overhead']:.0f} %"

@@ -384,13 +384,15 @@ def bench_streaming(n, frame_counts) -> list:
 
 
 def _insitu(restart, steps, every, ranks=1, dump_every=None, dump_dir=None,
-            worker=False, extract_only=False) -> dict:
+            worker=False, extract_only=False, fixes_only=False) -> dict:
     cmd = [PY, "-m", "dem_strain.bench.insitu", "--restart", str(restart), "--steps",
            str(steps), "--every", str(every)]
     if worker:
         cmd.append("--worker")
     if extract_only:
         cmd.append("--extract-only")
+    if fixes_only:
+        cmd.append("--fixes-only")
     if dump_every:
         cmd += ["--dump-every", str(dump_every), "--dump-dir", str(dump_dir)]
     if ranks < 0 or ranks > 1:  # negative: under mpiexec even for one rank
@@ -411,11 +413,13 @@ def bench_lammps(n, steps, everies, repeat, mpi_every, strain_steps, strain_dump
     restart = r["restart"]
     res = {"n": n, "steps": steps, "restart": Path(restart).name}
     e = mpi_every
-    # every k in the callback; the callback mode's extraction alone; the worker mode
-    # (LammpsRun.run(..., worker=...)), with the analysis and with the hand-over alone
+    # every k in the callback; the callback's fixes alone (an empty callback); the callback
+    # mode's extraction alone; the worker mode (LammpsRun.run(..., worker=...)), with the
+    # analysis and with the hand-over alone
     modes = {"0": (0, {})}
     modes.update({str(k): (k, {}) for k in everies})
-    modes.update({f"{e}-extract": (e, {"extract_only": True}),
+    modes.update({f"{e}-fixes": (e, {"fixes_only": True}),
+                  f"{e}-extract": (e, {"extract_only": True}),
                   f"{e}-worker": (e, {"worker": True}),
                   f"{e}-worker-extract": (e, {"worker": True, "extract_only": True})})
     # Interleaved: round after round, each mode once, so a drift of the machine between
