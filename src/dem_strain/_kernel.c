@@ -549,22 +549,228 @@ done:
  *   -> (F, number of faces that wrap around the cell).
  *
  * The cycles of next are the faces, numbered in order of their smallest half-edge (the
- * root). Each is walked from its root: the tail of every half-edge in the root's image
- * (rel = x_tail + H m - x_root, m the image shifts passed so far), the shoelace sum of
- * twice its area and the first moments (2 rel + l)(rel x l) of its triangles; its area
- * 0.5 * twice the area, its centroid x_root + moment / (6 area) (the operations of the
- * numpy path: the same numbers); then walked again (in cache) for the polygon vectors
- * (20), h = -e g with g from the
- * centroid of the left face (holding 2e) to that of the right face (holding 2e + 1). A face
- * of non-positive area is the outer face of a planar network (any other is an error the
- * caller reports): its side of a boundary edge is the edge's midpoint (eq. (17)); its
- * centroid is left to the caller. A face wraps if its image shifts do not sum to zero.
+ * root). The tail of every half-edge is taken in its face's frame, the root's image
+ * (rel = x_tail + H m - x_root, m the image shifts passed from the root); the face's area
+ * is half the shoelace sum of rel x l, its first moment the sum of (2 rel + l)(rel x l),
+ * its centroid x_root + moment / (6 area); the polygon vector (20) of edge e is h = -e g,
+ * g from the centroid of the left face (holding 2e) to that of the right face (holding
+ * 2e + 1). These are the operations of the numpy path (fast._face_sums, _polygon_vectors),
+ * the sums in its order too (by half-edge, as np.bincount sums). A face of non-positive
+ * area is the outer face of a planar network (any other is an error the caller reports):
+ * its side of a boundary edge is the edge's midpoint (eq. (17)); its centroid is left to
+ * the caller. A face wraps if its image shifts do not sum to zero.
  *
- * The side of an edge walked first waits in h itself; the second makes g (right - left,
- * as numpy does) and h: no per-edge scratch array. The twin came first when its face is
- * numbered below this one, or is this one and marked done (-2 - face) in this loop. */
+ * In three passes, so that only the first chases next: (1) the walk round each face
+ * labels its half-edges and nothing else (next and face are all it reads: the chase
+ * waits on one load a step, not on six); (2) the sums, and (3) the polygon vectors, in
+ * half-edge order (the edge arrays read in order, the faces' arrays near in order). Only
+ * the half-edges of faces with an edge crossing the cell boundary (a few per cent) have a
+ * non-zero m: the walk lists them, in half-edge order for the passes to merge. */
 #define HE_TAIL(h) (((h) & 1) ? ehead[(h) >> 1] : etail[(h) >> 1])
-#define HE_SIGN(h) (((h) & 1) ? -1.0 : 1.0)
+
+/* A half-edge whose tail is in another image than its face's root: m, its image shift. */
+typedef struct {
+    int64_t he, mx, my;
+} Shifted;
+
+static int shifted_cmp(const void *a, const void *b)
+{
+    int64_t x = ((const Shifted *)a)->he, y = ((const Shifted *)b)->he;
+    return (x > y) - (x < y);
+}
+
+/* The walk of walk_faces (below), for int32 (shift32) or int64 image shifts: 0, or what
+ * went wrong (1 next is not a permutation, 2 a vertex out of range, 3 next out of range, 4
+ * out of memory). */
+static inline __attribute__((always_inline)) int
+walk_impl(const int32_t *etail, const int32_t *ehead, const double *vec, const int32_t *es32,
+          const int64_t *es64, const int32_t *nxt, const double *pos, const double *H,
+          Py_ssize_t n, Py_ssize_t nv, int32_t *face, int64_t *size, double *area,
+          double *cen, double *hout, Py_ssize_t *nf_out, Py_ssize_t *wraps_out,
+          const int shift32)
+{
+#define ES(i) (shift32 ? (int64_t)es32[i] : es64[i])
+    const Py_ssize_t ne = n / 2;
+    Py_ssize_t nf = 0, wraps = 0;
+    int bad = 0;
+    const double h00 = H[0], h01 = H[1], h10 = H[2], h11 = H[3];
+    uint64_t *crossing = NULL;   /* bit e: edge e has a non-zero image shift */
+    Shifted *shifted = NULL;     /* half-edges with m != 0 */
+    Py_ssize_t n_shifted = 0, cap_shifted = 0;
+    double *moment = NULL;       /* per face: the first moment, then centroid - x_root */
+    crossing = scratch(sizeof(uint64_t) * (size_t)(ne / 64 + 1), 1);
+    if (!crossing)
+        return 4;
+    for (Py_ssize_t e = 0; e < ne; e++) {
+        if (ES(2 * e) | ES(2 * e + 1))
+            crossing[e >> 6] |= UINT64_C(1) << (e & 63);
+    }
+#define CROSSING(e) ((crossing[(e) >> 6] >> ((e) & 63)) & 1)
+    for (Py_ssize_t h = 0; h < n; h++)
+        face[h] = -1;
+    /* (1) labels; per face: size, root position (in cen, for now), area sum 0 */
+    for (Py_ssize_t r = 0; r < n; r++) {
+        if (face[r] >= 0)
+            continue;
+        const int64_t tr = HE_TAIL(r);
+        if ((uint64_t)tr >= (uint64_t)nv) {
+            bad = 2;
+            break;
+        }
+        int64_t g = r, k = 0;
+        uint64_t crosses = 0;
+        do {
+            if (face[g] >= 0) { /* not a permutation */
+                bad = 1;
+                break;
+            }
+            face[g] = (int32_t)nf;
+            crosses |= CROSSING(g >> 1);
+            g = nxt[g];
+            if ((uint32_t)g >= (uint32_t)n) {
+                bad = 3;
+                break;
+            }
+            k++;
+        } while (g != r);
+        if (bad)
+            break;
+        size[nf] = k;
+        area[nf] = 0.0;
+        cen[2 * nf] = pos[2 * tr];
+        cen[2 * nf + 1] = pos[2 * tr + 1];
+        if (crosses) { /* again round the face: the image shifts m passed so far */
+            int64_t mx = 0, my = 0;
+            g = r;
+            do {
+                if (mx | my) {
+                    if (n_shifted == cap_shifted) {
+                        Py_ssize_t c = cap_shifted ? 2 * cap_shifted : 1024;
+                        Shifted *grown = realloc(shifted, sizeof(Shifted) * (size_t)c);
+                        if (!grown) {
+                            bad = 4;
+                            break;
+                        }
+                        shifted = grown;
+                        cap_shifted = c;
+                    }
+                    shifted[n_shifted++] = (Shifted){g, mx, my};
+                }
+                const int64_t e = g >> 1;
+                if (g & 1) {
+                    mx -= ES(2 * e);
+                    my -= ES(2 * e + 1);
+                } else {
+                    mx += ES(2 * e);
+                    my += ES(2 * e + 1);
+                }
+                g = nxt[g];
+            } while (g != r);
+            if (bad)
+                break;
+            wraps += (mx | my) != 0;
+        }
+        nf++;
+    }
+#undef CROSSING
+    free(crossing);
+    if (bad) {
+        free(shifted);
+        return bad;
+    }
+    /* walks in root order list each face's half-edges in walk order: into half-edge order
+     * (few: the faces at the cell boundary) */
+    if (n_shifted > 1)
+        qsort(shifted, (size_t)n_shifted, sizeof(Shifted), shifted_cmp);
+    moment = scratch(sizeof(double) * (size_t)(2 * nf + 2), 1);
+    if (!moment) {
+        free(shifted);
+        return 4;
+    }
+    /* (2) the sums, by half-edge */
+    Py_ssize_t next_shifted = 0;
+    for (Py_ssize_t h = 0; h < n; h++) {
+        const int64_t e = h >> 1, odd = h & 1, f = face[h];
+        const int64_t t = odd ? ehead[e] : etail[e];
+        if ((uint64_t)t >= (uint64_t)nv) {
+            bad = 2;
+            break;
+        }
+        double x = pos[2 * t] - cen[2 * f], y = pos[2 * t + 1] - cen[2 * f + 1];
+        if (next_shifted < n_shifted && shifted[next_shifted].he == h) {
+            const double mx = (double)shifted[next_shifted].mx;
+            const double my = (double)shifted[next_shifted].my;
+            x += mx * h00 + my * h01;
+            y += mx * h10 + my * h11;
+            next_shifted++;
+        }
+        const double sign = odd ? -1.0 : 1.0;
+        const double lx = sign * vec[2 * e], ly = sign * vec[2 * e + 1];
+        const double cross = x * ly - y * lx;
+        area[f] += cross;
+        moment[2 * f] += (2 * x + lx) * cross;
+        moment[2 * f + 1] += (2 * y + ly) * cross;
+    }
+    if (bad) {
+        free(shifted);
+        free(moment);
+        return bad;
+    }
+    /* per face: area 0.5 * twice the area; centroid - x_root = moment / (6.0 * area) */
+    for (Py_ssize_t f = 0; f < nf; f++) {
+        const double half = 0.5 * area[f];
+        const double denom = 6.0 * half;
+        area[f] = half;
+        moment[2 * f] = moment[2 * f] / denom;
+        moment[2 * f + 1] = moment[2 * f + 1] / denom;
+    }
+    /* (3) the polygon vectors, by edge: each side's vector from its tail to its face's
+     * centroid (the outer face's: to the edge's midpoint), the right one + l; g = right -
+     * left, h = -e g (20) */
+    next_shifted = 0;
+    for (Py_ssize_t e = 0; e < ne; e++) {
+        const double lx = vec[2 * e], ly = vec[2 * e + 1];
+        double side[2][2];
+        for (int odd = 0; odd < 2; odd++) {
+            const int64_t h = 2 * e + odd, f = face[h];
+            const int64_t t = odd ? ehead[e] : etail[e];
+            double tx, ty;
+            if (area[f] <= 0.0) {
+                tx = 0.5 * (odd ? -lx : lx);
+                ty = 0.5 * (odd ? -ly : ly);
+            } else {
+                double x = pos[2 * t] - cen[2 * f], y = pos[2 * t + 1] - cen[2 * f + 1];
+                if (next_shifted < n_shifted && shifted[next_shifted].he == h) {
+                    const double mx = (double)shifted[next_shifted].mx;
+                    const double my = (double)shifted[next_shifted].my;
+                    x += mx * h00 + my * h01;
+                    y += mx * h10 + my * h11;
+                }
+                tx = moment[2 * f] - x;
+                ty = moment[2 * f + 1] - y;
+            }
+            if (next_shifted < n_shifted && shifted[next_shifted].he == h)
+                next_shifted++;
+            side[odd][0] = tx;
+            side[odd][1] = ty;
+        }
+        const double gx = (side[1][0] + lx) - side[0][0];
+        const double gy = (side[1][1] + ly) - side[0][1];
+        hout[2 * e] = -gy;
+        hout[2 * e + 1] = gx;
+    }
+    /* centroids: x_root + (centroid - x_root) */
+    for (Py_ssize_t f = 0; f < nf; f++) {
+        cen[2 * f] = moment[2 * f] + cen[2 * f];
+        cen[2 * f + 1] = moment[2 * f + 1] + cen[2 * f + 1];
+    }
+    free(shifted);
+    free(moment);
+    *nf_out = nf;
+    *wraps_out = wraps;
+    return 0;
+#undef ES
+}
 
 static PyObject *walk_faces(PyObject *self, PyObject *args)
 {
@@ -589,7 +795,6 @@ static PyObject *walk_faces(PyObject *self, PyObject *args)
     const int32_t *etail = tb.buf, *ehead = hb_.buf;
     const int64_t *es64 = sb.buf;
     const int32_t *es32 = sb.len == 2 * ne * 4 && ne > 0 ? sb.buf : NULL;
-#define ES(i) (es32 ? (int64_t)es32[i] : es64[i])
     const int32_t *nxt = nb.buf;
     const double *vec = vb.buf, *pos = pb.buf, *H = Hb.buf;
     int32_t *face = fb.buf;
@@ -599,126 +804,25 @@ static PyObject *walk_faces(PyObject *self, PyObject *args)
         PyErr_SetString(PyExc_OverflowError, "walk_faces: too many vertices for int32");
         goto done;
     }
-    /* vertices and next checked on the first walk round each face (no passes of their own):
-     * the second walk and the last one follow the same, checked, half-edges */
+    /* vertices and next checked on the walk round each face (no passes of their own) */
     Py_ssize_t nf = 0, wraps = 0;
     int bad = 0;
     Py_BEGIN_ALLOW_THREADS
-    for (Py_ssize_t h = 0; h < n; h++)
-        face[h] = -1;
-    for (Py_ssize_t r = 0; r < n && !bad; r++) {
-        if (face[r] >= 0)
-            continue;
-        int64_t g = r, mx = 0, my = 0, k = 0;
-        if ((uint32_t)HE_TAIL(r) >= (uint32_t)nv) {
-            bad = 2;
-            break;
-        }
-        const double rx = pos[2 * HE_TAIL(r)], ry = pos[2 * HE_TAIL(r) + 1];
-        double a = 0.0, sx = 0.0, sy = 0.0;
-        do {
-            if (face[g] >= 0) { /* not a permutation */
-                bad = 1;
-                break;
-            }
-            face[g] = (int32_t)nf;
-            int64_t t = HE_TAIL(g), e = g >> 1;
-            if ((uint32_t)t >= (uint32_t)nv) {
-                bad = 2;
-                break;
-            }
-            double x = pos[2 * t] - rx, y = pos[2 * t + 1] - ry;
-            if (mx | my) {
-                x += (double)mx * H[0] + (double)my * H[1];
-                y += (double)mx * H[2] + (double)my * H[3];
-            }
-            double sign = HE_SIGN(g);
-            double lx = sign * vec[2 * e], ly = sign * vec[2 * e + 1];
-            double cross = x * ly - y * lx;
-            a += cross;
-            sx += (2 * x + lx) * cross;
-            sy += (2 * y + ly) * cross;
-            if (g & 1) {
-                mx -= ES(2 * e);
-                my -= ES(2 * e + 1);
-            } else {
-                mx += ES(2 * e);
-                my += ES(2 * e + 1);
-            }
-            g = nxt[g];
-            if ((uint32_t)g >= (uint32_t)n) {
-                bad = 3;
-                break;
-            }
-            k++;
-        } while (g != r);
-        if (bad)
-            break;
-        size[nf] = k;
-        wraps += (mx | my) != 0;
-        /* centroid as numpy's moment / (6.0 * area) + root position, area = 0.5 * twice
-         * the area */
-        const double half = 0.5 * a;
-        const double denom = 6.0 * half;
-        const double cx = sx / denom, cy = sy / denom;
-        const int outer = half <= 0.0;
-        area[nf] = half;
-        cen[2 * nf] = cx + rx;
-        cen[2 * nf + 1] = cy + ry;
-        /* again round the face: its side of each edge's g, as polygon_vectors did */
-        mx = my = 0;
-        g = r;
-        do {
-            int64_t t = HE_TAIL(g), e = g >> 1;
-            double lx = vec[2 * e], ly = vec[2 * e + 1]; /* along 2e; 2e + 1 runs along -l */
-            double tx, ty;
-            if (outer) {
-                tx = 0.5 * ((g & 1) ? -lx : lx);
-                ty = 0.5 * ((g & 1) ? -ly : ly);
-            } else {
-                double x = pos[2 * t] - rx, y = pos[2 * t + 1] - ry;
-                if (mx | my) {
-                    x += (double)mx * H[0] + (double)my * H[1];
-                    y += (double)mx * H[2] + (double)my * H[3];
-                }
-                tx = cx - x;
-                ty = cy - y;
-            }
-            /* the right face's side: to its centroid + l; the left face's: to its centroid */
-            double px = tx, py = ty;
-            if (g & 1) {
-                px += lx;
-                py += ly;
-                mx -= ES(2 * e);
-                my -= ES(2 * e + 1);
-            } else {
-                mx += ES(2 * e);
-                my += ES(2 * e + 1);
-            }
-            const int32_t twin_face = face[g ^ 1];
-            if (twin_face == -1 || twin_face == (int32_t)nf) { /* the twin comes later */
-                hout[2 * e] = px;
-                hout[2 * e + 1] = py;
-            } else { /* g = right - left, then h = -e g, eq. (20) */
-                const double gx = (g & 1) ? px - hout[2 * e] : hout[2 * e] - px;
-                const double gy = (g & 1) ? py - hout[2 * e + 1] : hout[2 * e + 1] - py;
-                hout[2 * e] = -gy;
-                hout[2 * e + 1] = gx;
-            }
-            face[g] = -2 - (int32_t)nf; /* done (a twin in this face sees it) */
-            g = nxt[g];
-        } while (g != r);
-        do {
-            face[g] = (int32_t)nf;
-            g = nxt[g];
-        } while (g != r);
-        nf++;
-    }
+    if (es32)
+        bad = walk_impl(etail, ehead, vec, es32, NULL, nxt, pos, H, n, nv, face, size, area,
+                        cen, hout, &nf, &wraps, 1);
+    else
+        bad = walk_impl(etail, ehead, vec, NULL, es64, nxt, pos, H, n, nv, face, size, area,
+                        cen, hout, &nf, &wraps, 0);
     Py_END_ALLOW_THREADS
     if (bad) {
-        PyErr_SetString(PyExc_ValueError, bad == 1 ? "walk_faces: next is not a permutation"
-                                          : bad == 2 ? "walk_faces: vertex out of range"
-                                                     : "walk_faces: next out of range");
+        if (bad == 4)
+            PyErr_NoMemory();
+        else
+            PyErr_SetString(PyExc_ValueError,
+                            bad == 1   ? "walk_faces: next is not a permutation"
+                            : bad == 2 ? "walk_faces: vertex out of range"
+                                       : "walk_faces: next out of range");
         goto done;
     }
     ret = Py_BuildValue("nn", nf, wraps);
@@ -729,8 +833,6 @@ done:
 }
 
 #undef HE_TAIL
-#undef HE_SIGN
-#undef ES
 
 /* ------------------------------------------------------------------------------------ */
 /* duplicate keys                                                                         */
