@@ -40,6 +40,26 @@ def test_periodic_increment_equals_cell_deformation(seed, scale, image_flags):
                                atol=ROUND_OFF)
 
 
+@pytest.mark.parametrize("image_flags", [True, False])
+def test_increment_is_the_same_whatever_the_order_of_the_current_rows(image_flags):
+    """The current frame's particles found by id: in the reference's order (the rows taken
+    as they are) or in another order (looked up id by id), the same relative displacements
+    to the bit."""
+    s0 = with_zero_images(random_periodic_network(150, seed=5))
+    s1 = deformed(s0, _upper(np.random.default_rng(5), 1e-3), fluctuation=0.2, seed=5,
+                  image_flags=image_flags, contacts=False)
+    perm = np.random.default_rng(6).permutation(s1.n_particles)
+    shuffled = replace(s1, ids=s1.ids[perm], positions=s1.positions[perm],
+                       image=None if s1.image is None else s1.image[perm],
+                       radii=None if s1.radii is None else s1.radii[perm], _cache={})
+    net = ContactNetwork().compute(s0)
+    same = Increment(net).compute(s1)
+    other = Increment(net).compute(shuffled)
+    assert np.array_equal(same.relative_displacements, other.relative_displacements)
+    assert np.array_equal(np.asarray(same.displacement_gradient),
+                          np.asarray(other.displacement_gradient))
+
+
 def test_increment_with_particles_crossing_the_boundary():
     s0 = with_zero_images(random_periodic_network(120, seed=4))
     # move everything by a third of the cell: many particles wrap and change image flags

@@ -29,6 +29,17 @@ def identity_residual(network: ContactNetwork) -> float:
     return float(np.abs(np.asarray(identity_tensor(network)) - np.eye(2)).max())
 
 
+def _rows_now(ref: Snapshot, cur: Snapshot, rows_ref: np.ndarray) -> np.ndarray:
+    """Rows in ``cur`` of the particles at ``rows_ref`` in ``ref``. Where both snapshots
+    list the same ids in the same order (a dump sorted the same way each frame, frames taken
+    in situ) they are ``rows_ref`` themselves: two arrays compared in order, instead of a
+    lookup of each id in no order."""
+    if len(ref.ids) == len(cur.ids) and (ref.ids is cur.ids or (
+            np.array_equal(ref.ids[:64], cur.ids[:64]) and np.array_equal(ref.ids, cur.ids))):
+        return rows_ref
+    return cur.index_of(np.take(ref.ids, rows_ref), "reference network particle (missing now)")
+
+
 def _unwrapped_pair(ref: Snapshot, cur: Snapshot, rows_ref: np.ndarray):
     """Unwrapped positions of the reference rows at both times, and the image offsets.
 
@@ -37,8 +48,7 @@ def _unwrapped_pair(ref: Snapshot, cur: Snapshot, rows_ref: np.ndarray):
     more than half a cell, relative to the cell's deformation, between the two snapshots).
     Returns (X0, X1, image0) with X0 = x0 + H0 image0.
     """
-    rows_cur = cur.index_of(np.take(ref.ids, rows_ref),
-                            "reference network particle (missing now)")
+    rows_cur = _rows_now(ref, cur, rows_ref)
     # np.take along axis 0: row gathers several times faster than fancy indexing
     x0 = np.take(ref.positions, rows_ref, axis=0)
     x1 = np.take(cur.positions, rows_cur, axis=0)
@@ -66,7 +76,7 @@ def _periodic_displacements(ref: Snapshot, cur: Snapshot, rows_ref: np.ndarray):
     if compiled is None or not ref.cell.periodic or (ref.image is not None
                                                      and cur.image is not None):
         return None
-    rows_cur = cur.index_of(ref.ids[rows_ref], "reference network particle (missing now)")
+    rows_cur = _rows_now(ref, cur, rows_ref)
     u = np.empty((len(rows_ref), 2))
     compiled.periodic_displacements(
         np.ascontiguousarray(ref.positions, np.float64), np.ascontiguousarray(rows_ref, np.int64),
@@ -85,8 +95,7 @@ def _unwrapped_displacements(ref: Snapshot, cur: Snapshot, rows_ref: np.ndarray)
     compiled = kernel.get()
     if compiled is None or not ref.cell.periodic or ref.image is None or cur.image is None:
         return None
-    rows_cur = cur.index_of(np.take(ref.ids, rows_ref),
-                            "reference network particle (missing now)")
+    rows_cur = _rows_now(ref, cur, rows_ref)
     u = np.empty((len(rows_ref), 2))
     any_image = compiled.unwrapped_displacements(
         np.ascontiguousarray(ref.positions, np.float64), np.ascontiguousarray(ref.image, np.int64),
