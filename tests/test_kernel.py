@@ -446,10 +446,15 @@ def test_image_shifts_round_half_to_even_like_numpy():
 
 
 @needs_kernel
-def test_pruning_by_the_kernel_equals_the_numpy_passes():
+@pytest.mark.parametrize("fused", [True, False])
+def test_pruning_by_the_kernel_equals_the_numpy_passes(fused, monkeypatch):
     """Rattlers and dangling chains (wall contacts count towards the degree): the kernel's
-    queue of leaves against numpy's passes, on a walled assembly made sparse."""
+    queue of leaves (its one call, ``fused``, and two_core, the one above _FUSED_PRUNE_ROWS
+    contacts) against numpy's passes, on a walled assembly made sparse."""
+    from dem_strain.network import graph
     from dem_strain.network.graph import prune
+    if not fused:
+        monkeypatch.setattr(graph, "_FUSED_PRUNE_ROWS", 0)
     snap = walled_lattice(9, jitter=0.1, seed=3)
     c, w = snap.contacts, snap.wall_contacts
     rng = np.random.default_rng(11)
@@ -468,6 +473,41 @@ def test_pruning_by_the_kernel_equals_the_numpy_passes():
     assert np.array_equal(got.kept, want.kept)
     assert (got.n_rattlers, got.n_dangling, got.n_floating) == (
         want.n_rattlers, want.n_dangling, want.n_floating)
+
+
+@needs_kernel
+@pytest.mark.parametrize("seed", range(4))
+def test_two_core_on_multigraphs_equals_the_numpy_passes(seed):
+    """two_core peels leaves by the XOR of their live contacts: on random sparse multigraphs
+    (repeated contacts, self-contacts, wall contacts, chains and trees to peel) the same
+    particles, contacts and wall contacts survive as under numpy's passes."""
+    rng = np.random.default_rng(seed)
+    n, m = 300, 330
+    i1, i2 = rng.integers(0, n, m), rng.integers(0, n, m)
+    i1[:20], i2[:20] = i1[20:40], i2[20:40]          # repeated contacts
+    i2[40:45] = i1[40:45]                            # self-contacts
+    chain = np.arange(n - 30, n - 1)                 # a chain hanging off the rest
+    i1, i2 = np.r_[i1, chain], np.r_[i2, chain + 1]
+    walls = rng.integers(0, n, 25)
+    alive, edge_alive = np.empty(n, bool), np.empty(len(i1), bool)
+    wall_alive = np.empty(len(walls), bool)
+    rattlers = compiled.two_core(i1, i2, walls, alive, edge_alive, wall_alive)
+    degree = np.bincount(i1, minlength=n) + np.bincount(i2, minlength=n) + \
+        np.bincount(walls, minlength=n)
+    want = degree > 0
+    while True:  # numpy's passes: remove every leaf, recount
+        e = want[i1] & want[i2]
+        d = np.bincount(i1[e], minlength=n) + np.bincount(i2[e], minlength=n) + \
+            np.bincount(walls[want[walls]], minlength=n)
+        leaves = want & (d < 2)
+        if not leaves.any():
+            break
+        want &= ~leaves
+    assert rattlers == int(np.count_nonzero(degree == 0))
+    assert 0 < np.count_nonzero(want) < n - rattlers
+    assert np.array_equal(alive, want)
+    assert np.array_equal(edge_alive, want[i1] & want[i2])
+    assert np.array_equal(wall_alive, want[walls])
 
 
 @needs_kernel

@@ -938,8 +938,15 @@ done:
  * bool[m], wall_alive out bool[w]) -> the number of rattlers (degree 0): the particles left
  * when those of degree < 2 are removed over and over (wall contacts count; the wall is
  * never removed), i.e. the 2-core, which does not depend on the order of removal: the same
- * sets as graph.prune's passes. Rattlers are not alive either. A queue of leaves over the
- * incidence lists (one counting sort, int32): linear in the size of the network. */
+ * sets as graph.prune's passes. Rattlers are not alive either. A queue of leaves, peeled by
+ * XOR: each particle keeps its number of live contacts and the XOR of their indices, so a
+ * leaf's one live contact is that XOR (no incidence lists: one pass over the contacts). */
+typedef struct {
+    int32_t contacts; /* live contacts (a self-contact counts twice, as both its ends) */
+    int32_t walls;    /* live wall contacts */
+    int64_t xor_of;   /* XOR of the live contacts' indices */
+} Peel;
+
 static PyObject *two_core(PyObject *self, PyObject *args)
 {
     Py_buffer ab, bb, wb, lb, eb, fb;
@@ -948,8 +955,8 @@ static PyObject *two_core(PyObject *self, PyObject *args)
     Py_buffer *all[] = {&ab, &bb, &wb, &lb, &eb, &fb};
     PyObject *ret = NULL;
     Py_ssize_t m = ab.len / 8, nw = wb.len / 8, n = lb.len;
-    int32_t *start = NULL, *deg = NULL;
-    int32_t *inc = NULL, *queue = NULL;
+    Peel *peel = NULL;
+    int32_t *queue = NULL;
     if (check_buffer(&bb, m, 8, "i2") || check_buffer(&eb, m, 1, "edge_alive") ||
         check_buffer(&fb, nw, 1, "wall_alive"))
         goto done;
@@ -959,72 +966,71 @@ static PyObject *two_core(PyObject *self, PyObject *args)
     }
     const int64_t *i1 = ab.buf, *i2 = bb.buf, *wr = wb.buf;
     unsigned char *alive = lb.buf, *ealive = eb.buf, *walive = fb.buf;
-    for (Py_ssize_t k = 0; k < m; k++) {
-        if (i1[k] < 0 || i1[k] >= n || i2[k] < 0 || i2[k] >= n) {
-            PyErr_SetString(PyExc_ValueError, "two_core: row out of range");
-            goto done;
-        }
-    }
     for (Py_ssize_t k = 0; k < nw; k++) {
         if (wr[k] < 0 || wr[k] >= n) {
             PyErr_SetString(PyExc_ValueError, "two_core: wall row out of range");
             goto done;
         }
     }
-    start = scratch(((size_t)n + 1) * sizeof(int32_t), 1);
-    deg = scratch(((size_t)n + 1) * sizeof(int32_t), 1);
-    inc = scratch(sizeof(int32_t) * (size_t)(2 * m + 1), 0);
+    peel = scratch(sizeof(Peel) * (size_t)(n + 1), 1);
     queue = scratch(sizeof(int32_t) * (size_t)(n + 1), 0);
-    if (!start || !deg || !inc || !queue) {
+    if (!peel || !queue) {
         PyErr_NoMemory();
         goto done;
     }
     Py_ssize_t rattlers = 0;
+    int out_of_range = 0;
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t k = 0; k < m; k++) {
-        start[i1[k] + 1]++;
-        start[i2[k] + 1]++;
+        const int64_t a = i1[k], b = i2[k];
+        if ((uint64_t)a >= (uint64_t)n || (uint64_t)b >= (uint64_t)n) {
+            out_of_range = 1; /* checked on the way: no pass of its own */
+            break;
+        }
+        peel[a].contacts++;
+        peel[a].xor_of ^= k;
+        peel[b].contacts++;
+        peel[b].xor_of ^= k;
+        ealive[k] = 1;
     }
-    for (Py_ssize_t v = 0; v < n; v++) {
-        deg[v] = start[v + 1];
-        start[v + 1] += start[v];
-    }
-    for (Py_ssize_t k = 0; k < nw; k++)
-        deg[wr[k]]++;
-    for (Py_ssize_t k = 0; k < m; k++) { /* incidence lists; start[v] becomes v's end */
-        inc[start[i1[k]]++] = (int32_t)k;
-        inc[start[i2[k]]++] = (int32_t)k;
-    }
+    for (Py_ssize_t k = 0; k < nw && !out_of_range; k++)
+        peel[wr[k]].walls++;
     Py_ssize_t head = 0, tail = 0;
-    for (Py_ssize_t v = 0; v < n; v++) {
-        alive[v] = deg[v] > 0;
-        rattlers += deg[v] == 0;
-        if (deg[v] == 1)
+    for (Py_ssize_t v = 0; v < n && !out_of_range; v++) {
+        const int32_t deg = peel[v].contacts + peel[v].walls;
+        alive[v] = deg > 0;
+        rattlers += deg == 0;
+        if (deg == 1)
             queue[tail++] = (int32_t)v; /* removed once, when first a leaf */
     }
-    for (Py_ssize_t k = 0; k < m; k++)
-        ealive[k] = 1;
     while (head < tail) {
-        int32_t v = queue[head++];
+        const int32_t v = queue[head++];
         alive[v] = 0;
-        for (int32_t j = v ? start[v - 1] : 0; j < start[v]; j++) {
-            int32_t k = inc[j];
-            if (!ealive[k])
-                continue;
-            ealive[k] = 0;
-            int64_t w = i1[k] == v ? i2[k] : i1[k];
-            if (alive[w] && --deg[w] == 1) /* (from 1 to 0: queued already) */
-                queue[tail++] = (int32_t)w;
+        if (peel[v].contacts == 0) { /* its one live edge, if any, is a wall contact */
+            peel[v].walls = 0;
+            continue;
         }
+        /* a leaf has one live contact (a self-contact counts twice: never a leaf's) */
+        const int64_t k = peel[v].xor_of;
+        ealive[k] = 0;
+        peel[v].contacts = 0;
+        peel[v].xor_of = 0;
+        const int64_t w = i1[k] == v ? i2[k] : i1[k];
+        peel[w].xor_of ^= k;
+        peel[w].contacts--;
+        if (alive[w] && peel[w].contacts + peel[w].walls == 1) /* (from 1 to 0: queued) */
+            queue[tail++] = (int32_t)w;
     }
-    for (Py_ssize_t k = 0; k < nw; k++)
+    for (Py_ssize_t k = 0; k < nw && !out_of_range; k++)
         walive[k] = alive[wr[k]];
     Py_END_ALLOW_THREADS
+    if (out_of_range) {
+        PyErr_SetString(PyExc_ValueError, "two_core: row out of range");
+        goto done;
+    }
     ret = PyLong_FromSsize_t(rattlers);
 done:
-    free(start);
-    free(deg);
-    free(inc);
+    free(peel);
     free(queue);
     for (size_t i = 0; i < sizeof all / sizeof all[0]; i++)
         PyBuffer_Release(all[i]);
