@@ -554,8 +554,12 @@ def test_duplicate_check_keys_and_what_does_not_fit_them():
     # 2-0 with shift (0, 1) is 0-2 with shift (0, -1): the same contact listed twice
     assert compiled.has_duplicate_contacts(np.r_[i1, 0], np.r_[i2, 2],
                                            np.vstack([shift, [0, -1]]), 3)
-    # a shift beyond the int32 keys: "maybe", the exact numpy check decides
+    # a shift beyond the keys' 16 bits: "maybe", the exact numpy check decides
     assert compiled.has_duplicate_contacts(i1, i2, np.vstack([shift[:3], [2 ** 40, 0]]), 3)
+    assert compiled.has_duplicate_contacts(i1, i2, np.vstack([shift[:3], [0, -40000]]), 3)
+    assert not compiled.has_duplicate_contacts(i1, i2, np.vstack([shift[:3], [0, -32767]]), 3)
+    with pytest.raises(ValueError, match="row out of range"):
+        compiled.has_duplicate_contacts(np.r_[i1, 3], np.r_[i2, 0], np.vstack([shift, [0, 0]]), 3)
 
 
 @needs_kernel

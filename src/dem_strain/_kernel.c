@@ -838,23 +838,20 @@ done:
 /* duplicate keys                                                                         */
 /* ------------------------------------------------------------------------------------ */
 
-static int cmp3(const void *x, const void *y)
+static int cmp_u64(const void *x, const void *y)
 {
-    const int32_t *p = x, *q = y;
-    for (int i = 0; i < 3; i++) {
-        if (p[i] != q[i])
-            return (p[i] > q[i]) - (p[i] < q[i]);
-    }
-    return 0;
+    uint64_t p = *(const uint64_t *)x, q = *(const uint64_t *)y;
+    return (p > q) - (p < q);
 }
 
 /* has_duplicate_contacts(i1 int64[m], i2 int64[m], shift int64[2m], n) -> bool: whether
  * two contacts may join the same pair of particles with the same image shift (oriented
  * from the lower row to the higher). Bucketed by the lower row (counting sort), compared
- * inside a bucket: linear for the bounded degrees of a contact network. Keys are three
- * int32 (12 bytes a contact: the buffer stays under glibc's mmap threshold, so it is reused
- * frame after frame); rows or shifts beyond int32 answer True, and the caller's exact
- * check decides. */
+ * inside a bucket: linear for the bounded degrees of a contact network. A key is one
+ * uint64 (the higher row, 32 bits, and the two shifts, 16 bits each: 8 bytes a contact);
+ * rows beyond int32 or shifts beyond int16 answer True, and the caller's exact check
+ * decides. Three passes: the rows are checked as they are counted, the shifts as they are
+ * filed. */
 static PyObject *has_duplicate_contacts(PyObject *self, PyObject *args)
 {
     Py_buffer ab, bb, sb;
@@ -863,54 +860,60 @@ static PyObject *has_duplicate_contacts(PyObject *self, PyObject *args)
         return NULL;
     Py_ssize_t m = ab.len / 8;
     PyObject *ret = NULL;
-    int32_t *start = NULL, (*key)[3] = NULL;
+    int32_t *start = NULL;
+    uint64_t *key = NULL;
     if (check_buffer(&bb, m, 8, "i2") || check_buffer(&sb, 2 * m, 8, "shift") || na < 0)
         goto done;
     const int64_t *i1 = ab.buf, *i2 = bb.buf, *sh = sb.buf;
-    for (Py_ssize_t k = 0; k < m; k++) {
-        if (i1[k] < 0 || i1[k] >= na || i2[k] < 0 || i2[k] >= na) {
-            PyErr_SetString(PyExc_ValueError, "has_duplicate_contacts: row out of range");
-            goto done;
-        }
-    }
-    int fits = na < INT32_MAX && m < INT32_MAX;
-    for (Py_ssize_t k = 0; k < 2 * m && fits; k++)
-        fits = sh[k] > -INT32_MAX && sh[k] < INT32_MAX; /* so is -sh[k] */
-    if (!fits) {
+    if (na >= INT32_MAX || m >= INT32_MAX) {
         ret = PyBool_FromLong(1);
         goto done;
     }
     start = scratch(((size_t)na + 1) * sizeof(int32_t), 1);
-    key = scratch(sizeof(int32_t[3]) * (size_t)(m ? m : 1), 0);
+    key = scratch(sizeof(uint64_t) * (size_t)(m ? m : 1), 0);
     if (!start || !key) {
         PyErr_NoMemory();
         goto done;
     }
-    int dup = 0;
+    int dup = 0, out_of_range = 0, fits = 1;
     Py_BEGIN_ALLOW_THREADS
-    for (Py_ssize_t k = 0; k < m; k++)
-        start[(i1[k] <= i2[k] ? i1[k] : i2[k]) + 1]++;
+    for (Py_ssize_t k = 0; k < m; k++) {
+        const int64_t a = i1[k], b = i2[k];
+        if ((uint64_t)a >= (uint64_t)na || (uint64_t)b >= (uint64_t)na) {
+            out_of_range = 1;
+            break;
+        }
+        start[(a <= b ? a : b) + 1]++;
+    }
+    if (out_of_range)
+        m = na = 0; /* skip the rest */
     for (Py_ssize_t v = 0; v < na; v++)
         start[v + 1] += start[v];
     for (Py_ssize_t k = 0; k < m; k++) {
-        int forward = i1[k] <= i2[k];
-        int32_t j = start[forward ? i1[k] : i2[k]]++;
-        key[j][0] = (int32_t)(forward ? i2[k] : i1[k]);
-        key[j][1] = (int32_t)(forward ? sh[2 * k] : -sh[2 * k]);
-        key[j][2] = (int32_t)(forward ? sh[2 * k + 1] : -sh[2 * k + 1]);
+        const int forward = i1[k] <= i2[k];
+        const int64_t sx = forward ? sh[2 * k] : -sh[2 * k];
+        const int64_t sy = forward ? sh[2 * k + 1] : -sh[2 * k + 1];
+        if (sx <= -32768 || sx >= 32768 || sy <= -32768 || sy >= 32768) {
+            fits = 0;
+            break;
+        }
+        const int32_t j = start[forward ? i1[k] : i2[k]]++;
+        key[j] = (uint64_t)(forward ? i2[k] : i1[k]) << 32 |
+                 (uint64_t)(uint16_t)(sx + 32768) << 16 | (uint64_t)(uint16_t)(sy + 32768);
     }
+    if (!fits)
+        na = 0;
     int32_t lo = 0;
     for (Py_ssize_t v = 0; v < na && !dup; v++) {
         int32_t hi = start[v];
         if (hi - lo > 32) { /* a hub: sort its keys so that equal ones are adjacent */
-            qsort(key + lo, (size_t)(hi - lo), sizeof(int32_t[3]), cmp3);
+            qsort(key + lo, (size_t)(hi - lo), sizeof(uint64_t), cmp_u64);
             for (int32_t i = lo + 1; i < hi && !dup; i++)
-                dup = memcmp(key[i], key[i - 1], sizeof(int32_t[3])) == 0;
+                dup = key[i] == key[i - 1];
         } else {
             for (int32_t i = lo + 1; i < hi && !dup; i++) {
                 for (int32_t j = lo; j < i; j++) {
-                    if (key[i][0] == key[j][0] && key[i][1] == key[j][1] &&
-                        key[i][2] == key[j][2]) {
+                    if (key[i] == key[j]) {
                         dup = 1;
                         break;
                     }
@@ -920,7 +923,11 @@ static PyObject *has_duplicate_contacts(PyObject *self, PyObject *args)
         lo = hi;
     }
     Py_END_ALLOW_THREADS
-    ret = PyBool_FromLong(dup);
+    if (out_of_range) {
+        PyErr_SetString(PyExc_ValueError, "has_duplicate_contacts: row out of range");
+        goto done;
+    }
+    ret = PyBool_FromLong(dup || !fits);
 done:
     free(start);
     free(key);
