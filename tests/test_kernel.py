@@ -619,3 +619,15 @@ def test_kernels_refuse_indices_out_of_range():
     with pytest.raises(ValueError, match="row out of range"):
         compiled.contact_geometry(pos, i1, i2, b"", False, H, H, np.empty((m, 2), np.int64),
                                   np.empty(0), 1e-2, 1e-9)
+    with pytest.raises(ValueError, match="id out of range"):
+        compiled.id_table(np.array([5, 2, 6]), 3, np.empty(5, np.int64))
+    with pytest.raises(ValueError, match="node out of range"):
+        compiled.union_edges(np.arange(3, dtype=np.int32), i1, i2, b"")
+    with pytest.raises(ValueError, match="vertex out of range"):
+        compiled.edge_differences(pos, tail, bad_head, np.empty((3, 2)))
+    with pytest.raises(ValueError, match="row out of range"):
+        compiled.periodic_displacements(pos, i2, np.zeros(2), H, pos, i1, np.zeros(2), H, H,
+                                        np.empty((m, 2)))
+    with pytest.raises(ValueError, match="row out of range"):
+        compiled.two_core(i1, i2, np.zeros(0, np.int64), np.empty(3, bool), np.empty(m, bool),
+                          np.empty(0, bool))

@@ -1177,14 +1177,13 @@ static PyObject *union_edges(PyObject *self, PyObject *args)
             goto done;
         }
     }
-    for (Py_ssize_t k = 0; k < m; k++) {
-        if (a[k] < 0 || a[k] >= n || b[k] < 0 || b[k] >= n) {
-            PyErr_SetString(PyExc_ValueError, "union_edges: node out of range");
-            goto done;
-        }
-    }
+    int out_of_range = 0;
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t k = 0; k < m; k++) {
+        if ((uint64_t)a[k] >= (uint64_t)n || (uint64_t)b[k] >= (uint64_t)n) {
+            out_of_range = 1; /* checked on the way: no pass of its own */
+            break;
+        }
         if (alive && !alive[k])
             continue;
         int32_t x = uf_find(parent, (int32_t)a[k]), y = uf_find(parent, (int32_t)b[k]);
@@ -1194,6 +1193,10 @@ static PyObject *union_edges(PyObject *self, PyObject *args)
             parent[x] = y;
     }
     Py_END_ALLOW_THREADS
+    if (out_of_range) {
+        PyErr_SetString(PyExc_ValueError, "union_edges: node out of range");
+        goto done;
+    }
     ret = Py_None;
     Py_INCREF(ret);
 done:
@@ -1256,25 +1259,28 @@ static PyObject *id_table(PyObject *self, PyObject *args)
     Py_ssize_t n = ib.len / 8, range = tb.len / 8;
     const int64_t *ids = ib.buf;
     int64_t *tab = tb.buf;
-    for (Py_ssize_t i = 0; i < n; i++) {
-        if (ids[i] - lo < 0 || ids[i] - lo >= range) {
-            PyErr_SetString(PyExc_ValueError, "id_table: id out of range");
-            goto done;
-        }
-    }
-    int unique = 1;
+    int unique = 1, out_of_range = 0;
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t k = 0; k < range; k++)
         tab[k] = -1;
     for (Py_ssize_t i = 0; i < n; i++) {
         if (i + ROWS_AHEAD < n) /* random writes: ask for a slot further on (see rows_of_ids) */
             __builtin_prefetch(&tab[ids[i + ROWS_AHEAD] - lo], 1);
-        int64_t *slot = &tab[ids[i] - lo];
+        const uint64_t j = (uint64_t)ids[i] - (uint64_t)lo; /* ids below lo wrap round */
+        if (j >= (uint64_t)range) {
+            out_of_range = 1; /* checked on the way: no pass of its own */
+            break;
+        }
+        int64_t *slot = &tab[j];
         if (*slot >= 0)
             unique = 0;
         *slot = i;
     }
     Py_END_ALLOW_THREADS
+    if (out_of_range) {
+        PyErr_SetString(PyExc_ValueError, "id_table: id out of range");
+        goto done;
+    }
     ret = PyBool_FromLong(unique);
 done:
     PyBuffer_Release(&ib);
@@ -1656,14 +1662,13 @@ static PyObject *periodic_displacements(PyObject *self, PyObject *args)
     const double *I0 = i0b.buf, *I1 = i1b.buf, *H1 = h1b.buf;
     const int64_t *r0 = r0b.buf, *r1 = r1b.buf;
     double *u = ub.buf;
-    for (Py_ssize_t k = 0; k < n; k++) {
-        if (r0[k] < 0 || r0[k] >= n0 || r1[k] < 0 || r1[k] >= n1) {
-            PyErr_SetString(PyExc_ValueError, "periodic_displacements: row out of range");
-            goto done;
-        }
-    }
+    int out_of_range = 0;
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t k = 0; k < n; k++) {
+        if ((uint64_t)r0[k] >= (uint64_t)n0 || (uint64_t)r1[k] >= (uint64_t)n1) {
+            out_of_range = 1; /* checked on the way: no pass of its own */
+            break;
+        }
         double x0 = p0[2 * r0[k]], y0 = p0[2 * r0[k] + 1];
         double x1 = p1[2 * r1[k]], y1 = p1[2 * r1[k] + 1];
         double s0x, s0y, dx, dy, X, Y;
@@ -1682,6 +1687,10 @@ static PyObject *periodic_displacements(PyObject *self, PyObject *args)
         u[2 * k + 1] = Y - y0;
     }
     Py_END_ALLOW_THREADS
+    if (out_of_range) {
+        PyErr_SetString(PyExc_ValueError, "periodic_displacements: row out of range");
+        goto done;
+    }
     ret = Py_None;
     Py_INCREF(ret);
 done:
@@ -1704,18 +1713,21 @@ static PyObject *edge_differences(PyObject *self, PyObject *args)
     const double *u = ub.buf;
     const int32_t *t = tb.buf, *h = hb.buf;
     double *out = ob.buf;
-    for (Py_ssize_t e = 0; e < ne; e++) {
-        if (t[e] < 0 || t[e] >= nv || h[e] < 0 || h[e] >= nv) {
-            PyErr_SetString(PyExc_ValueError, "edge_differences: vertex out of range");
-            goto done;
-        }
-    }
+    int out_of_range = 0;
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t e = 0; e < ne; e++) {
+        if ((uint32_t)t[e] >= (uint64_t)nv || (uint32_t)h[e] >= (uint64_t)nv) {
+            out_of_range = 1; /* checked on the way: no pass of its own */
+            break;
+        }
         out[2 * e] = u[2 * h[e]] - u[2 * t[e]];
         out[2 * e + 1] = u[2 * h[e] + 1] - u[2 * t[e] + 1];
     }
     Py_END_ALLOW_THREADS
+    if (out_of_range) {
+        PyErr_SetString(PyExc_ValueError, "edge_differences: vertex out of range");
+        goto done;
+    }
     ret = Py_None;
     Py_INCREF(ret);
 done:
