@@ -294,7 +294,7 @@ class _Walk:
 def _walk_compiled(compiled, graph: NetworkGraph) -> _Walk:
     """Rotation system and face walk by the kernel: the same permutation and face numbers
     as :func:`next_half_edge` and :func:`label_cycles`, the face sums of :func:`_face_sums`
-    in walk order, the areas, centroids and the polygon vectors (20) of
+    (in its order, by half-edge), the areas, centroids and the polygon vectors (20) of
     :func:`_polygon_vectors` (the outer face: the one of non-positive area, checked by the
     caller). No half-edge arrays: the kernel reads the edges."""
     tail = np.ascontiguousarray(graph.tail, np.int32)  # no copy: the graph's are int32
