@@ -638,7 +638,10 @@ class Snapshot:
         # Contacts in canonical order (id1 < id2, rows sorted by (id1, id2) without a
         # repeat, as the LAMMPS runner's frames and our dumps are) name every pair once
         id1, id2 = self.contacts.id1, self.contacts.id2
-        if np.all(id1[1:] >= id1[:-1]) and np.all(id1 < id2):
+        # (the first rows first: most lists in no such order show it there, at no pass)
+        k = min(len(id1), 64)
+        if (np.all(id1[1:k] >= id1[:k - 1]) and np.all(id1[:k] < id2[:k])
+                and np.all(id1[1:] >= id1[:-1]) and np.all(id1 < id2)):
             same = id1[1:] == id1[:-1]
             if not np.any(same & (id2[1:] <= id2[:-1])):
                 return
