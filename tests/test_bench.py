@@ -59,6 +59,7 @@ def test_snapshot_and_reference_tasks_in_process():
     assert out["frames"] == 3 and out["steady_frames"] == 2 and len(out["all_cpu_s"]) == 3
     assert out["first_frame"]["cpu_s"] == out["all_cpu_s"][0]
     assert min(out["all_cpu_s"][1:]) <= out["cpu_s"] <= max(out["all_cpu_s"][1:])
+    assert out["half_edge_argsort_cpu_s"] >= 0.0
     ref = tasks.task_reference(a)
     assert ref["max_polygon_vector_difference"] < 1e-12
 

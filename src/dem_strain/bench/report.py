@@ -61,13 +61,18 @@ def _targets(r: dict) -> list[dict]:
                     f"({big['frame_minor_faults']:.0f} page faults)"
                     if "frame_sys_s" in big else "")
         first = big.get("first_frame")
+        sort = big.get("half_edge_argsort_cpu_s")
+        sort_part = (f"; one numpy argsort of the frame's {2 * big['n_contacts']:.3g} "
+                     f"half-edges by (vertex, angle), in the same process: {sort:.2f} s"
+                     if sort else "")
         first_part = (f"; the first frame of the process (fresh memory): CPU "
                       f"{first['cpu_s']:.2f} s, {first['frame_sys_s']:.2f} s of it system "
                       f"({first['frame_minor_faults']:.0f} page faults)" if first else "")
         add("10^6 disks from memory, one core: CPU time per frame of a trajectory"
             + (f" (median of frames 2-{big['frames']})" if first else ""), big["cpu_s"], 0.5,
             "<=", " s", f"wall {big['wall_s']:.2f} s on the shared machine; "
-            + ", ".join(f"{k} {v:.2f} s" for k, v in parts.items()) + sys_part + first_part)
+            + ", ".join(f"{k} {v:.2f} s" for k, v in parts.items()) + sys_part + first_part
+            + sort_part)
         add("10^6 disks from memory: peak memory of the process", big["process_peak_mb"] / 1024,
             1.0, "<=", " GB")
     else:

@@ -104,7 +104,23 @@ def task_snapshot(a) -> dict:
     out.update(frames=len(runs), steady_frames=len(steady), first_frame=first,
                all_cpu_s=[r["cpu_s"] for r in runs], peak_before_mb=base_mb,
                peak_mb=_peak_mb())
+    out["half_edge_argsort_cpu_s"] = _half_edge_argsort_cpu_s(prev)
     return out
+
+
+def _half_edge_argsort_cpu_s(net) -> float:
+    """CPU seconds of one numpy argsort of the network's 2E half-edges by (tail, angle), the
+    key the numpy path's rotation system sorts (``fast._order_by_vertex_and_angle``), with
+    numpy's fastest sort: the yardstick "one sort of its half-edges" for a frame."""
+    import numpy as np
+    from ..network import fast
+    tail, vec = fast.half_edge_tails(net.graph)
+    key = tail * 16.0
+    key += fast.pseudo_angle(vec)
+    del tail, vec
+    t0 = time.process_time()
+    np.argsort(key)
+    return time.process_time() - t0
 
 
 def task_reference(a) -> dict:
