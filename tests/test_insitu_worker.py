@@ -214,3 +214,17 @@ def test_the_in_situ_bench_times_its_callback_and_runs_the_fixes_alone(prepared)
     assert fixes["natoms"] == full["natoms"]
     with pytest.raises(ValueError, match="fixes_only"):
         run(str(prepared), 20, 0, fixes_only=True)
+
+
+def test_the_alternating_in_situ_bench_puts_each_callback_segment_between_bare_ones(prepared):
+    from dem_strain.bench.insitu import alternate
+    out = alternate(str(prepared), 20, 10, 2)
+    assert len(out["bare_s"]) == 3 and len(out["callback_segment_s"]) == 2
+    # each callback segment against the mean of its two neighbours
+    b, c = out["bare_s"], out["callback_segment_s"]
+    assert out["ratios"] == pytest.approx([c[0] / (0.5 * (b[0] + b[1])),
+                                           c[1] / (0.5 * (b[1] + b[2]))], rel=1e-12)
+    # a frame at each segment's start, every 10 steps and at its end; the analysis carries
+    # on over the bare segment between them (one trajectory)
+    assert out["frames_per_segment"] == 3 and out["frames"] == 6
+    assert out["callback_s"] > out["analysis_s"] > 0.0

@@ -22,6 +22,7 @@ import argparse
 import json
 import sys
 import time
+from statistics import median
 from pathlib import Path
 
 import numpy as np
@@ -180,6 +181,50 @@ def run(restart: str, steps: int, every: int, gammadot: float = 1e-3,
     return out
 
 
+def alternate(restart: str, steps: int, every: int, segments: int,
+              gammadot: float = 1e-3) -> dict:
+    """Added wall time of the callback mode measured in one LAMMPS process: segments of
+    ``steps`` steps, bare and with the analysis every ``every`` steps in the callback, one
+    after the other (bare, callback, bare, ..., bare: ``segments`` callback segments, each
+    between two bare ones), all in one ``LammpsRun`` of one deck, the analysis carried on
+    from segment to segment (the increment after a bare segment spans it). Each callback
+    segment is compared with the mean of the bare segments before and after it, seconds
+    apart, so a drift of the machine's speed between minutes, which separate runs see as
+    noise of +-30 % and more, falls on both alike. A segment has a frame at its start,
+    every ``every`` steps and at its end (steps / every + 1 frames). Returns each
+    segment's wall time, the ratios, their median minus one (``overhead``) and the time
+    in the callback."""
+    from ..protocols import deck_path
+    from ..protocols.insitu import InSituTrajectory
+    analysis = InSituTrajectory()
+    bare, timed = [], []
+    with _bench_run(False)(deck_path("shear"), {"restart": restart, "steps": 0,
+                                                 "gammadot": gammadot}) as lr:
+        def segment(callback: bool) -> float:
+            t0 = time.perf_counter()
+            if callback:
+                lr.run(steps, analyze_every=every, keep=False, callback=analysis)
+            else:
+                lr.run(steps, keep=False)
+            return time.perf_counter() - t0
+        lr.run(steps, keep=False)  # warm-up: the first run's setup, not counted
+        bare.append(segment(False))
+        for _ in range(segments):
+            timed.append(segment(True))
+            bare.append(segment(False))
+        natoms = int(lr.lmp.get_natoms())
+        rank = lr.rank
+        callback_s = lr.callback_s
+    ratios = [t / (0.5 * (a + b)) for t, a, b in zip(timed, bare, bare[1:])]
+    out = {"steps": steps, "every": every, "segments": segments, "natoms": natoms,
+           "bare_s": bare, "callback_segment_s": timed, "ratios": ratios,
+           "overhead": median(ratios) - 1.0, "callback_s": callback_s,
+           "frames_per_segment": steps // every + 1}
+    out.update(summary(analysis))
+    out["rank"] = rank
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m dem_strain.bench.insitu")
     p.add_argument("--restart")
@@ -198,6 +243,10 @@ def main(argv=None) -> int:
                    help="make the frames, analyse nothing")
     p.add_argument("--fixes-only", action="store_true",
                    help="the callback's fixes and an empty callback: no frame")
+    p.add_argument("--alternate", type=int, default=0, metavar="K",
+                   help="one process: K segments of --steps with the analysis every --every "
+                        "steps, each between two bare segments; the added wall time from "
+                        "each segment against its neighbours")
     a = p.parse_args(argv)
     if a.prepare:
         make = lattice_restart if a.packing == "lattice" else prepared_restart
@@ -206,8 +255,13 @@ def main(argv=None) -> int:
     if a.fixes_only and (a.worker or a.extract_only or a.dump_every or not a.every):
         p.error("--fixes-only needs --every k and goes with no --worker, --extract-only or "
                 "--dump-every")
-    out = run(a.restart, a.steps, a.every, a.gammadot, a.dump_every, a.dump_dir,
-              a.worker, a.extract_only, a.fixes_only)
+    if a.alternate:
+        if a.worker or a.extract_only or a.fixes_only or a.dump_every or not a.every:
+            p.error("--alternate needs --every k and goes with no other mode")
+        out = alternate(a.restart, a.steps, a.every, a.alternate, a.gammadot)
+    else:
+        out = run(a.restart, a.steps, a.every, a.gammadot, a.dump_every, a.dump_dir,
+                  a.worker, a.extract_only, a.fixes_only)
     if out.pop("rank") == 0:
         print(strict_json(out, indent=None), end="")
     return 0

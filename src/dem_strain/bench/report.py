@@ -82,7 +82,13 @@ def _targets(r: dict) -> list[dict]:
         "x")
     lam = r.get("lammps", {})
     ins = lam.get("insitu", {})
-    add("in-situ analysis every 10 steps, 10^4 disks: added wall time (in the callback)",
+    alt = lam.get("insitu_alternating", {})
+    if "overhead" in alt:
+        add("in-situ analysis every 10 steps, 10^4 disks: added wall time (in the callback), "
+            f"one process, {alt['segments']} segments of {alt['steps']} steps each between "
+            "two bare ones", 100 * alt["overhead"], 30.0, "<=", " %", _alternating_note(alt))
+    add("in-situ analysis every 10 steps, 10^4 disks: added wall time (in the callback), "
+        "separate runs, interleaved",
         100 * ins["10"]["overhead"] if "10" in ins else None, 30.0, "<=", " %",
         _insitu_note(ins))
     if "10-worker" in ins:
@@ -108,6 +114,18 @@ def _targets(r: dict) -> list[dict]:
                     f"before it: {', '.join(f'{x:.2f}' for x in paired)}; load {_load(par)}")
         if "efficiency" in p2 else "")
     return out
+
+
+def _alternating_note(alt: dict) -> str:
+    """Each callback segment against the mean of the bare segments beside it, the callback
+    per frame and the bare speed."""
+    per_step = 1e3 * median(alt["bare_s"]) / alt["steps"]
+    return ("each segment against the bare ones beside it: "
+            + ", ".join(f"{100 * (x - 1):+.0f} %" for x in alt["ratios"])
+            + f"; the callback {1e3 * alt['callback_s'] / alt['frames']:.1f} ms per frame "
+            f"({alt['frames_per_segment']} frames a segment), analysis "
+            f"{1e3 * alt['analysis_s'] / alt['frames']:.1f} ms of it; bare "
+            f"{per_step:.2f} ms per step")
 
 
 def _insitu_note(ins: dict) -> str:

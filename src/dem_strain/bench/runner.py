@@ -405,6 +405,9 @@ def _insitu(restart, steps, every, ranks=1, dump_every=None, dump_dir=None,
 
 # Extra rounds of the bare run and the target's callback run in the in-situ section.
 INSITU_EXTRA_ROUNDS = 2
+# The in-situ target in one process: this many callback segments of this many steps, each
+# between two bare ones (bench.insitu.alternate).
+INSITU_SEGMENTS, INSITU_SEGMENT_STEPS = 5, 500
 
 
 def bench_lammps(n, steps, everies, repeat, mpi_every, strain_steps, strain_dump) -> dict:
@@ -447,6 +450,12 @@ def bench_lammps(n, steps, everies, repeat, mpi_every, strain_steps, strain_dump
         insitu[key]["analysis_per_frame_s"] = insitu[key]["analysis_s"] / \
             max(insitu[key]["frames"], 1)
     res["insitu"] = insitu
+    # the same target measured in one process: callback segments between bare ones
+    log(f"in-situ every {e}: {INSITU_SEGMENTS} segments of {INSITU_SEGMENT_STEPS} steps "
+        "between bare ones, one process")
+    res["insitu_alternating"] = child(
+        [PY, "-m", "dem_strain.bench.insitu", "--restart", str(restart), "--steps",
+         str(INSITU_SEGMENT_STEPS), "--every", str(e), "--alternate", str(INSITU_SEGMENTS)])
     # MPI
     mpi = {"available": shutil.which("mpiexec", path=str(BIN)) is not None}
     try:
