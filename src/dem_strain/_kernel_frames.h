@@ -47,6 +47,46 @@ static int contact_key_cmp(const void *x, const void *y)
     return contact_key_less(a, b) ? -1 : (contact_key_less(b, a) ? 1 : 0);
 }
 
+/* The counting sort's second pass: each contact's key filed at start[id1 - lo]++ (start
+ * holds the runs' starts), stable in the input row. a, b = the ids (float64 -> int64 as
+ * numpy's astype), id1 = min, id2 = max, sign = -1.0 if flipped else 1.0 (numpy's 1 - 2 flip:
+ * exactly -1.0 or 1.0), force = (fn + ft) * sign, branch = (dx, dy) * sign. */
+static inline void file_contact_keys(const double *pairs, const double *fr, Py_ssize_t m,
+                                     int64_t lo, int64_t *start, ContactKey *keys)
+{
+    for (Py_ssize_t k = 0; k < m; k++) {
+        int64_t a = (int64_t)pairs[2 * k], b = (int64_t)pairs[2 * k + 1];
+        double s = a > b ? -1.0 : 1.0;
+        const double *f = fr + 6 * k;
+        ContactKey *key = &keys[start[(a < b ? a : b) - lo]++];
+        key->id2 = a > b ? a : b;
+        key->bx = f[4] * s;
+        key->by = f[5] * s;
+        key->fx = (f[0] + f[2]) * s;
+        key->fy = (f[1] + f[3]) * s;
+        key->k = k;
+    }
+}
+
+/* One id1's run keys[run .. end) sorted by (id2, branch, row): insertion sort for the
+ * short runs of a contact network, qsort beyond 32. */
+static inline void sort_contact_run(ContactKey *keys, int64_t run, int64_t end)
+{
+    if (end - run > 32) {
+        qsort(keys + run, (size_t)(end - run), sizeof(ContactKey), contact_key_cmp);
+        return;
+    }
+    for (int64_t i = run + 1; i < end; i++) {
+        ContactKey key = keys[i];
+        int64_t j = i - 1;
+        while (j >= run && contact_key_less(&key, &keys[j])) {
+            keys[j + 1] = keys[j];
+            j--;
+        }
+        keys[j + 1] = key;
+    }
+}
+
 /* frame_contacts(pairs float64[2M], forces float64[6M] (fnx fny ftx fty dx dy), lo, n,
  *                id1 out int64[M], id2 out int64[M], force out float64[2M], branch out
  *                float64[2M], rows1 out int64[M], rows2 out int64[M]) -> (status, flags)
@@ -123,38 +163,14 @@ static PyObject *frame_contacts(PyObject *self, PyObject *args)
     }
     for (Py_ssize_t v = 0; v < range; v++)
         start[v + 1] += start[v];
-    for (Py_ssize_t k = 0; k < m; k++) {
-        int64_t a = (int64_t)pairs[2 * k], b = (int64_t)pairs[2 * k + 1];
-        /* the flip's sign, as numpy's 1 - 2 flip: exactly -1.0 or 1.0 */
-        double s = a > b ? -1.0 : 1.0;
-        const double *f = fr + 6 * k;
-        ContactKey *key = &keys[start[(a < b ? a : b) - lo]++];
-        key->id2 = a > b ? a : b;
-        key->bx = f[4] * s;
-        key->by = f[5] * s;
-        key->fx = (f[0] + f[2]) * s;
-        key->fy = (f[1] + f[3]) * s;
-        key->k = k;
-    }
+    file_contact_keys(pairs, fr, m, lo, start, keys);
     /* start[v] is now the end of id1 = lo + v's run: sort each run by (id2, branch, row)
      * and write it out while it is in cache */
     int canonical = 1, self_contact = 0, in_range = n_ids > 0;
     int64_t run = 0;
     for (Py_ssize_t v = 0; v < range && !status; v++) {
-        int64_t end = start[v], d = end - run;
-        if (d > 32) {
-            qsort(keys + run, (size_t)d, sizeof(ContactKey), contact_key_cmp);
-        } else {
-            for (int64_t i = run + 1; i < end; i++) { /* insertion sort: runs are short */
-                ContactKey key = keys[i];
-                int64_t j = i - 1;
-                while (j >= run && contact_key_less(&key, &keys[j])) {
-                    keys[j + 1] = keys[j];
-                    j--;
-                }
-                keys[j + 1] = key;
-            }
-        }
+        int64_t end = start[v];
+        sort_contact_run(keys, run, end);
         const int64_t first = lo + v, r1 = first - (int64_t)lo_id;
         const int r1_ok = r1 >= 0 && r1 < n_ids;
         for (int64_t i = run; i < end; i++) {
@@ -191,6 +207,44 @@ done:
     for (size_t i = 0; i < sizeof all / sizeof all[0]; i++)
         PyBuffer_Release(all[i]);
     return ret;
+}
+
+/* Whether a contact's branch vector b misses the image vector l of its shift by more than
+ * tol * max|b| + abs_tol in either component (frame_geometry's check, in its operations). */
+static inline int branch_misses(double lx, double ly, double bx, double by, double tol,
+                                double abs_tol)
+{
+    double ex = fabs(lx + bx), ey = fabs(ly + by);
+    double err = ex > ey ? ex : ey;
+    double ax = fabs(bx), ay = fabs(by);
+    double size = ax > ay ? ax : ay;
+    return err > tol * size + abs_tol;
+}
+
+/* max_overlap's step: the overlap of radii a, b at branch (bx, by) over the smaller radius,
+ * folded into the largest so far (worst) or the NaN flag. */
+static inline void fold_overlap(double a, double b, double bx, double by, int *nan,
+                                double *worst)
+{
+    double dist = bx * bx;
+    dist += by * by;
+    dist = sqrt(dist);
+    double small = (a != a || b != b) ? NAN : (a <= b ? a : b); /* np.minimum */
+    double ratio = ((a + b) - dist) / small;
+    if (ratio != ratio)
+        *nan = 1;
+    else if (ratio > *worst)
+        *worst = ratio;
+}
+
+/* Whether every position (2n values) and every radius (n, when there are radii) is finite. */
+static inline void finite_atoms(const double *pos, const double *radii, Py_ssize_t n,
+                                int has_radii, int *finite_pos, int *finite_radii)
+{
+    for (Py_ssize_t i = 0; i < 2 * n; i++)
+        *finite_pos &= isfinite(pos[i]) != 0;
+    for (Py_ssize_t i = 0; has_radii && i < n; i++)
+        *finite_radii &= isfinite(radii[i]) != 0;
 }
 
 /* frame_contacts_geometry(pairs float64[2M], forces float64[6M], lo, pos float64[2n],
@@ -274,46 +328,19 @@ static PyObject *frame_contacts_geometry(PyObject *self, PyObject *args)
         for (Py_ssize_t v = 0; v < n; v++)
             start[v + 1] += start[v];
         /* pass 2: the keys, stable in the input row (frame_contacts' operations) */
-        for (Py_ssize_t k = 0; k < m; k++) {
-            int64_t a = (int64_t)pairs[2 * k], b = (int64_t)pairs[2 * k + 1];
-            double s = a > b ? -1.0 : 1.0;
-            const double *f = fr + 6 * k;
-            ContactKey *key = &keys[start[(a < b ? a : b) - lo_id]++];
-            key->id2 = a > b ? a : b;
-            key->bx = f[4] * s;
-            key->by = f[5] * s;
-            key->fx = (f[0] + f[2]) * s;
-            key->fy = (f[1] + f[3]) * s;
-            key->k = k;
-        }
+        file_contact_keys(pairs, fr, m, (int64_t)lo_id, start, keys);
     }
     int finite_pos = 1, finite_radii = 1, finite_force = 1, finite_branch = 1;
-    if (!status) {
-        for (Py_ssize_t i = 0; i < 2 * n; i++)
-            finite_pos &= isfinite(pos[i]) != 0;
-        for (Py_ssize_t i = 0; has_radii && i < n; i++)
-            finite_radii &= isfinite(radii[i]) != 0;
-    }
+    if (!status)
+        finite_atoms(pos, radii, n, has_radii, &finite_pos, &finite_radii);
     const double ia = Hi[0], ib = Hi[1], ic = Hi[2], id = Hi[3];
     const double ha = H[0], hb = H[1], hc = H[2], hd = H[3];
     /* pass 3: each id1's run sorted by (id2, branch, row), written out, and the geometry of
      * each contact (frame_geometry's loop body) while it is in cache */
     int64_t run = 0;
     for (Py_ssize_t v = 0; v < n && !status; v++) {
-        int64_t end = start[v], d = end - run;
-        if (d > 32) {
-            qsort(keys + run, (size_t)d, sizeof(ContactKey), contact_key_cmp);
-        } else {
-            for (int64_t i = run + 1; i < end; i++) {
-                ContactKey key = keys[i];
-                int64_t j = i - 1;
-                while (j >= run && contact_key_less(&key, &keys[j])) {
-                    keys[j + 1] = keys[j];
-                    j--;
-                }
-                keys[j + 1] = key;
-            }
-        }
+        int64_t end = start[v];
+        sort_contact_run(keys, run, end);
         const int64_t r1 = (int64_t)v, first_id = lo_id + (int64_t)v;
         const double x1 = pos[2 * r1], y1 = pos[2 * r1 + 1];
         const double a = has_radii ? radii[r1] : 0.0;
@@ -348,29 +375,15 @@ static PyObject *frame_contacts_geometry(PyObject *self, PyObject *args)
             }
             sh[2 * i] = nx;
             sh[2 * i + 1] = ny;
-            double ex = fabs(lx + bx), ey = fabs(ly + by);
-            double err = ex > ey ? ex : ey;
-            double ax = fabs(bx), ay = fabs(by);
-            double size = ax > ay ? ax : ay;
-            if (err > tol * size + abs_tol) {
+            if (branch_misses(lx, ly, bx, by, tol, abs_tol)) {
                 if (!bad)
                     first = i;
                 bad++;
             }
             finite_force &= (isfinite(key->fx) && isfinite(key->fy)) != 0;
             finite_branch &= (isfinite(bx) && isfinite(by)) != 0;
-            if (has_radii) {
-                double b = radii[r2];
-                double dist = bx * bx;
-                dist += by * by;
-                dist = sqrt(dist);
-                double small = (a != a || b != b) ? NAN : (a <= b ? a : b);
-                double ratio = ((a + b) - dist) / small;
-                if (ratio != ratio)
-                    nan = 1;
-                else if (ratio > worst)
-                    worst = ratio;
-            }
+            if (has_radii)
+                fold_overlap(a, radii[r2], bx, by, &nan, &worst);
         }
         run = end;
     }
@@ -515,19 +528,8 @@ static PyObject *max_overlap(PyObject *self, PyObject *args)
     double worst = -INFINITY;
     int nan = 0;
     Py_BEGIN_ALLOW_THREADS
-    for (Py_ssize_t k = 0; k < m; k++) {
-        double a = radii[r1[k]], b = radii[r2[k]];
-        double bx = br[2 * k], by = br[2 * k + 1];
-        double dist = bx * bx;
-        dist += by * by;
-        dist = sqrt(dist);
-        double small = (a != a || b != b) ? NAN : (a <= b ? a : b); /* np.minimum */
-        double ratio = ((a + b) - dist) / small;
-        if (ratio != ratio)
-            nan = 1;
-        else if (ratio > worst)
-            worst = ratio;
-    }
+    for (Py_ssize_t k = 0; k < m; k++)
+        fold_overlap(radii[r1[k]], radii[r2[k]], br[2 * k], br[2 * k + 1], &nan, &worst);
     Py_END_ALLOW_THREADS
     ret = PyFloat_FromDouble(nan ? NAN : worst);
 done:
@@ -869,10 +871,7 @@ static PyObject *frame_geometry(PyObject *self, PyObject *args)
     int nan = 0, flags = 0;
     Py_BEGIN_ALLOW_THREADS
     int finite_pos = 1, finite_radii = 1, finite_force = 1, finite_branch = 1;
-    for (Py_ssize_t i = 0; i < 2 * n; i++)
-        finite_pos &= isfinite(pos[i]) != 0;
-    for (Py_ssize_t i = 0; has_radii && i < n; i++)
-        finite_radii &= isfinite(radii[i]) != 0;
+    finite_atoms(pos, radii, n, has_radii, &finite_pos, &finite_radii);
     const double ia = Hi[0], ib = Hi[1], ic = Hi[2], id = Hi[3];
     const double ha = H[0], hb = H[1], hc = H[2], hd = H[3];
     for (Py_ssize_t k = 0; k < m; k++) {
@@ -891,29 +890,15 @@ static PyObject *frame_geometry(PyObject *self, PyObject *args)
             l[2 * k] = lx;
             l[2 * k + 1] = ly;
         }
-        double ex = fabs(lx + br[2 * k]), ey = fabs(ly + br[2 * k + 1]);
-        double err = ex > ey ? ex : ey;
-        double bx = fabs(br[2 * k]), by = fabs(br[2 * k + 1]);
-        double size = bx > by ? bx : by;
-        if (err > tol * size + abs_tol) {
+        if (branch_misses(lx, ly, br[2 * k], br[2 * k + 1], tol, abs_tol)) {
             if (!bad)
                 first = k;
             bad++;
         }
         finite_force &= (isfinite(f[2 * k]) && isfinite(f[2 * k + 1])) != 0;
         finite_branch &= (isfinite(br[2 * k]) && isfinite(br[2 * k + 1])) != 0;
-        if (has_radii) { /* max_overlap */
-            double a = radii[i1[k]], b = radii[i2[k]];
-            double dist = br[2 * k] * br[2 * k];
-            dist += br[2 * k + 1] * br[2 * k + 1];
-            dist = sqrt(dist);
-            double small = (a != a || b != b) ? NAN : (a <= b ? a : b);
-            double ratio = ((a + b) - dist) / small;
-            if (ratio != ratio)
-                nan = 1;
-            else if (ratio > worst)
-                worst = ratio;
-        }
+        if (has_radii) /* max_overlap */
+            fold_overlap(radii[i1[k]], radii[i2[k]], br[2 * k], br[2 * k + 1], &nan, &worst);
     }
     flags = finite_pos | (finite_radii << 1) | (finite_force << 2) | (finite_branch << 3);
     Py_END_ALLOW_THREADS
