@@ -635,11 +635,11 @@ def test_interrupted_analysis_keeps_every_finished_frame(run, valid, monkeypatch
     real = trajectory.analyze_frame
     calls = []
 
-    def interrupt_third(snapshot, network, index):
+    def interrupt_third(snapshot, network, index, **known):
         calls.append(index)
         if index == 2:
             raise KeyboardInterrupt
-        return real(snapshot, network, index)
+        return real(snapshot, network, index, **known)
     monkeypatch.setattr(trajectory, "analyze_frame", interrupt_third)
     out, csv = run.dir / "r.json", run.dir / "csv"
     assert main(["--quiet", "analyze", "--atoms", a, "--contacts", c, "--json", str(out),

@@ -367,3 +367,76 @@ def test_rows_with_a_non_zero_shift_by_the_kernel_equal_numpy():
         out = np.empty(e, np.int64)
         k = compiled.nonzero_rows(np.ascontiguousarray(a, np.int64), out)
         assert np.array_equal(out[:k], np.flatnonzero((a[:, 0] != 0) | (a[:, 1] != 0)))
+
+
+# the overlapped frame: made without forces, completed with them ----------------------------
+def _frames_equal(a, b) -> None:
+    sa, sb = a.snapshot, b.snapshot
+    for name in ("ids", "positions", "radii", "image"):
+        assert _same(getattr(sa, name), getattr(sb, name)), name
+    for name in ("id1", "id2", "force", "branch"):
+        assert _same(getattr(sa.contacts, name), getattr(sb.contacts, name)), name
+    assert _same(sa.cell.matrix, sb.cell.matrix) and sa.timestep == sb.timestep
+    for key in ("id_table", "canonical_contacts", "max_overlap"):
+        assert sa._cache.get(key) == sb._cache.get(key), key
+    assert set(sa._cache["finite"]) == set(sb._cache["finite"])
+    for k in (0, 1):
+        assert _same(sa._cache["contact_indices"][k], sb._cache["contact_indices"][k])
+    assert _same(sa._cache["contact_shifts"], sb._cache["contact_shifts"])
+    assert _same(a.pressure, b.pressure) and a.natoms == b.natoms
+
+
+@needs_kernel
+@pytest.mark.parametrize("shuffle_ids,id_offset", [(True, 1), (False, 1), (True, 500)])
+def test_a_frame_completed_with_its_forces_is_the_frame_made_at_once(shuffle_ids, id_offset):
+    from dem_strain.protocols.frames import complete_frame
+    rng = np.random.default_rng(21)
+    raw, meta, _ = _raw_frame(rng, shuffle_ids=shuffle_ids, id_offset=id_offset)
+    geometry = build_frame({k: v for k, v in raw.items() if k != "forces"}, meta,
+                           geometry_only=True)
+    c = geometry.snapshot.contacts
+    assert c.branch is None and not c.force.any()
+    whole = complete_frame(geometry, raw["forces"])
+    assert whole is not None
+    _frames_equal(whole, build_frame(raw, meta))
+    # the geometry frame's own image shifts (minimum image) are the complete frame's
+    assert _same(geometry.snapshot.contact_shifts(), whole.snapshot.contact_shifts())
+
+
+@needs_kernel
+def test_a_frame_with_a_pair_twice_is_not_completed_but_made_afresh():
+    from dem_strain.protocols.frames import complete_frame
+    rng = np.random.default_rng(22)
+    raw, meta, _ = _raw_frame(rng)
+    raw["pairs"] = np.concatenate([raw["pairs"], raw["pairs"][:1, ::-1]])
+    raw["forces"] = np.concatenate([raw["forces"], -raw["forces"][:1]])
+    geometry = build_frame({k: v for k, v in raw.items() if k != "forces"}, meta,
+                           geometry_only=True)
+    assert complete_frame(geometry, raw["forces"]) is None
+    assert complete_frame(geometry, raw["forces"][:-1]) is None  # rows do not match
+
+
+def test_frame_forces_orders_like_the_sort():
+    if compiled is None:
+        pytest.skip("compiled kernel not built")
+    rng = np.random.default_rng(23)
+    pairs, forces = _raw_rows(rng, 500, 1400)
+    m = len(pairs)
+    id1, id2, rows1, rows2, order = (np.empty(m, np.int64) for _ in range(5))
+    force, branch = np.empty((m, 2)), np.empty((m, 2))
+    status, _ = compiled.frame_contacts(pairs, forces, 1, 500, id1, id2, force, branch,
+                                        rows1, rows2, order)
+    assert status == 0 and sorted(order.tolist()) == list(range(m))
+    # the pairs alone (before pair/local) sort the same way: no pair is there twice
+    ids_only = [np.empty(m, np.int64) for _ in range(5)]
+    nothing = np.empty(0)
+    assert compiled.frame_contacts(pairs, b"", 1, 500, ids_only[0], ids_only[1], nothing,
+                                   nothing, *ids_only[2:])[0] == 0
+    for got, want in zip(ids_only, (id1, id2, rows1, rows2, order)):
+        assert _same(got, want)
+    again, again_branch = np.empty((m, 2)), np.empty((m, 2))
+    compiled.frame_forces(pairs, forces, order, again, again_branch)
+    assert _same(again, force) and _same(again_branch, branch)
+    order[3] = m
+    with pytest.raises(ValueError, match="order out of range"):
+        compiled.frame_forces(pairs, forces, order, again, again_branch)

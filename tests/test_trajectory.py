@@ -146,3 +146,58 @@ def test_a_trajectory_pickles_midway_and_goes_on_to_the_same_numbers():
                           np.asarray(whole.increments[2].displacement_gradient))
     moved.compute(frames[4:])
     assert moved.as_dict() == whole.as_dict()
+
+
+# begin / finish: the geometry first (a snapshot without forces), the forces after --------
+def _with_forces(snap: Snapshot, seed: int) -> Snapshot:
+    """``snap`` with random contact forces (the stress is then not zero)."""
+    rng = np.random.default_rng(seed)
+    c = snap.contacts
+    return replace(snap, contacts=Contacts(c.id1, c.id2, rng.standard_normal((len(c), 2)),
+                                           c.branch), _cache={}).validated()
+
+
+def _geometry_twin(snap: Snapshot) -> Snapshot:
+    """What the LAMMPS runner has before pair/local: the same pairs, zero forces, no branch
+    vectors (so its image shifts are the minimum image)."""
+    c = snap.contacts
+    return replace(snap, contacts=Contacts(c.id1, c.id2, np.zeros((len(c), 2))), _cache={})
+
+
+def _walled_frames(n_frames: int) -> list[Snapshot]:
+    from dem_strain.scenes import walled_lattice
+    return [replace(walled_lattice(6, jitter=0.05, seed=k), timestep=100 * k)
+            for k in range(n_frames)]
+
+
+def _periodic_frames(n_frames: int) -> list[Snapshot]:
+    rng = np.random.default_rng(7)
+    s0 = with_zero_images(random_periodic_network(100, seed=7))
+    return _frames_from(s0, [np.triu(0.01 * rng.standard_normal((2, 2)))
+                             for _ in range(n_frames - 1)])
+
+
+@pytest.mark.parametrize("scene", [_periodic_frames, _walled_frames])
+def test_begin_on_the_geometry_then_finish_with_the_forces_is_add_to_the_bit(scene):
+    frames = [_with_forces(s, k) for k, s in enumerate(scene(4))]
+    plain = Trajectory().compute(frames)
+    staged = Trajectory()
+    for snap in frames:
+        twin = _geometry_twin(snap)
+        begun = staged.begin(twin)
+        assert begun.snapshot is twin and begun.same_geometry(snap)
+        staged.finish(begun, snap)
+        assert staged.previous.snapshot is snap  # the network holds the complete frame
+    assert staged.as_dict() == plain.as_dict()
+    assert np.abs(np.asarray(plain.frames[-1].stress)).max() > 0.0  # forces did count
+
+
+def test_finish_begins_again_when_the_geometry_differs():
+    frames = [_with_forces(s, k) for k, s in enumerate(_periodic_frames(3))]
+    plain = Trajectory().compute(frames)
+    staged = Trajectory().compute(frames[:2])
+    moved = replace(frames[2], positions=frames[2].positions + 1e-9, _cache={})
+    begun = staged.begin(_geometry_twin(moved))
+    assert not begun.same_geometry(frames[2])
+    staged.finish(begun, frames[2])
+    assert staged.as_dict() == plain.as_dict()

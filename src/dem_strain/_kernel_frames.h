@@ -8,6 +8,8 @@
  *                  id1 < id2 and sorted by (id1, id2) (a counting sort by id1, then by
  *                  id2 within each id1), force = normal + tangential and branch, with the
  *                  flips; and, when the atom ids are lo .. lo + n - 1, each contact's rows.
+ *  frame_forces    frame_contacts' forces and branch vectors for contacts already in its
+ *                  order (the overlapped in-situ frame: pairs sorted before pair/local ran).
  *  max_overlap     the blow-up check's largest overlap / smaller radius.
  *  prune_contacts  graph.prune in one call: degrees, the 2-core, the floating clusters.
  *  frame_geometry  contact_geometry, max_overlap and the finiteness checks of a frame in one
@@ -50,14 +52,16 @@ static int contact_key_cmp(const void *x, const void *y)
 /* The counting sort's second pass: each contact's key filed at start[id1 - lo]++ (start
  * holds the runs' starts), stable in the input row. a, b = the ids (float64 -> int64 as
  * numpy's astype), id1 = min, id2 = max, sign = -1.0 if flipped else 1.0 (numpy's 1 - 2 flip:
- * exactly -1.0 or 1.0), force = (fn + ft) * sign, branch = (dx, dy) * sign. */
+ * exactly -1.0 or 1.0), force = (fn + ft) * sign, branch = (dx, dy) * sign. fr NULL: no
+ * pair/local rows yet, force and branch 0. */
 static inline void file_contact_keys(const double *pairs, const double *fr, Py_ssize_t m,
                                      int64_t lo, int64_t *start, ContactKey *keys)
 {
+    static const double none[6] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
     for (Py_ssize_t k = 0; k < m; k++) {
         int64_t a = (int64_t)pairs[2 * k], b = (int64_t)pairs[2 * k + 1];
         double s = a > b ? -1.0 : 1.0;
-        const double *f = fr + 6 * k;
+        const double *f = fr ? fr + 6 * k : none;
         ContactKey *key = &keys[start[(a < b ? a : b) - lo]++];
         key->id2 = a > b ? a : b;
         key->bx = f[4] * s;
@@ -89,7 +93,8 @@ static inline void sort_contact_run(ContactKey *keys, int64_t run, int64_t end)
 
 /* frame_contacts(pairs float64[2M], forces float64[6M] (fnx fny ftx fty dx dy), lo, n,
  *                id1 out int64[M], id2 out int64[M], force out float64[2M], branch out
- *                float64[2M], rows1 out int64[M], rows2 out int64[M]) -> (status, flags)
+ *                float64[2M], rows1 out int64[M], rows2 out int64[M][, order out
+ *                int64[M]]) -> (status, flags)
  *
  * frames.canonical_contacts, operation for operation: a, b = the ids (float64 -> int64 as
  * numpy's astype, truncation), flip = a > b, id1 = min, id2 = max, sign = -1.0 if flip
@@ -101,26 +106,33 @@ static inline void sort_contact_run(ContactKey *keys, int64_t run, int64_t end)
  * orders its own way). flags: 1 = every id lies in lo .. lo + n - 1, and rows1/rows2 are
  * id - lo (the snapshot's rows when its ids are lo .. lo + n - 1 in row order; n = 0:
  * never); 2 = id1 < id2 everywhere and no pair repeated (canonical: Snapshot.validated's
- * duplicate search has nothing to find); 4 = some contact joins a particle to itself. */
+ * duplicate search has nothing to find); 4 = some contact joins a particle to itself.
+ * order (optional): the input row of each output row (what frame_forces takes). Empty
+ * forces, force and branch: the pairs alone (before pair/local ran), the order of all-zero
+ * forces and branch vectors. */
 static PyObject *frame_contacts(PyObject *self, PyObject *args)
 {
-    Py_buffer pb, fb, ab, bb, ob, rb, r1b, r2b;
+    Py_buffer pb, fb, ab, bb, ob, rb, r1b, r2b, kb = {0};
     long long lo_id, n_ids;
-    if (!PyArg_ParseTuple(args, "y*y*LLw*w*w*w*w*w*", &pb, &fb, &lo_id, &n_ids, &ab, &bb,
-                          &ob, &rb, &r1b, &r2b))
+    if (!PyArg_ParseTuple(args, "y*y*LLw*w*w*w*w*w*|w*", &pb, &fb, &lo_id, &n_ids, &ab, &bb,
+                          &ob, &rb, &r1b, &r2b, &kb))
         return NULL;
-    Py_buffer *all[] = {&pb, &fb, &ab, &bb, &ob, &rb, &r1b, &r2b};
+    Py_buffer *all[] = {&pb, &fb, &ab, &bb, &ob, &rb, &r1b, &r2b, &kb};
     PyObject *ret = NULL;
     Py_ssize_t m = pb.len / 16;
     int64_t *start = NULL;
     ContactKey *keys = NULL;
-    if (check_buffer(&fb, 6 * m, 8, "forces") || check_buffer(&ab, m, 8, "id1") ||
-        check_buffer(&bb, m, 8, "id2") || check_buffer(&ob, 2 * m, 8, "force") ||
-        check_buffer(&rb, 2 * m, 8, "branch") || check_buffer(&r1b, m, 8, "rows1") ||
-        check_buffer(&r2b, m, 8, "rows2"))
+    const int pairs_only = m > 0 && fb.len == 0 && ob.len == 0 && rb.len == 0;
+    if ((!pairs_only && (check_buffer(&fb, 6 * m, 8, "forces") ||
+                         check_buffer(&ob, 2 * m, 8, "force") ||
+                         check_buffer(&rb, 2 * m, 8, "branch"))) ||
+        check_buffer(&ab, m, 8, "id1") || check_buffer(&bb, m, 8, "id2") ||
+        check_buffer(&r1b, m, 8, "rows1") || check_buffer(&r2b, m, 8, "rows2") ||
+        (kb.obj && check_buffer(&kb, m, 8, "order")))
         goto done;
-    const double *pairs = pb.buf, *fr = fb.buf;
+    const double *pairs = pb.buf, *fr = pairs_only ? NULL : fb.buf;
     int64_t *id1 = ab.buf, *id2 = bb.buf, *rows1 = r1b.buf, *rows2 = r2b.buf;
+    int64_t *order = kb.obj ? kb.buf : NULL;
     double *force = ob.buf, *branch = rb.buf;
     int status = 0, flags = 0;
     if (m == 0) {
@@ -185,11 +197,15 @@ static PyObject *frame_contacts(PyObject *self, PyObject *args)
             }
             id1[i] = first;
             id2[i] = key->id2;
-            force[2 * i] = key->fx;
-            force[2 * i + 1] = key->fy;
-            branch[2 * i] = key->bx;
-            branch[2 * i + 1] = key->by;
+            if (!pairs_only) {
+                force[2 * i] = key->fx;
+                force[2 * i + 1] = key->fy;
+                branch[2 * i] = key->bx;
+                branch[2 * i + 1] = key->by;
+            }
             const int64_t r2 = key->id2 - (int64_t)lo_id;
+            if (order)
+                order[i] = key->k;
             rows1[i] = r1;
             rows2[i] = r2;
             if (!(r1_ok && r2 >= 0 && r2 < n_ids))
@@ -204,6 +220,55 @@ static PyObject *frame_contacts(PyObject *self, PyObject *args)
 done:
     free(start);
     free(keys);
+    for (size_t i = 0; i < sizeof all / sizeof all[0]; i++)
+        if (all[i]->obj)
+            PyBuffer_Release(all[i]);
+    return ret;
+}
+
+/* frame_forces(pairs float64[2M], forces float64[6M] (fnx fny ftx fty dx dy), order
+ *              int64[M], force out float64[2M], branch out float64[2M]) -> None
+ *
+ * The forces and branch vectors of frame_contacts for contacts already in order (order[i]
+ * = the input row of output row i, as frame_contacts gives it): the same operations
+ * (file_contact_keys), so the same numbers, without sorting again. */
+static PyObject *frame_forces(PyObject *self, PyObject *args)
+{
+    Py_buffer pb, fb, kb, ob, rb;
+    if (!PyArg_ParseTuple(args, "y*y*y*w*w*", &pb, &fb, &kb, &ob, &rb))
+        return NULL;
+    Py_buffer *all[] = {&pb, &fb, &kb, &ob, &rb};
+    PyObject *ret = NULL;
+    Py_ssize_t m = pb.len / 16;
+    if (check_buffer(&fb, 6 * m, 8, "forces") || check_buffer(&kb, m, 8, "order") ||
+        check_buffer(&ob, 2 * m, 8, "force") || check_buffer(&rb, 2 * m, 8, "branch"))
+        goto done;
+    const double *pairs = pb.buf, *fr = fb.buf;
+    const int64_t *order = kb.buf;
+    double *force = ob.buf, *branch = rb.buf;
+    int out_of_range = 0;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t i = 0; i < m; i++) {
+        const int64_t k = order[i];
+        if ((uint64_t)k >= (uint64_t)m) {
+            out_of_range = 1;
+            break;
+        }
+        int64_t a = (int64_t)pairs[2 * k], b = (int64_t)pairs[2 * k + 1];
+        double sgn = a > b ? -1.0 : 1.0;
+        const double *f = fr + 6 * k;
+        force[2 * i] = (f[0] + f[2]) * sgn;
+        force[2 * i + 1] = (f[1] + f[3]) * sgn;
+        branch[2 * i] = f[4] * sgn;
+        branch[2 * i + 1] = f[5] * sgn;
+    }
+    Py_END_ALLOW_THREADS
+    if (out_of_range) {
+        PyErr_SetString(PyExc_ValueError, "frame_forces: order out of range");
+        goto done;
+    }
+    ret = Py_NewRef(Py_None);
+done:
     for (size_t i = 0; i < sizeof all / sizeof all[0]; i++)
         PyBuffer_Release(all[i]);
     return ret;
@@ -937,8 +1002,10 @@ done:
 
 #define FRAME_METHODS                                                                      \
     {"frame_contacts", frame_contacts, METH_VARARGS,                                       \
-     "frame_contacts(pairs, forces, lo, n, id1, id2, force, branch, rows1, rows2) -> "     \
-     "(status, flags)"},                                                                   \
+     "frame_contacts(pairs, forces, lo, n, id1, id2, force, branch, rows1, rows2[, order]) " \
+     "-> (status, flags)"},                                                                \
+    {"frame_forces", frame_forces, METH_VARARGS,                                           \
+     "frame_forces(pairs, forces, order, force, branch) -> None"},                         \
     {"frame_contacts_geometry", frame_contacts_geometry, METH_VARARGS,                     \
      "frame_contacts_geometry(pairs, forces, lo, pos, radii, periodic, H, Hinv, tolerance, " \
      "absolute, id1, id2, force, branch, rows1, rows2, shift) -> (status, flags, bad, "     \

@@ -204,6 +204,11 @@ class Increment:
         self._slip = None
         return self
 
+    def _rebind(self, old: Snapshot, new: Snapshot) -> None:
+        """Hold ``new`` as the current snapshot instead of ``old``, its twin of the same
+        geometry to the bit (``BegunFrame.same_geometry`` checks): every number stays."""
+        self._current = new if self._current is old else continue_cell(self.network.snapshot, new)
+
     @computed("_theta", "current")
     def relative_displacements(self) -> np.ndarray:
         return self._dl

@@ -199,11 +199,43 @@ class TrajectoryResult:
         return pd.DataFrame(rows, columns=INCREMENT_COLUMNS)
 
 
-def analyze_frame(snapshot: Snapshot, network: ContactNetwork, index: int) -> FrameResult:
-    """Per-frame stress (8) and (4), counts and identity (25) residual.
+def analyze_frame(snapshot: Snapshot, network: ContactNetwork, index: int, *,
+                  identity: float | None = None,
+                  measured: "MeasuredFrame | None" = None) -> FrameResult:
+    """Per-frame stress (8) and (4), counts and identity (25) residual (``identity``: the
+    network's, when already computed; ``measured``: :func:`measure_frame` of ``snapshot``,
+    when already computed).
 
     Forces so large that a stress sum overflows float64 are an input error (InputError),
     never an infinite number in the results."""
+    if measured is None or measured.snapshot is not snapshot:
+        measured = measure_frame(snapshot, index)
+    return FrameResult(frame=index, timestep=int(snapshot.timestep), area=snapshot.area,
+                       n_particles=snapshot.n_particles, n_contacts=snapshot.n_contacts,
+                       n_rattlers=network.n_rattlers, coordination=network.coordination,
+                       stress=measured.stress, stress_boundary=measured.stress_boundary,
+                       identity_residual=(identity_residual(network) if identity is None
+                                          else identity),
+                       cell=snapshot.cell.matrix.copy(), **measured.orientation)
+
+
+@dataclass(frozen=True)
+class MeasuredFrame:
+    """What :func:`measure_frame` computed of a snapshot: the stresses and the
+    orientation statistics (fabric, anisotropy)."""
+
+    snapshot: Snapshot
+    stress: Tensor2
+    stress_boundary: Tensor2
+    orientation: dict
+
+
+def measure_frame(snapshot: Snapshot, index: int) -> MeasuredFrame:
+    """The part of a frame's analysis that needs its forces and no network: the stress (8)
+    (Kruyt & Rothenburg 1996) from the contacts, (4) from the boundary, the fabric and the
+    anisotropy. Reads the snapshot only, so it may run in another thread (the LAMMPS runner's
+    overlapped frames do). ``index``: the frame's number, for the error of forces so large
+    that a stress sum overflows float64 (an InputError, never an infinite number)."""
     with np.errstate(over="ignore", invalid="ignore"):
         stress, boundary = stress_internal(snapshot), stress_boundary(snapshot)
         orientation = _orientation_statistics(snapshot)
@@ -213,12 +245,7 @@ def analyze_frame(snapshot: Snapshot, network: ContactNetwork, index: int) -> Fr
         raise InputError(f"the stress (8) overflows the float range (contact forces up to "
                          f"{biggest:.3g}): forces this large are not a granular state",
                          frame=index, timestep=int(snapshot.timestep))
-    return FrameResult(frame=index, timestep=int(snapshot.timestep), area=snapshot.area,
-                       n_particles=snapshot.n_particles, n_contacts=snapshot.n_contacts,
-                       n_rattlers=network.n_rattlers, coordination=network.coordination,
-                       stress=stress, stress_boundary=boundary,
-                       identity_residual=identity_residual(network),
-                       cell=snapshot.cell.matrix.copy(), **orientation)
+    return MeasuredFrame(snapshot, stress, boundary, orientation)
 
 
 def _orientation_statistics(snapshot: Snapshot) -> dict:
@@ -295,6 +322,61 @@ def _orientation_from_sums(snapshot: Snapshot, m: int, sums: np.ndarray,
     return {"fabric": Tensor2(fab), "anisotropy": an.as_dict()}
 
 
+@dataclass(frozen=True)
+class BegunFrame:
+    """What :meth:`Trajectory.begin` computed of a frame: the snapshot it was computed on,
+    its network, the increment from the previous frame (None for the first) and the
+    network's identity (25) residual."""
+
+    snapshot: Snapshot
+    network: ContactNetwork
+    increment: Increment | None
+    identity_residual: float
+
+    def same_geometry(self, other: Snapshot) -> bool:
+        """Whether ``other`` has, to the bit, everything :meth:`Trajectory.begin` read of
+        :attr:`snapshot`: ids, positions, radii, image flags, cell, walls and wall
+        contacts, the contacts' pairs and their image shifts."""
+        a, b = self.snapshot, other
+        if a.timestep != b.timestep or a.n_particles != b.n_particles or (
+                a.n_contacts != b.n_contacts) or a.cell.periodic != b.cell.periodic:
+            return False
+        if not (_equal(a.ids, b.ids) and _equal(a.positions, b.positions)
+                and _equal(a.radii, b.radii) and _equal(a.image, b.image)
+                and _equal(a.cell.matrix, b.cell.matrix) and _equal(a.cell.origin, b.cell.origin)
+                and _equal(a.contacts.id1, b.contacts.id1)
+                and _equal(a.contacts.id2, b.contacts.id2)):
+            return False
+        if (a.walls is None) != (b.walls is None) or (
+                (a.wall_contacts is None) != (b.wall_contacts is None)):
+            return False
+        if a.walls is not None and a.walls != b.walls:
+            return False
+        if a.wall_contacts is not None:
+            wa, wb = a.wall_contacts, b.wall_contacts
+            if not (_equal(wa.particle, wb.particle) and _equal(wa.point, wb.point)
+                    and _equal(wa.wall, wb.wall)):
+                return False
+        try:
+            return _equal(a.contact_shifts(), b.contact_shifts())
+        except InputError:
+            return False  # b's own check names the problem when b is analysed
+
+    def rebound(self, snapshot: Snapshot) -> "BegunFrame":
+        """The same results, held against ``snapshot`` (of the same geometry) instead."""
+        self.network._rebind(snapshot)
+        increment = self.increment
+        if increment is not None:
+            increment._rebind(self.snapshot, snapshot)
+        return BegunFrame(snapshot, self.network, increment, self.identity_residual)
+
+
+def _equal(a, b) -> bool:
+    if a is None or b is None:
+        return a is None and b is None
+    return a is b or np.array_equal(a, b)
+
+
 class Trajectory:
     """Analyse a sequence of snapshots, frame by frame: the one analysis engine.
 
@@ -336,12 +418,48 @@ class Trajectory:
         Kruyt & Rothenburg 1996) and the :class:`IncrementResult` from the previous frame
         ((19), (15)), None for the first frame. Both are appended to :attr:`result` only
         once everything of the frame is computed, so an interrupted frame leaves no trace."""
+        return self.finish(self.begin(snapshot), snapshot)
+
+    def begin(self, snapshot: Snapshot) -> "BegunFrame":
+        """The part of :meth:`add` that needs only the frame's geometry: its network (and
+        identity (25)) and the increment (19), (15) from the previous frame. It reads the
+        positions, cell, image flags, walls and which pairs touch through which image,
+        never a force, and changes nothing here, so it may run on a snapshot built before
+        the forces are known, in another thread (:meth:`LammpsRun.run
+        <dem_strain.protocols.runner.LammpsRun.run>` does, while LAMMPS computes them).
+        :meth:`finish` completes the frame."""
         net = ContactNetwork(self.method).compute(snapshot)
-        frame = analyze_frame(snapshot, net, len(self.result.frames))
-        inc = None
         previous = self.previous
+        increment = None
         if previous is not None:
             increment = Increment(previous, self.wall_kinematics).compute(snapshot)
+        return BegunFrame(snapshot, net, increment, identity_residual(net))
+
+    def measure(self, snapshot: Snapshot) -> MeasuredFrame:
+        """:func:`measure_frame` of the next frame (the part of :meth:`add` that needs the
+        forces and no network); changes nothing here, so it may run in another thread."""
+        return measure_frame(snapshot, len(self.result.frames))
+
+    def finish(self, begun: "BegunFrame", snapshot: Snapshot,
+               measured: MeasuredFrame | None = None
+               ) -> tuple[FrameResult, IncrementResult | None]:
+        """:meth:`add` from what :meth:`begin` computed. ``snapshot`` is the complete frame
+        (forces too); when ``begun`` was computed on another snapshot, its geometry must be
+        the same to the bit (:meth:`BegunFrame.same_geometry`), else the frame is begun
+        again on ``snapshot`` (so the result is always that of ``add(snapshot)``).
+        ``measured``: :meth:`measure` of ``snapshot`` when already computed (of another
+        snapshot: ignored)."""
+        if begun.snapshot is not snapshot:
+            if not begun.same_geometry(snapshot):
+                begun = self.begin(snapshot)
+            else:
+                begun = begun.rebound(snapshot)
+        net, increment = begun.network, begun.increment
+        frame = analyze_frame(snapshot, net, len(self.result.frames),
+                              identity=begun.identity_residual, measured=measured)
+        inc = None
+        previous = self.previous
+        if increment is not None:
             walled = snapshot.walls is not None
             inc = IncrementResult(
                 start=int(previous.snapshot.timestep), end=int(snapshot.timestep),
@@ -392,4 +510,5 @@ class Trajectory:
 
 
 __all__ = ["Trajectory", "TrajectoryResult", "FrameResult", "IncrementResult",
-           "INCREMENT_COLUMNS", "compose", "log_strain", "shear_angle", "analyze_frame"]
+           "INCREMENT_COLUMNS", "compose", "log_strain", "shear_angle", "analyze_frame",
+           "measure_frame", "MeasuredFrame", "BegunFrame"]

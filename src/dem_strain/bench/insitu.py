@@ -182,7 +182,7 @@ def run(restart: str, steps: int, every: int, gammadot: float = 1e-3,
 
 
 def alternate(restart: str, steps: int, every: int, segments: int,
-              gammadot: float = 1e-3) -> dict:
+              gammadot: float = 1e-3, one_thread: bool = False) -> dict:
     """Added wall time of the callback mode measured in one LAMMPS process: segments of
     ``steps`` steps, bare and with the analysis every ``every`` steps in the callback, one
     after the other (bare, callback, bare, ..., bare: ``segments`` callback segments, each
@@ -193,33 +193,58 @@ def alternate(restart: str, steps: int, every: int, segments: int,
     noise of +-30 % and more, falls on both alike. A segment has a frame at its start,
     every ``every`` steps and at its end (steps / every + 1 frames). Returns each
     segment's wall time, the ratios, their median minus one (``overhead``) and the time
-    in the callback."""
+    in the callback (``callback_s``: that of the callback segments; ``frames`` and
+    ``analysis_s`` count every segment's).
+
+    The callback segments run as ``LammpsRun`` runs by default: on a machine with two
+    CPUs the geometry overlaps pair/local in a second thread (``LammpsRun(overlap=...)``).
+    ``one_thread``: every callback segment is followed by one more with ``overlap=False``
+    (and a bare one), compared the same way (``one_thread_ratios``,
+    ``one_thread_overhead``): the two modes side by side, minutes apart at most."""
     from ..protocols import deck_path
     from ..protocols.insitu import InSituTrajectory
     analysis = InSituTrajectory()
-    bare, timed = [], []
+    bare, timed, kinds = [], [], []
     with _bench_run(False)(deck_path("shear"), {"restart": restart, "steps": 0,
                                                  "gammadot": gammadot}) as lr:
-        def segment(callback: bool) -> float:
+        default_overlap = lr.overlap
+        in_callback = {"callback": 0.0, "one-thread": 0.0}
+
+        def segment(callback: bool, overlap: bool = default_overlap) -> float:
+            lr.overlap = overlap
+            before = lr.callback_s
             t0 = time.perf_counter()
             if callback:
                 lr.run(steps, analyze_every=every, keep=False, callback=analysis)
             else:
                 lr.run(steps, keep=False)
-            return time.perf_counter() - t0
+            wall = time.perf_counter() - t0
+            if callback:
+                in_callback["callback" if overlap == default_overlap else "one-thread"] += \
+                    lr.callback_s - before
+            return wall
         lr.run(steps, keep=False)  # warm-up: the first run's setup, not counted
         bare.append(segment(False))
         for _ in range(segments):
-            timed.append(segment(True))
-            bare.append(segment(False))
+            for kind in ("callback", "one-thread") if one_thread else ("callback",):
+                timed.append(segment(True, default_overlap if kind == "callback" else False))
+                kinds.append(kind)
+                bare.append(segment(False))
         natoms = int(lr.lmp.get_natoms())
         rank = lr.rank
-        callback_s = lr.callback_s
-    ratios = [t / (0.5 * (a + b)) for t, a, b in zip(timed, bare, bare[1:])]
+    all_ratios = [t / (0.5 * (a + b)) for t, a, b in zip(timed, bare, bare[1:])]
+    ratios = [r for r, k in zip(all_ratios, kinds) if k == "callback"]
     out = {"steps": steps, "every": every, "segments": segments, "natoms": natoms,
-           "bare_s": bare, "callback_segment_s": timed, "ratios": ratios,
-           "overhead": median(ratios) - 1.0, "callback_s": callback_s,
-           "frames_per_segment": steps // every + 1}
+           "bare_s": bare, "callback_segment_s": [t for t, k in zip(timed, kinds)
+                                                  if k == "callback"],
+           "ratios": ratios, "overhead": median(ratios) - 1.0,
+           "callback_s": in_callback["callback"],
+           "frames_per_segment": steps // every + 1, "overlap": default_overlap}
+    if one_thread:
+        single = [r for r, k in zip(all_ratios, kinds) if k == "one-thread"]
+        out.update(one_thread_segment_s=[t for t, k in zip(timed, kinds) if k == "one-thread"],
+                   one_thread_ratios=single, one_thread_overhead=median(single) - 1.0,
+                   one_thread_callback_s=in_callback["one-thread"], segment_kinds=kinds)
     out.update(summary(analysis))
     out["rank"] = rank
     return out
@@ -247,6 +272,9 @@ def main(argv=None) -> int:
                    help="one process: K segments of --steps with the analysis every --every "
                         "steps, each between two bare segments; the added wall time from "
                         "each segment against its neighbours")
+    p.add_argument("--one-thread", action="store_true",
+                   help="with --alternate: each callback segment also once more without the "
+                        "second thread (LammpsRun(overlap=False)), compared the same way")
     a = p.parse_args(argv)
     if a.prepare:
         make = lattice_restart if a.packing == "lattice" else prepared_restart
@@ -258,7 +286,7 @@ def main(argv=None) -> int:
     if a.alternate:
         if a.worker or a.extract_only or a.fixes_only or a.dump_every or not a.every:
             p.error("--alternate needs --every k and goes with no other mode")
-        out = alternate(a.restart, a.steps, a.every, a.alternate, a.gammadot)
+        out = alternate(a.restart, a.steps, a.every, a.alternate, a.gammadot, a.one_thread)
     else:
         out = run(a.restart, a.steps, a.every, a.gammadot, a.dump_every, a.dump_dir,
                   a.worker, a.extract_only, a.fixes_only)

@@ -86,7 +86,13 @@ def _targets(r: dict) -> list[dict]:
     if "overhead" in alt:
         add("in-situ analysis every 10 steps, 10^4 disks: added wall time (in the callback), "
             f"one process, {alt['segments']} segments of {alt['steps']} steps each between "
-            "two bare ones", 100 * alt["overhead"], 30.0, "<=", " %", _alternating_note(alt))
+            "two bare ones" + (" (pair/local in a second thread, the default on two CPUs)"
+                               if alt.get("overlap") else ""),
+            100 * alt["overhead"], 30.0, "<=", " %", _alternating_note(alt))
+    if "one_thread_overhead" in alt:
+        add("the same, one thread (LammpsRun(overlap=False)), its segments between the "
+            "others", 100 * alt["one_thread_overhead"], 30.0, "<=", " %",
+            _alternating_note(alt, "one_thread_"))
     add("in-situ analysis every 10 steps, 10^4 disks: added wall time (in the callback), "
         "separate runs, interleaved",
         100 * ins["10"]["overhead"] if "10" in ins else None, 30.0, "<=", " %",
@@ -116,16 +122,18 @@ def _targets(r: dict) -> list[dict]:
     return out
 
 
-def _alternating_note(alt: dict) -> str:
-    """Each callback segment against the mean of the bare segments beside it, the callback
-    per frame and the bare speed."""
+def _alternating_note(alt: dict, kind: str = "") -> str:
+    """Each callback segment (of ``kind``: "" or "one_thread_") against the mean of the
+    bare segments beside it, the callback per frame and the bare speed."""
     per_step = 1e3 * median(alt["bare_s"]) / alt["steps"]
-    return ("each segment against the bare ones beside it: "
-            + ", ".join(f"{100 * (x - 1):+.0f} %" for x in alt["ratios"])
-            + f"; the callback {1e3 * alt['callback_s'] / alt['frames']:.1f} ms per frame "
-            f"({alt['frames_per_segment']} frames a segment), analysis "
-            f"{1e3 * alt['analysis_s'] / alt['frames']:.1f} ms of it; bare "
-            f"{per_step:.2f} ms per step")
+    frames = alt["segments"] * alt["frames_per_segment"]
+    note = ("each segment against the bare ones beside it: "
+            + ", ".join(f"{100 * (x - 1):+.0f} %" for x in alt[f"{kind}ratios"])
+            + f"; the callback {1e3 * alt[f'{kind}callback_s'] / frames:.1f} ms per frame "
+            f"({alt['frames_per_segment']} frames a segment)")
+    if not kind and "one_thread_ratios" not in alt:  # the analysis time is of every segment
+        note += f", analysis {1e3 * alt['analysis_s'] / alt['frames']:.1f} ms of it"
+    return note + f"; bare {per_step:.2f} ms per step"
 
 
 def _insitu_note(ins: dict) -> str:

@@ -65,6 +65,12 @@ class ContactNetwork:
         self._frames = None
         return self
 
+    def _rebind(self, snapshot: Snapshot) -> None:
+        """Hold ``snapshot`` instead of the one the network was computed on, which has the
+        same geometry to the bit (``BegunFrame.same_geometry`` checks): the forces came
+        later."""
+        self._snapshot = snapshot
+
     def _tessellate(self, snapshot: Snapshot) -> tuple[NetworkGraph, Tessellation]:
         if self.method == "fast":
             if kernel.get() is not None:

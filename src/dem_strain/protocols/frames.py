@@ -62,12 +62,17 @@ def concat_parts(parts: Sequence[Mapping[str, np.ndarray]]) -> dict[str, np.ndar
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
-def build_frame(raw: Mapping[str, np.ndarray], meta: Mapping) -> Frame:
+def build_frame(raw: Mapping[str, np.ndarray], meta: Mapping, *,
+                geometry_only: bool = False) -> Frame:
     """A :class:`Frame` from the raw arrays LAMMPS gave (all ranks joined) and the global
     part of the frame: atoms sorted by id, contacts oriented id1 < id2 and sorted, image
     flags unpacked. Independent of the rank layout, so 1 and N ranks give the same frame.
     Every array of the frame is new (the gathers copy), so ``raw`` may hold views into
-    LAMMPS memory."""
+    LAMMPS memory.
+
+    ``geometry_only``: the frame before pair/local has run (``raw`` without "forces"): the
+    contacts' pairs in the same order, zero forces and no branch vectors, so the snapshot's
+    image shifts are the minimum image. What ``Trajectory.begin`` needs, and no more."""
     atoms = _frame_atoms(raw)
     if atoms is not None:  # ids lo .. lo + N - 1: one pass of the kernel
         lo, ids, x, radius, types, unpacked = atoms
@@ -86,9 +91,15 @@ def build_frame(raw: Mapping[str, np.ndarray], meta: Mapping) -> Frame:
     periodic = meta["periodic"]
     cell = Cell.from_bounds(xlo, xhi, ylo, yhi, xy, periodic=periodic)
     fused = _frame_contacts_geometry(raw["pairs"], raw["forces"], lo, x, radius,
-                                     cell) if dense else None
+                                     cell) if dense and not geometry_only else None
     if fused is not None:
         contacts, rows, canonical, geometry = fused
+    elif geometry_only:
+        geometry = None
+        pairs = np.ascontiguousarray(raw["pairs"], dtype=np.float64).reshape(-1, 2)
+        order = np.empty(len(pairs), np.int64)
+        contacts, rows, canonical = _frame_contacts(pairs, None, lo, len(ids) if dense else 0,
+                                                    order)
     else:
         geometry = None
         contacts, rows, canonical = _frame_contacts(raw["pairs"], raw["forces"], lo,
@@ -131,9 +142,40 @@ def build_frame(raw: Mapping[str, np.ndarray], meta: Mapping) -> Frame:
                 _frame_geometry(snap)
     if canonical:
         snap._cache["canonical_contacts"] = True
+        if geometry_only and rows is not None and order[:1].size and order[0] >= 0:
+            snap._cache["pair_rows"] = (pairs, order)  # for complete_frame
     return Frame(snap, np.array(meta["pressure"], dtype=float), int(meta["natoms"]),
                  float(meta["kinetic_energy"]), types, tuple(meta["bounds"]),
                  tuple(meta.get("wall_fixes") or ()))
+
+
+def complete_frame(geometry: Frame, forces: np.ndarray) -> Frame | None:
+    """The frame :func:`build_frame` makes of the raw arrays with pair/local's ``forces``
+    (M, 6), from the frame it made without them (``geometry_only``): the same arrays to the
+    bit, the atoms and the contacts' order taken over, the forces and branch vectors put
+    in that order by the compiled kernel (``frame_forces``: the operations of the sort),
+    the contacts' geometry checked as :func:`build_frame` checks it. None where the
+    geometry frame's contacts were not ordered by the kernel (no kernel, ids not lo .. lo +
+    N - 1, a pair twice: then :func:`build_frame` makes the frame)."""
+    compiled = kernel.get()
+    snap = geometry.snapshot
+    ordered = snap._cache.get("pair_rows")
+    forces = np.ascontiguousarray(forces, dtype=np.float64).reshape(-1, 6)
+    if compiled is None or ordered is None or len(forces) != len(ordered[1]):
+        return None
+    pairs, order = ordered
+    m = len(order)
+    force, branch = np.empty((m, 2)), np.empty((m, 2))
+    compiled.frame_forces(pairs, forces, order, force, branch)
+    c = snap.contacts
+    full = Snapshot(snap.cell, snap.ids, snap.positions, Contacts(c.id1, c.id2, force, branch),
+                    radii=snap.radii, image=snap.image, walls=snap.walls,
+                    wall_contacts=snap.wall_contacts, timestep=snap.timestep)
+    for key in ("id_table", "contact_indices", "canonical_contacts"):
+        full._cache[key] = snap._cache[key]
+    _frame_geometry(full)
+    return Frame(full, geometry.pressure, geometry.natoms, geometry.kinetic_energy,
+                 geometry.atom_types, geometry.bounds, geometry.wall_fixes)
 
 
 def blowup_reason(frame: Frame, max_overlap: float, kn: float | None) -> str | None:
@@ -306,25 +348,51 @@ def _id_order(ids: np.ndarray) -> tuple[np.ndarray, bool]:
     return np.argsort(ids, kind="stable"), False
 
 
-def _frame_contacts(pairs: np.ndarray, forces: np.ndarray, lo: int, n: int
+def _frame_contacts(pairs: np.ndarray, forces: np.ndarray, lo: int, n: int,
+                    order: np.ndarray | None = None
                     ) -> tuple[Contacts, tuple[np.ndarray, np.ndarray] | None, bool]:
     """:func:`canonical_contacts` by the compiled kernel where it applies (one counting
     sort and one pass instead of ~25 numpy calls), with what it learnt on the way: the
     contacts' rows (id - lo, when every id lies in lo .. lo + n - 1; else None) and
     whether the contacts are canonical (id1 < id2, no pair twice). Without the kernel, or
-    where it declines (ids beyond its range, see ``frame_contacts``): the numpy path."""
+    where it declines (ids beyond its range, see ``frame_contacts``): the numpy path.
+    ``order`` (int64, M): set to the input row of each contact by the kernel; -1 first on
+    the numpy path. ``forces`` None: the pairs alone, zero forces and branch vectors (the
+    kernel reads and writes none), no branch vectors."""
     compiled = kernel.get()
     pairs = np.ascontiguousarray(pairs, dtype=np.float64).reshape(-1, 2)
-    forces = np.ascontiguousarray(forces, dtype=np.float64).reshape(-1, 6)
-    if compiled is not None and len(pairs) == len(forces):
-        m = len(pairs)
+    m = len(pairs)
+    pairs_only = forces is None
+    if not pairs_only:
+        forces = np.ascontiguousarray(forces, dtype=np.float64).reshape(-1, 6)
+    if compiled is not None and (pairs_only or m == len(forces)):
         id1, id2, rows1, rows2 = (np.empty(m, np.int64) for _ in range(4))
-        force, branch = np.empty((m, 2)), np.empty((m, 2))
-        status, flags = compiled.frame_contacts(pairs, forces, lo, n, id1, id2, force,
-                                                branch, rows1, rows2)
+        more = () if order is None else (order,)
+        if pairs_only:  # zero forces (pages never written stay unmapped), no branch
+            force, branch = np.zeros((m, 2)), None
+            status, flags = compiled.frame_contacts(pairs, b"", lo, n, id1, id2, _NOTHING,
+                                                    _NOTHING, rows1, rows2, *more)
+        else:
+            force, branch = np.empty((m, 2)), np.empty((m, 2))
+            status, flags = compiled.frame_contacts(pairs, forces, lo, n, id1, id2, force,
+                                                    branch, rows1, rows2, *more)
         if status == 0:
             return (Contacts(id1, id2, force, branch),
                     (rows1, rows2) if flags & 1 else None, bool(flags & 2))
+    if pairs_only:
+        forces = np.zeros((m, 6))
+    contacts, rows, canonical = _numpy_contacts(pairs, forces, order)
+    if pairs_only:
+        contacts = Contacts(contacts.id1, contacts.id2, contacts.force)
+    return contacts, rows, canonical
+
+
+_NOTHING = np.empty(0)  # an empty writable buffer: the kernel's outputs not asked for
+
+
+def _numpy_contacts(pairs, forces, order):
+    if order is not None and len(order):
+        order[0] = -1
     return canonical_contacts(pairs, forces), None, False
 
 
@@ -372,5 +440,5 @@ def canonical_contacts(pairs: np.ndarray, forces: np.ndarray) -> Contacts:
     return Contacts(np.take(id1, order), np.take(id2, order), force, branch)
 
 
-__all__ = ["Frame", "build_frame", "concat_parts", "blowup_reason", "canonical_contacts",
+__all__ = ["Frame", "build_frame", "complete_frame", "concat_parts", "blowup_reason", "canonical_contacts",
            "id_order"]

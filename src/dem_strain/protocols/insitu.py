@@ -44,6 +44,57 @@ class InSituTrajectory:
         self.on_frame(frame, result, increment)
         self.analysis_s += time.perf_counter() - t0
 
+    @property
+    def staged(self) -> bool:
+        """Whether the runner may call :meth:`begin_frame` and :meth:`finish_frame` instead
+        of the instance: not when a subclass redefines ``__call__``, which then sees every
+        frame itself."""
+        return type(self).__call__ is InSituTrajectory.__call__
+
+    def begin_frame(self, frame: Frame):
+        """The geometric part of the analysis (``Trajectory.begin``) on a frame built before
+        LAMMPS computed the forces (``build_frame(..., geometry_only=True)``); the runner
+        calls it while LAMMPS computes pair/local in another thread, then
+        :meth:`finish_frame` with the complete frame. Changes nothing here."""
+        if self.rank != 0:
+            return None
+        t0 = time.perf_counter()
+        begun = self.trajectory.begin(frame.snapshot)
+        return begun, time.perf_counter() - t0
+
+    def measure_frame(self, frame: Frame):
+        """The force part of the analysis (``Trajectory.measure``: stresses, fabric) on the
+        complete frame; the runner calls it in its other thread, after pair/local, while
+        :meth:`begin_frame` may still run here. Changes nothing here."""
+        if self.rank != 0:
+            return None
+        t0 = time.perf_counter()
+        measured = self.trajectory.measure(frame.snapshot.validated())
+        return measured, time.perf_counter() - t0
+
+    def finish_frame(self, frame: Frame, begun, measured=None) -> None:
+        """Completes what :meth:`begin_frame` returned (``begun``: that, or the exception it
+        raised) and :meth:`measure_frame` (``measured``: that, an exception or None) with
+        the complete frame: the same results as calling the instance on ``frame``. A
+        failed or mismatched part is done again here, on ``frame``."""
+        if self.rank != 0:
+            return
+        t0 = time.perf_counter()
+        snapshot = frame.snapshot.validated()
+        if isinstance(measured, tuple):
+            measured, seconds = measured
+            self.analysis_s += seconds
+        else:
+            measured = None  # (an exception: measured again below, raised there)
+        if isinstance(begun, tuple):
+            begun, seconds = begun
+            self.analysis_s += seconds
+            result, increment = self.trajectory.finish(begun, snapshot, measured)
+        else:  # begin_frame raised: add() raises it again (or the error the frame has first)
+            result, increment = self.trajectory.add(snapshot)
+        self.on_frame(frame, result, increment)
+        self.analysis_s += time.perf_counter() - t0
+
     def on_frame(self, frame: Frame, result: FrameResult,
                  increment: IncrementResult | None) -> None:
         """Called after each frame's analysis, with the LAMMPS frame (nothing here)."""

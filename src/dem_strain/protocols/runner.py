@@ -31,13 +31,17 @@ tests/test_lammps_runner.py):
 
 The callback copies raw arrays only (:meth:`LammpsRun._raw_local`);
 :func:`dem_strain.protocols.frames.build_frame` makes the frame from them, in the callback or, with ``run(..., worker=...)``, in the analysis
-worker process of :mod:`dem_strain.protocols.worker` on another core.
+worker process of :mod:`dem_strain.protocols.worker` on another core. With
+``overlap`` (the default on two CPUs) and an :class:`~dem_strain.protocols.insitu.
+InSituTrajectory` callback, LAMMPS computes pair/local in a second thread while the frame's
+network is built on its geometry (:meth:`LammpsRun._analyze_overlapped`).
 """
 
 from __future__ import annotations
 
 import math
 import os
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable, Mapping, Sequence
@@ -51,7 +55,7 @@ from ..lammps_args import LammpsArgs
 from ..lammps_env import import_lammps
 from ..snapshot import WALL_NAMES
 from ..writers import append_dump_frame
-from .frames import Frame, blowup_reason, build_frame, concat_parts
+from .frames import Frame, blowup_reason, build_frame, complete_frame, concat_parts
 
 # Prefix of every LAMMPS ID the runner defines, so it never collides with a deck's IDs.
 _P = "dsr_"
@@ -92,13 +96,21 @@ class LammpsRun:
     over the deck's ``variable NAME index default`` lines. ``comm`` is an mpi4py
     communicator (default: COMM_WORLD when running on more than one rank).
     ``pair`` picks the pair/local columns (see :data:`PAIR_FIELDS`).
+
+    ``overlap``: in a serial run whose callback is ``staged`` (an
+    :class:`~dem_strain.protocols.insitu.InSituTrajectory`: ``begin_frame`` and
+    ``finish_frame``), LAMMPS computes pair/local (the costliest part of making a frame)
+    in a second thread while this one begins the frame's analysis on its geometry
+    (``Trajectory.begin``); the callback still finishes each frame before LAMMPS goes on,
+    with the plain call's results to the bit. Default: when this process may run on two or
+    more CPUs; ``False``: one thread.
     """
 
     def __init__(self, deck: str | os.PathLike | None = None,
                  variables: Mapping[str, object] | None = None, *,
                  log: str | None = None, screen: bool = False, comm=None,
                  pair: str = "granular", cmdargs: Sequence[str] = (),
-                 max_overlap: float = 0.5):
+                 max_overlap: float = 0.5, overlap: bool | None = None):
         self._lammps = import_lammps()
         self.comm = comm if comm is not None else _world_comm()
         if pair not in PAIR_FIELDS:
@@ -106,6 +118,8 @@ class LammpsRun:
         self.pair = pair
         # Largest overlap / smaller radius accepted before a state counts as blown up.
         self.max_overlap = float(max_overlap)
+        self.overlap = _two_cpus() if overlap is None else bool(overlap)
+        self._pool = None  # the thread of the overlapped frames, made when first needed
         self._defined = False
         self._walls: list[str] | None = None
         self._pending: BaseException | None = None
@@ -177,6 +191,9 @@ class LammpsRun:
     def close(self, keep_outputs: bool = True) -> None:
         """Close LAMMPS; then the files it wrote under an output prefix (a variable given as
         a path that did not exist) are moved to that prefix, when ``keep_outputs``."""
+        if getattr(self, "_pool", None) is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
         if getattr(self, "lmp", None) is not None:
             self.lmp.close()
             self.lmp = None
@@ -242,12 +259,7 @@ class LammpsRun:
         With ``copy=False`` the atom and contact arrays are numpy views into LAMMPS memory,
         valid only until LAMMPS runs on (the caller copies them, e.g. into shared memory).
         """
-        lmp = self.lmp
-        n = int(lmp.extract_global("nlocal"))
-        npy = lmp.numpy
-        out = {"id": npy.extract_atom("id")[:n], "type": npy.extract_atom("type")[:n],
-               "x": npy.extract_atom("x")[:n, :2], "radius": npy.extract_atom("radius")[:n],
-               "image": npy.extract_atom("image")[:n]}
+        out = self._raw_atoms()
         out["pairs"], out["forces"] = self._local_contact_arrays()
         if copy:
             # the views point into LAMMPS memory, reallocated on the next step
@@ -256,21 +268,44 @@ class LammpsRun:
             out[f"wall{i}"] = wall
         return out
 
+    def _raw_atoms(self) -> dict[str, np.ndarray]:
+        """Views of this rank's atom arrays: id, type, x (n, 2), radius, packed image flags."""
+        lmp = self.lmp
+        n = int(lmp.extract_global("nlocal"))
+        npy = lmp.numpy
+        return {"id": npy.extract_atom("id")[:n], "type": npy.extract_atom("type")[:n],
+                "x": npy.extract_atom("x")[:n, :2], "radius": npy.extract_atom("radius")[:n],
+                "image": npy.extract_atom("image")[:n]}
+
     def _local_contact_arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """Views of this rank's property/local (M, 2: id1 id2 as float64) and pair/local
         (M, 6: fnx fny ftx fty dx dy) rows."""
+        pairs = self._local_pairs()
+        return pairs, self._local_forces(len(pairs))
+
+    def _local_pairs(self) -> np.ndarray:
+        """View of this rank's property/local rows (M, 2: id1 id2 as float64)."""
         from lammps import LMP_SIZE_ROWS, LMP_STYLE_LOCAL, LMP_TYPE_ARRAY  # noqa: PLC0415
         lmp = self.lmp
-        rows = lmp.extract_compute(f"{_P}pl", LMP_STYLE_LOCAL, LMP_SIZE_ROWS)
-        rows2 = lmp.extract_compute(f"{_P}pp", LMP_STYLE_LOCAL, LMP_SIZE_ROWS)
-        if rows != rows2:
-            raise LammpsError(f"pair/local has {rows} rows but property/local {rows2}")
+        rows = lmp.extract_compute(f"{_P}pp", LMP_STYLE_LOCAL, LMP_SIZE_ROWS)
         if not rows:
-            return np.zeros((0, 2)), np.zeros((0, 6))
-        forces = lmp.numpy.extract_compute(f"{_P}pl", LMP_STYLE_LOCAL, LMP_TYPE_ARRAY)
+            return np.zeros((0, 2))
         pairs = lmp.numpy.extract_compute(f"{_P}pp", LMP_STYLE_LOCAL, LMP_TYPE_ARRAY)
-        return (np.asarray(pairs, dtype=float).reshape(rows, 2),
-                np.asarray(forces, dtype=float).reshape(rows, 6))
+        return np.asarray(pairs, dtype=float).reshape(rows, 2)
+
+    def _local_forces(self, n_pairs: int) -> np.ndarray:
+        """View of this rank's pair/local rows (M, 6: fnx fny ftx fty dx dy), which must be
+        as many as the ``n_pairs`` property/local rows (they line up row by row)."""
+        from lammps import LMP_SIZE_ROWS, LMP_STYLE_LOCAL, LMP_TYPE_ARRAY  # noqa: PLC0415
+        lmp = self.lmp
+        # ctypes lets go of the GIL for the call: pair/local runs while another thread works
+        rows = lmp.extract_compute(f"{_P}pl", LMP_STYLE_LOCAL, LMP_SIZE_ROWS)
+        if rows != n_pairs:
+            raise LammpsError(f"pair/local has {rows} rows but property/local {n_pairs}")
+        if not rows:
+            return np.zeros((0, 6))
+        forces = lmp.numpy.extract_compute(f"{_P}pl", LMP_STYLE_LOCAL, LMP_TYPE_ARRAY)
+        return np.asarray(forces, dtype=float).reshape(rows, 6)
 
     def _local_contacts(self) -> np.ndarray:
         """(M, 8) rows id1 id2 fnx fny ftx fty dx dy of this rank."""
@@ -602,6 +637,8 @@ class LammpsRun:
         try:
             if self._worker_mode:
                 self._hand_over(analyze, dump)
+            elif analyze and self._overlapping():
+                self._analyze_overlapped(dump)
             else:
                 frame = self._extract()
                 if dump:
@@ -628,6 +665,69 @@ class LammpsRun:
                 self.comm.allgather(_error_text(self._pending))
         if self._pending is not None:
             self.lmp.set_internal_variable(f"{_P}abort", 1.0)
+
+    def _overlapping(self) -> bool:
+        cb = self._callback
+        return (self.overlap and getattr(cb, "staged", False)
+                and (self.comm is None or self.comm.Get_size() == 1))
+
+    def _analyze_overlapped(self, dump: bool) -> None:
+        """One analysed frame, serially: the second thread has LAMMPS compute pair/local
+        (the costliest part of making a frame), completes the frame with its forces and
+        runs the callback's ``measure_frame`` (stresses, fabric) on it, while this one
+        makes the frame without forces and runs the callback's ``begin_frame`` (network,
+        increment) on it; then ``finish_frame`` here. The frame, the dumps, the blow-up
+        check and the results are those of the plain path.
+
+        Only the other thread calls into LAMMPS meanwhile; both spend most of the time in
+        calls that let go of the GIL (LAMMPS through ctypes, the compiled kernels)."""
+        from concurrent.futures import Future  # noqa: PLC0415
+        meta = self._frame_meta()
+        raw = {k: np.array(v) for k, v in self._raw_atoms().items()}
+        for i, wall in enumerate(self._local_walls() if self._wall_fixes() else []):
+            raw[f"wall{i}"] = wall
+        raw["pairs"] = np.array(self._local_pairs())
+        if self._pool is None:
+            from concurrent.futures import ThreadPoolExecutor  # noqa: PLC0415
+            self._pool = ThreadPoolExecutor(1, thread_name_prefix="dem-strain-frame")
+        callback = self._callback
+        geometry = Future()  # the frame without forces, handed to the other thread
+        job = self._pool.submit(self._complete_frame, raw, meta, geometry)
+        time.sleep(0)  # lets go of the GIL: the other thread gets into LAMMPS at once
+        try:
+            try:
+                partial = build_frame(raw, meta, geometry_only=True)
+                geometry.set_result(partial)
+                begun = callback.begin_frame(partial)
+            except Exception as exc:  # noqa: BLE001 (finish_frame begins again: re-raises)
+                begun = exc
+        finally:
+            if not geometry.done():
+                geometry.set_result(None)
+            # a blow-up raises here; LAMMPS is free again after it
+            frame, measured = _join(job)
+        if dump:
+            self._write_dumps(frame)
+        if self._keep:
+            self._plan.frames.append(frame)
+        callback.finish_frame(frame, begun, measured)
+
+    def _complete_frame(self, raw, meta, geometry) -> tuple[Frame, object]:
+        """The frame of the plain path, from the atoms and pairs taken and pair/local's rows
+        (it runs here): completed from the frame without forces (``geometry``, a future)
+        when there is one, else made afresh; checked for a blow-up. With what the
+        callback's ``measure_frame`` made of it (or the exception it raised)."""
+        forces = self._local_forces(len(raw["pairs"]))
+        partial = geometry.result()
+        frame = complete_frame(partial, forces) if partial is not None else None
+        if frame is None:
+            frame = build_frame(dict(raw, forces=forces), meta)
+        self._check_blowup(frame)
+        try:
+            measured = self._callback.measure_frame(frame)
+        except Exception as exc:  # noqa: BLE001 (finish_frame measures again: re-raises)
+            measured = exc
+        return frame, measured
 
     def _hand_over(self, analyze: bool, dump: bool) -> None:
         """Worker mode: copy this frame's raw arrays to rank 0 and into the worker's shared
@@ -663,6 +763,30 @@ def analyze_command(dump_dir: str | os.PathLike, wall_fixes: Sequence[str] = ())
     if wall_fixes:
         cmd += " --walls " + ",".join(f"{n}={f}" for n, f in zip(WALL_NAMES, wall_fixes))
     return cmd + f" --json {folder / 'analysis.json'}"
+
+
+def _join(job):
+    """``job.result()``, once the job has ended even if an interrupt comes meanwhile: LAMMPS
+    must not step on while the other thread is inside it (the interrupt is raised after)."""
+    interrupted = None
+    while True:
+        try:
+            out = job.result()
+            break
+        except KeyboardInterrupt as exc:
+            if job.done():
+                raise
+            interrupted = exc
+    if interrupted is not None:
+        raise interrupted
+    return out
+
+
+def _two_cpus() -> bool:
+    try:
+        return len(os.sched_getaffinity(0)) >= 2
+    except (AttributeError, OSError):
+        return (os.cpu_count() or 1) >= 2
 
 
 def _error_text(exc: BaseException) -> str:
