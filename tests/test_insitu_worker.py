@@ -230,14 +230,14 @@ def test_the_alternating_in_situ_bench_puts_each_callback_segment_between_bare_o
     assert out["callback_s"] > out["analysis_s"] > 0.0
 
 
-def test_the_alternating_bench_also_times_one_thread_between_the_same_bare_segments(prepared):
+def test_the_alternating_bench_also_times_the_overlap_between_the_same_bare_segments(prepared):
     from dem_strain.bench.insitu import alternate
-    out = alternate(str(prepared), 20, 10, 2, one_thread=True)
-    assert out["segment_kinds"] == ["callback", "one-thread"] * 2
+    out = alternate(str(prepared), 20, 10, 2, overlap_too=True)
+    assert out["segment_kinds"] == ["callback", "overlap"] * 2
     assert len(out["bare_s"]) == 5 and len(out["callback_segment_s"]) == 2
-    b, c, o = out["bare_s"], out["callback_segment_s"], out["one_thread_segment_s"]
+    b, c, o = out["bare_s"], out["callback_segment_s"], out["overlap_segment_s"]
     assert out["ratios"] == pytest.approx([c[0] / (0.5 * (b[0] + b[1])),
                                            c[1] / (0.5 * (b[2] + b[3]))], rel=1e-12)
-    assert out["one_thread_ratios"] == pytest.approx([o[0] / (0.5 * (b[1] + b[2])),
-                                                      o[1] / (0.5 * (b[3] + b[4]))], rel=1e-12)
-    assert out["frames"] == 12 and out["callback_s"] > 0.0 and out["one_thread_callback_s"] > 0.0
+    assert out["overlap_ratios"] == pytest.approx([o[0] / (0.5 * (b[1] + b[2])),
+                                                   o[1] / (0.5 * (b[3] + b[4]))], rel=1e-12)
+    assert out["frames"] == 12 and out["callback_s"] > 0.0 and out["overlap_callback_s"] > 0.0

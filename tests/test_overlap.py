@@ -59,6 +59,19 @@ def test_a_failed_beginning_is_begun_again_with_the_complete_frame(prepared):
     assert two.begun == 7 and two.result.as_dict() == one.result.as_dict()
 
 
+def test_a_failed_measure_is_measured_again_with_the_complete_frame(prepared):
+    class Failing(Counted):
+        measured = 0
+
+        def measure_frame(self, frame):
+            self.measured += 1
+            raise RuntimeError("lost on the way")
+
+    one = _analysed("shear", prepared, False)
+    two = _analysed("shear", prepared, True, Failing())
+    assert two.measured == 7 and two.result.as_dict() == one.result.as_dict()
+
+
 def test_a_blowup_stops_an_overlapped_run(prepared):
     with LammpsRun(deck_path("shear"), {"restart": prepared, "steps": 0},
                    max_overlap=1e-9, overlap=True) as run:
@@ -79,3 +92,4 @@ def test_a_subclass_that_redefines_call_sees_every_frame(prepared):
     own = _analysed("shear", prepared, True, Own())
     assert not own.staged and own.calls == len(own.result.frames) == 7
     assert np.isfinite(np.asarray(own.result.frames[-1].stress)).all()
+

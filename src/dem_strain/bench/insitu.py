@@ -182,7 +182,7 @@ def run(restart: str, steps: int, every: int, gammadot: float = 1e-3,
 
 
 def alternate(restart: str, steps: int, every: int, segments: int,
-              gammadot: float = 1e-3, one_thread: bool = False) -> dict:
+              gammadot: float = 1e-3, overlap_too: bool = False) -> dict:
     """Added wall time of the callback mode measured in one LAMMPS process: segments of
     ``steps`` steps, bare and with the analysis every ``every`` steps in the callback, one
     after the other (bare, callback, bare, ..., bare: ``segments`` callback segments, each
@@ -193,58 +193,57 @@ def alternate(restart: str, steps: int, every: int, segments: int,
     noise of +-30 % and more, falls on both alike. A segment has a frame at its start,
     every ``every`` steps and at its end (steps / every + 1 frames). Returns each
     segment's wall time, the ratios, their median minus one (``overhead``) and the time
-    in the callback (``callback_s``: that of the callback segments; ``frames`` and
+    in the callback (``callback_s``: that of these segments; ``frames`` and
     ``analysis_s`` count every segment's).
 
-    The callback segments run as ``LammpsRun`` runs by default: on a machine with two
-    CPUs the geometry overlaps pair/local in a second thread (``LammpsRun(overlap=...)``).
-    ``one_thread``: every callback segment is followed by one more with ``overlap=False``
-    (and a bare one), compared the same way (``one_thread_ratios``,
-    ``one_thread_overhead``): the two modes side by side, minutes apart at most."""
+    ``overlap_too``: every callback segment is followed by one more with
+    ``LammpsRun(overlap=True)`` (pair/local in a second thread while the network is
+    built; and a bare segment), compared the same way (``overlap_ratios``,
+    ``overlap_overhead``, ``overlap_callback_s``): the two modes side by side."""
     from ..protocols import deck_path
     from ..protocols.insitu import InSituTrajectory
     analysis = InSituTrajectory()
     bare, timed, kinds = [], [], []
     with _bench_run(False)(deck_path("shear"), {"restart": restart, "steps": 0,
                                                  "gammadot": gammadot}) as lr:
-        default_overlap = lr.overlap
-        in_callback = {"callback": 0.0, "one-thread": 0.0}
+        in_callback = {"callback": 0.0, "overlap": 0.0}
 
-        def segment(callback: bool, overlap: bool = default_overlap) -> float:
-            lr.overlap = overlap
+        def segment(kind: str | None) -> float:
+            lr.overlap = kind == "overlap"
             before = lr.callback_s
             t0 = time.perf_counter()
-            if callback:
+            if kind:
                 lr.run(steps, analyze_every=every, keep=False, callback=analysis)
             else:
                 lr.run(steps, keep=False)
             wall = time.perf_counter() - t0
-            if callback:
-                in_callback["callback" if overlap == default_overlap else "one-thread"] += \
-                    lr.callback_s - before
+            if kind:
+                in_callback[kind] += lr.callback_s - before
             return wall
         lr.run(steps, keep=False)  # warm-up: the first run's setup, not counted
-        bare.append(segment(False))
+        bare.append(segment(None))
         for _ in range(segments):
-            for kind in ("callback", "one-thread") if one_thread else ("callback",):
-                timed.append(segment(True, default_overlap if kind == "callback" else False))
+            for kind in ("callback", "overlap") if overlap_too else ("callback",):
+                timed.append(segment(kind))
                 kinds.append(kind)
-                bare.append(segment(False))
+                bare.append(segment(None))
         natoms = int(lr.lmp.get_natoms())
         rank = lr.rank
     all_ratios = [t / (0.5 * (a + b)) for t, a, b in zip(timed, bare, bare[1:])]
-    ratios = [r for r, k in zip(all_ratios, kinds) if k == "callback"]
+
+    def of(kind):
+        return [r for r, k in zip(all_ratios, kinds) if k == kind], \
+            [t for t, k in zip(timed, kinds) if k == kind]
+    ratios, walls = of("callback")
     out = {"steps": steps, "every": every, "segments": segments, "natoms": natoms,
-           "bare_s": bare, "callback_segment_s": [t for t, k in zip(timed, kinds)
-                                                  if k == "callback"],
-           "ratios": ratios, "overhead": median(ratios) - 1.0,
-           "callback_s": in_callback["callback"],
-           "frames_per_segment": steps // every + 1, "overlap": default_overlap}
-    if one_thread:
-        single = [r for r, k in zip(all_ratios, kinds) if k == "one-thread"]
-        out.update(one_thread_segment_s=[t for t, k in zip(timed, kinds) if k == "one-thread"],
-                   one_thread_ratios=single, one_thread_overhead=median(single) - 1.0,
-                   one_thread_callback_s=in_callback["one-thread"], segment_kinds=kinds)
+           "bare_s": bare, "callback_segment_s": walls, "ratios": ratios,
+           "overhead": median(ratios) - 1.0, "callback_s": in_callback["callback"],
+           "frames_per_segment": steps // every + 1}
+    if overlap_too:
+        ratios, walls = of("overlap")
+        out.update(overlap_segment_s=walls, overlap_ratios=ratios,
+                   overlap_overhead=median(ratios) - 1.0,
+                   overlap_callback_s=in_callback["overlap"], segment_kinds=kinds)
     out.update(summary(analysis))
     out["rank"] = rank
     return out
@@ -272,9 +271,10 @@ def main(argv=None) -> int:
                    help="one process: K segments of --steps with the analysis every --every "
                         "steps, each between two bare segments; the added wall time from "
                         "each segment against its neighbours")
-    p.add_argument("--one-thread", action="store_true",
-                   help="with --alternate: each callback segment also once more without the "
-                        "second thread (LammpsRun(overlap=False)), compared the same way")
+    p.add_argument("--overlap-too", action="store_true",
+                   help="with --alternate: each callback segment also once more with "
+                        "pair/local in a second thread (LammpsRun(overlap=True)), compared "
+                        "the same way")
     a = p.parse_args(argv)
     if a.prepare:
         make = lattice_restart if a.packing == "lattice" else prepared_restart
@@ -286,7 +286,7 @@ def main(argv=None) -> int:
     if a.alternate:
         if a.worker or a.extract_only or a.fixes_only or a.dump_every or not a.every:
             p.error("--alternate needs --every k and goes with no other mode")
-        out = alternate(a.restart, a.steps, a.every, a.alternate, a.gammadot, a.one_thread)
+        out = alternate(a.restart, a.steps, a.every, a.alternate, a.gammadot, a.overlap_too)
     else:
         out = run(a.restart, a.steps, a.every, a.gammadot, a.dump_every, a.dump_dir,
                   a.worker, a.extract_only, a.fixes_only)

@@ -86,13 +86,11 @@ def _targets(r: dict) -> list[dict]:
     if "overhead" in alt:
         add("in-situ analysis every 10 steps, 10^4 disks: added wall time (in the callback), "
             f"one process, {alt['segments']} segments of {alt['steps']} steps each between "
-            "two bare ones" + (" (pair/local in a second thread, the default on two CPUs)"
-                               if alt.get("overlap") else ""),
-            100 * alt["overhead"], 30.0, "<=", " %", _alternating_note(alt))
-    if "one_thread_overhead" in alt:
-        add("the same, one thread (LammpsRun(overlap=False)), its segments between the "
-            "others", 100 * alt["one_thread_overhead"], 30.0, "<=", " %",
-            _alternating_note(alt, "one_thread_"))
+            "two bare ones", 100 * alt["overhead"], 30.0, "<=", " %", _alternating_note(alt))
+    if "overlap_overhead" in alt:
+        add("the same, pair/local in a second thread while the network is built "
+            "(LammpsRun(overlap=True)), its segments between the others",
+            100 * alt["overlap_overhead"], 30.0, "<=", " %", _alternating_note(alt, "overlap_"))
     add("in-situ analysis every 10 steps, 10^4 disks: added wall time (in the callback), "
         "separate runs, interleaved",
         100 * ins["10"]["overhead"] if "10" in ins else None, 30.0, "<=", " %",
@@ -123,15 +121,15 @@ def _targets(r: dict) -> list[dict]:
 
 
 def _alternating_note(alt: dict, kind: str = "") -> str:
-    """Each callback segment (of ``kind``: "" or "one_thread_") against the mean of the
-    bare segments beside it, the callback per frame and the bare speed."""
+    """Each callback segment (of ``kind``: "" or "overlap_") against the mean of the bare
+    segments beside it, the callback per frame and the bare speed."""
     per_step = 1e3 * median(alt["bare_s"]) / alt["steps"]
     frames = alt["segments"] * alt["frames_per_segment"]
     note = ("each segment against the bare ones beside it: "
             + ", ".join(f"{100 * (x - 1):+.0f} %" for x in alt[f"{kind}ratios"])
             + f"; the callback {1e3 * alt[f'{kind}callback_s'] / frames:.1f} ms per frame "
             f"({alt['frames_per_segment']} frames a segment)")
-    if not kind and "one_thread_ratios" not in alt:  # the analysis time is of every segment
+    if not kind and "overlap_ratios" not in alt:  # the analysis time is of every segment
         note += f", analysis {1e3 * alt['analysis_s'] / alt['frames']:.1f} ms of it"
     return note + f"; bare {per_step:.2f} ms per step"
 

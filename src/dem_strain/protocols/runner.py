@@ -32,8 +32,7 @@ tests/test_lammps_runner.py):
 The callback copies raw arrays only (:meth:`LammpsRun._raw_local`);
 :func:`dem_strain.protocols.frames.build_frame` makes the frame from them, in the callback or, with ``run(..., worker=...)``, in the analysis
 worker process of :mod:`dem_strain.protocols.worker` on another core. With
-``overlap`` (the default on two CPUs) and an :class:`~dem_strain.protocols.insitu.
-InSituTrajectory` callback, LAMMPS computes pair/local in a second thread while the frame's
+``overlap=True`` and an :class:`~dem_strain.protocols.insitu.InSituTrajectory` callback, LAMMPS computes pair/local in a second thread while the frame's
 network is built on its geometry (:meth:`LammpsRun._analyze_overlapped`).
 """
 
@@ -102,15 +101,17 @@ class LammpsRun:
     ``finish_frame``), LAMMPS computes pair/local (the costliest part of making a frame)
     in a second thread while this one begins the frame's analysis on its geometry
     (``Trajectory.begin``); the callback still finishes each frame before LAMMPS goes on,
-    with the plain call's results to the bit. Default: when this process may run on two or
-    more CPUs; ``False``: one thread.
+    with the plain call's results to the bit. Off by default: on the 2-core VM of
+    docs/benchmarks.md it cut the callback's time by a quarter, but the added wall time of
+    a run was no smaller, the LAMMPS steps after an overlapped frame running slower by
+    about as much (docs/bench/notes.md).
     """
 
     def __init__(self, deck: str | os.PathLike | None = None,
                  variables: Mapping[str, object] | None = None, *,
                  log: str | None = None, screen: bool = False, comm=None,
                  pair: str = "granular", cmdargs: Sequence[str] = (),
-                 max_overlap: float = 0.5, overlap: bool | None = None):
+                 max_overlap: float = 0.5, overlap: bool = False):
         self._lammps = import_lammps()
         self.comm = comm if comm is not None else _world_comm()
         if pair not in PAIR_FIELDS:
@@ -118,7 +119,7 @@ class LammpsRun:
         self.pair = pair
         # Largest overlap / smaller radius accepted before a state counts as blown up.
         self.max_overlap = float(max_overlap)
-        self.overlap = _two_cpus() if overlap is None else bool(overlap)
+        self.overlap = bool(overlap)
         self._pool = None  # the thread of the overlapped frames, made when first needed
         self._defined = False
         self._walls: list[str] | None = None
@@ -780,13 +781,6 @@ def _join(job):
     if interrupted is not None:
         raise interrupted
     return out
-
-
-def _two_cpus() -> bool:
-    try:
-        return len(os.sched_getaffinity(0)) >= 2
-    except (AttributeError, OSError):
-        return (os.cpu_count() or 1) >= 2
 
 
 def _error_text(exc: BaseException) -> str:
