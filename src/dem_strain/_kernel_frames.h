@@ -49,6 +49,19 @@ static int contact_key_cmp(const void *x, const void *y)
     return contact_key_less(a, b) ? -1 : (contact_key_less(b, a) ? 1 : 0);
 }
 
+/* pair/local row f (fnx fny ftx fty dx dy) seen from id1 = min(a, b): sign -1.0 if flipped
+ * (a > b) else 1.0 (numpy's 1 - 2 flip, exactly), force = (fn + ft) * sign, branch = (dx,
+ * dy) * sign. The one place these operations are written: frame_forces repeats the sort's. */
+static inline void oriented_row(const double *f, int64_t a, int64_t b, double *fx, double *fy,
+                                double *bx, double *by)
+{
+    const double s = a > b ? -1.0 : 1.0;
+    *fx = (f[0] + f[2]) * s;
+    *fy = (f[1] + f[3]) * s;
+    *bx = f[4] * s;
+    *by = f[5] * s;
+}
+
 /* The counting sort's second pass: each contact's key filed at start[id1 - lo]++ (start
  * holds the runs' starts), stable in the input row. a, b = the ids (float64 -> int64 as
  * numpy's astype), id1 = min, id2 = max, sign = -1.0 if flipped else 1.0 (numpy's 1 - 2 flip:
@@ -60,14 +73,9 @@ static inline void file_contact_keys(const double *pairs, const double *fr, Py_s
     static const double none[6] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
     for (Py_ssize_t k = 0; k < m; k++) {
         int64_t a = (int64_t)pairs[2 * k], b = (int64_t)pairs[2 * k + 1];
-        double s = a > b ? -1.0 : 1.0;
-        const double *f = fr ? fr + 6 * k : none;
         ContactKey *key = &keys[start[(a < b ? a : b) - lo]++];
         key->id2 = a > b ? a : b;
-        key->bx = f[4] * s;
-        key->by = f[5] * s;
-        key->fx = (f[0] + f[2]) * s;
-        key->fy = (f[1] + f[3]) * s;
+        oriented_row(fr ? fr + 6 * k : none, a, b, &key->fx, &key->fy, &key->bx, &key->by);
         key->k = k;
     }
 }
@@ -231,7 +239,7 @@ done:
  *
  * The forces and branch vectors of frame_contacts for contacts already in order (order[i]
  * = the input row of output row i, as frame_contacts gives it): the same operations
- * (file_contact_keys), so the same numbers, without sorting again. */
+ * (oriented_row), so the same numbers, without sorting again. */
 static PyObject *frame_forces(PyObject *self, PyObject *args)
 {
     Py_buffer pb, fb, kb, ob, rb;
@@ -254,13 +262,8 @@ static PyObject *frame_forces(PyObject *self, PyObject *args)
             out_of_range = 1;
             break;
         }
-        int64_t a = (int64_t)pairs[2 * k], b = (int64_t)pairs[2 * k + 1];
-        double sgn = a > b ? -1.0 : 1.0;
-        const double *f = fr + 6 * k;
-        force[2 * i] = (f[0] + f[2]) * sgn;
-        force[2 * i + 1] = (f[1] + f[3]) * sgn;
-        branch[2 * i] = f[4] * sgn;
-        branch[2 * i + 1] = f[5] * sgn;
+        oriented_row(fr + 6 * k, (int64_t)pairs[2 * k], (int64_t)pairs[2 * k + 1],
+                     &force[2 * i], &force[2 * i + 1], &branch[2 * i], &branch[2 * i + 1]);
     }
     Py_END_ALLOW_THREADS
     if (out_of_range) {
