@@ -32,8 +32,9 @@ tests/test_lammps_runner.py):
 The callback copies raw arrays only (:meth:`LammpsRun._raw_local`);
 :func:`dem_strain.protocols.frames.build_frame` makes the frame from them, in the callback or, with ``run(..., worker=...)``, in the analysis
 worker process of :mod:`dem_strain.protocols.worker` on another core. With
-``overlap=True`` and an :class:`~dem_strain.protocols.insitu.InSituTrajectory` callback, LAMMPS computes pair/local in a second thread while the frame's
-network is built on its geometry (:meth:`LammpsRun._analyze_overlapped`).
+``overlap=True`` and an :class:`~dem_strain.protocols.insitu.InSituTrajectory` callback,
+LAMMPS computes pair/local in a second thread while the frame's network is built on its
+geometry (:meth:`LammpsRun._analyze_overlapped`).
 """
 
 from __future__ import annotations
