@@ -579,6 +579,26 @@ static int shifted_cmp(const void *a, const void *b)
     return (x > y) - (x < y);
 }
 
+/* The tail t of half-edge h relative to the root of its face f (whose position cen holds
+ * during the walk), in the face's frame: x_t - x_root, plus H m when h is the next of the
+ * half-edges with an image shift m (shifted[next], in half-edge order). Returns whether it
+ * was, so that the caller moves its cursor on. Passes (2) and (3) of walk_faces share it. */
+static inline __attribute__((always_inline)) int
+tail_in_face(const double *pos, const double *cen, int64_t t, int64_t f, int64_t h,
+             const Shifted *shifted, Py_ssize_t n_shifted, Py_ssize_t next, double h00,
+             double h01, double h10, double h11, double *x, double *y)
+{
+    *x = pos[2 * t] - cen[2 * f];
+    *y = pos[2 * t + 1] - cen[2 * f + 1];
+    if (next < n_shifted && shifted[next].he == h) {
+        const double mx = (double)shifted[next].mx, my = (double)shifted[next].my;
+        *x += mx * h00 + my * h01;
+        *y += mx * h10 + my * h11;
+        return 1;
+    }
+    return 0;
+}
+
 /* The walk of walk_faces (below), for int32 (shift32) or int64 image shifts: 0, or what
  * went wrong (1 next is not a permutation, 2 a vertex out of range, 3 next out of range, 4
  * out of memory). */
@@ -696,14 +716,9 @@ walk_impl(const int32_t *etail, const int32_t *ehead, const double *vec, const i
             bad = 2;
             break;
         }
-        double x = pos[2 * t] - cen[2 * f], y = pos[2 * t + 1] - cen[2 * f + 1];
-        if (next_shifted < n_shifted && shifted[next_shifted].he == h) {
-            const double mx = (double)shifted[next_shifted].mx;
-            const double my = (double)shifted[next_shifted].my;
-            x += mx * h00 + my * h01;
-            y += mx * h10 + my * h11;
-            next_shifted++;
-        }
+        double x, y;
+        next_shifted += tail_in_face(pos, cen, t, f, h, shifted, n_shifted, next_shifted, h00,
+                                     h01, h10, h11, &x, &y);
         const double sign = odd ? -1.0 : 1.0;
         const double lx = sign * vec[2 * e], ly = sign * vec[2 * e + 1];
         const double cross = x * ly - y * lx;
@@ -739,13 +754,9 @@ walk_impl(const int32_t *etail, const int32_t *ehead, const double *vec, const i
                 tx = 0.5 * (odd ? -lx : lx);
                 ty = 0.5 * (odd ? -ly : ly);
             } else {
-                double x = pos[2 * t] - cen[2 * f], y = pos[2 * t + 1] - cen[2 * f + 1];
-                if (next_shifted < n_shifted && shifted[next_shifted].he == h) {
-                    const double mx = (double)shifted[next_shifted].mx;
-                    const double my = (double)shifted[next_shifted].my;
-                    x += mx * h00 + my * h01;
-                    y += mx * h10 + my * h11;
-                }
+                double x, y;
+                tail_in_face(pos, cen, t, f, h, shifted, n_shifted, next_shifted, h00, h01,
+                             h10, h11, &x, &y);
                 tx = moment[2 * f] - x;
                 ty = moment[2 * f + 1] - y;
             }
