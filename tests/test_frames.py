@@ -364,9 +364,13 @@ def test_rows_with_a_non_zero_shift_by_the_kernel_equal_numpy():
     rng = np.random.default_rng(15)
     for e in (0, 1, 7, 2000):
         a = rng.integers(-2, 3, (e, 2)) * (rng.random((e, 1)) < 0.1)
-        out = np.empty(e, np.int64)
-        k = compiled.nonzero_rows(np.ascontiguousarray(a, np.int64), out)
-        assert np.array_equal(out[:k], np.flatnonzero((a[:, 0] != 0) | (a[:, 1] != 0)))
+        want = np.flatnonzero((a[:, 0] != 0) | (a[:, 1] != 0))
+        for dtype in (np.int64, np.int32):  # a network's shifts are int32
+            out = np.empty(e, np.int64)
+            k = compiled.nonzero_rows(np.ascontiguousarray(a, dtype), out)
+            assert np.array_equal(out[:k], want), dtype
+    with pytest.raises(ValueError, match="int32 or int64"):
+        compiled.nonzero_rows(np.zeros((3, 2), np.int16), np.empty(3, np.int64))
 
 
 # the overlapped frame: made without forces, completed with them ----------------------------

@@ -977,24 +977,37 @@ done:
     return ret;
 }
 
-/* nonzero_rows(a int64[2E], out int64[E]) -> k: the rows of an (E, 2) integer array with
- * a non-zero entry (the edges crossing the cell: non-zero image shift), in order, in the
- * first k entries of out; np.flatnonzero((a[:, 0] != 0) | (a[:, 1] != 0)) in one pass. */
+/* nonzero_rows(a int32 or int64[2E], out int64[E]) -> k: the rows of an (E, 2) integer
+ * array with a non-zero entry (the edges crossing the cell: non-zero image shift), in
+ * order, in the first k entries of out; np.flatnonzero((a[:, 0] != 0) | (a[:, 1] != 0)) in
+ * one pass. The width of a is told by its size against out's (a network's shifts are int32:
+ * no int64 copy of them). */
 static PyObject *nonzero_rows(PyObject *self, PyObject *args)
 {
     Py_buffer ab, ob;
     if (!PyArg_ParseTuple(args, "y*w*", &ab, &ob))
         return NULL;
     PyObject *ret = NULL;
-    Py_ssize_t ne = ab.len / 16;
-    if (check_buffer(&ob, ne, 8, "out"))
+    const Py_ssize_t ne = ob.len / 8;
+    if (ob.len != 8 * ne || (ab.len != 16 * ne && ab.len != 8 * ne)) {
+        PyErr_SetString(PyExc_ValueError,
+                        "nonzero_rows: a must be (E, 2) int32 or int64 and out int64[E]");
         goto done;
-    const int64_t *a = ab.buf;
+    }
     int64_t *out = ob.buf;
     Py_ssize_t k = 0;
-    for (Py_ssize_t e = 0; e < ne; e++) {
-        out[k] = e;
-        k += (a[2 * e] | a[2 * e + 1]) != 0;
+    if (ab.len == 16 * ne) {
+        const int64_t *a = ab.buf;
+        for (Py_ssize_t e = 0; e < ne; e++) {
+            out[k] = e;
+            k += (a[2 * e] | a[2 * e + 1]) != 0;
+        }
+    } else {
+        const int32_t *a = ab.buf;
+        for (Py_ssize_t e = 0; e < ne; e++) {
+            out[k] = e;
+            k += (a[2 * e] | a[2 * e + 1]) != 0;
+        }
     }
     ret = PyLong_FromSsize_t(k);
 done:

@@ -189,7 +189,9 @@ class Increment:
             dl -= np.take(u, g.tail, axis=0)
         if dH.any():
             if compiled is not None:  # the same rows, one pass
-                shift_unwrapped = np.ascontiguousarray(shift_unwrapped, np.int64)
+                if not (shift_unwrapped.dtype in (np.int32, np.int64)
+                        and shift_unwrapped.flags.c_contiguous):
+                    shift_unwrapped = np.ascontiguousarray(shift_unwrapped, np.int64)
                 crossing = np.empty(len(shift_unwrapped), np.int64)
                 crossing = crossing[:compiled.nonzero_rows(shift_unwrapped, crossing)]
             else:
