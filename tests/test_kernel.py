@@ -631,3 +631,52 @@ def test_kernels_refuse_indices_out_of_range():
     with pytest.raises(ValueError, match="row out of range"):
         compiled.two_core(i1, i2, np.zeros(0, np.int64), np.empty(3, bool), np.empty(m, bool),
                           np.empty(0, bool))
+
+
+@needs_kernel
+@pytest.mark.parametrize("name,snap", list(_scenes()), ids=[n for n, _ in _scenes()])
+def test_rotation_holds_exactly_for_the_sorted_rotation_system(name, snap):
+    """rotation_holds says yes to next_half_edges' permutation and no to any other: a
+    vertex's ring turned one place (the same cycle, started elsewhere: still sorted, so
+    still yes), reversed, or two rings' entries swapped (no longer a rotation system)."""
+    g = ContactNetwork().compute(snap).graph
+    tail, head = np.ascontiguousarray(g.tail, np.int32), np.ascontiguousarray(g.head, np.int32)
+    vec = np.ascontiguousarray(g.edge_vector)
+    nxt = np.empty(2 * len(tail), np.int32)
+    assert compiled.next_half_edges(tail, head, vec, g.n_vertices, nxt) == -1
+    assert compiled.rotation_holds(tail, head, vec, g.n_vertices, nxt)
+    degree = np.bincount(tail, minlength=g.n_vertices) + np.bincount(head, minlength=g.n_vertices)
+    v = int(np.argmax(degree >= 3))
+    out = np.r_[2 * np.flatnonzero(tail == v), 2 * np.flatnonzero(head == v) + 1]
+    ring = [int(out[0])]  # the ring of v in rotation order, from the previous pointers
+    while len(ring) < len(out):
+        ring.append(int(nxt[ring[-1] ^ 1]))
+    ring = np.array(ring)
+    reversed_ = nxt.copy()
+    reversed_[ring ^ 1] = np.roll(ring, 1)  # prev(s) = the one after s: the order reversed
+    assert not compiled.rotation_holds(tail, head, vec, g.n_vertices, reversed_)
+    other = int(np.argmax((degree >= 2) & (np.arange(g.n_vertices) != v)))
+    swapped = nxt.copy()
+    a = int(ring[0]) ^ 1
+    b = int(2 * np.flatnonzero(tail == other)[0]) ^ 1 if np.any(tail == other) else \
+        int(2 * np.flatnonzero(head == other)[0] + 1) ^ 1
+    swapped[[a, b]] = swapped[[b, a]]
+    assert not compiled.rotation_holds(tail, head, vec, g.n_vertices, swapped)
+    out_of_range = nxt.copy()
+    out_of_range[0] = len(nxt)
+    assert not compiled.rotation_holds(tail, head, vec, g.n_vertices, out_of_range)
+
+
+@needs_kernel
+def test_rotation_holds_not_where_two_half_edges_share_a_direction():
+    g = ContactNetwork().compute(lattice("square", 4, 4)).graph
+    tail, head = np.ascontiguousarray(g.tail, np.int32), np.ascontiguousarray(g.head, np.int32)
+    vec = np.ascontiguousarray(g.edge_vector).copy()
+    nxt = np.empty(2 * len(tail), np.int32)
+    compiled.next_half_edges(tail, head, vec, g.n_vertices, nxt)
+    # edge 0's direction given to another edge leaving the same vertex: a tie there
+    e = int(np.flatnonzero((tail == tail[0]) & (np.arange(len(tail)) > 0))[0])
+    vec[e] = vec[0] * 2.0
+    assert compiled.next_half_edges(tail, head, vec, g.n_vertices,
+                                    np.empty_like(nxt)) == tail[0]
+    assert not compiled.rotation_holds(tail, head, vec, g.n_vertices, nxt)

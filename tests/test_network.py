@@ -291,3 +291,90 @@ def test_compute_required_before_access():
         ContactNetwork().polygon_vectors
     with pytest.raises(ValueError):
         ContactNetwork("magic")
+
+
+# -- the next frame's network from the previous one's (ContactNetwork.compute(like=)) ---------
+def _same_network(a: ContactNetwork, b: ContactNetwork) -> None:
+    """Every array of the two networks equal to the bit."""
+    for field in ("positions", "vertex_kind", "particle", "wall_of_vertex", "tail", "head",
+                  "edge_vector", "shift", "edge_kind", "contact"):
+        assert np.array_equal(getattr(a.graph, field), getattr(b.graph, field)), field
+    pa, pb = a.graph.pruning, b.graph.pruning
+    assert np.array_equal(pa.kept, pb.kept)
+    assert (pa.n_rattlers, pa.n_dangling, pa.n_floating) == (pb.n_rattlers, pb.n_dangling,
+                                                             pb.n_floating)
+    ta, tb = a.tessellation, b.tessellation
+    for field in ("left_face", "right_face", "face_area", "face_size", "polygon_vectors",
+                  "rotation"):
+        assert np.array_equal(getattr(ta, field), getattr(tb, field)), field
+    assert np.array_equal(ta.face_centroid, tb.face_centroid, equal_nan=True)
+    assert (ta.outer_face, ta.area) == (tb.outer_face, tb.area)
+
+
+def _next_frames():
+    from dem_strain.scenes import deformed, disordered_lattice
+    # rattlers, dangling chains and floating clusters: the pruning reused is theirs
+    base = disordered_lattice(400, seed=3, removed=0.5).validated()
+    yield "disordered lattice", base, deformed(base, [[1e-3, 2e-4], [0.0, -1e-3]], 0.002,
+                                               seed=1, image_flags=False)
+    torus = random_periodic_network(80, seed=4)
+    yield "random torus", torus, deformed(torus, [[2e-3, 0.0], [0.0, 1e-3]],
+                                          image_flags=False)
+    walls = walled_lattice(6, jitter=0.1, seed=2)
+    moved = replace(walls, positions=walls.positions * (1.0 + 1e-9))
+    yield "walls", walls, moved
+
+
+@pytest.mark.skipif(not __import__("dem_strain.kernel", fromlist=["available"]).available(),
+                    reason="the compiled kernel was not built")
+@pytest.mark.parametrize("name", [n for n, *_ in _next_frames()])
+def test_network_like_the_previous_frame_is_the_network_from_scratch(name):
+    _, first, second = next(f for f in _next_frames() if f[0] == name)
+    like = ContactNetwork().compute(first)
+    reused = ContactNetwork().compute(second, like=like)
+    fresh = ContactNetwork().compute(second)
+    _same_network(reused, fresh)
+    # the same contacts, slightly moved: the pruning and the rotation system carried over
+    assert reused.graph.pruning is like.graph.pruning
+    assert reused.tessellation.rotation is like.tessellation.rotation
+    assert not reused.tessellation.rotation.flags.writeable
+
+
+@pytest.mark.skipif(not __import__("dem_strain.kernel", fromlist=["available"]).available(),
+                    reason="the compiled kernel was not built")
+def test_a_rotation_system_that_no_longer_holds_is_sorted_again():
+    _, first, second = next(_next_frames())
+    like = ContactNetwork().compute(first)
+    fresh = ContactNetwork().compute(second)
+    # a vertex whose contacts turned round it: its cyclic order reversed (still a rotation
+    # system of the same edges, but not the sorted one)
+    rot = like.tessellation.rotation.copy()
+    g = like.graph
+    out = np.r_[2 * np.flatnonzero(g.tail == 0), 2 * np.flatnonzero(g.head == 0) + 1]
+    angle = np.arctan2(*(np.where((out % 2 == 0)[:, None], 1.0, -1.0)
+                         * g.edge_vector[out // 2])[:, ::-1].T)
+    ring = out[np.argsort(angle)]
+    assert len(ring) >= 3
+    assert np.array_equal(rot[ring ^ 1], np.roll(ring, 1))  # sorted: prev = the one before
+    rot[ring ^ 1] = np.roll(ring, -1)
+    rot.flags.writeable = False
+    like._tess = replace(like._tess, rotation=rot)
+    reused = ContactNetwork().compute(second, like=like)
+    _same_network(reused, fresh)
+    assert reused.tessellation.rotation is not rot
+
+
+def test_network_like_another_frame_with_other_contacts_is_made_from_scratch():
+    _, first, second = next(_next_frames())
+    c = second.contacts
+    fewer = replace(second, contacts=Contacts(c.id1[1:], c.id2[1:], c.force[1:],
+                                              c.branch[1:]))
+    like = ContactNetwork().compute(first)
+    _same_network(ContactNetwork().compute(fewer, like=like), ContactNetwork().compute(fewer))
+    # and without the kernel the previous network is not looked at
+    from dem_strain import kernel
+    with kernel.disabled():
+        a = ContactNetwork().compute(second, like=like)
+        b = ContactNetwork().compute(second)
+    for field in ("left_face", "right_face", "polygon_vectors"):
+        assert np.array_equal(getattr(a.tessellation, field), getattr(b.tessellation, field))

@@ -201,3 +201,40 @@ def test_finish_begins_again_when_the_geometry_differs():
     assert not begun.same_geometry(frames[2])
     staged.finish(begun, frames[2])
     assert staged.as_dict() == plain.as_dict()
+
+
+def _same_contact_frames(n_frames: int) -> list[Snapshot]:
+    """Frames of one network sheared a little at a time: the same contacts in each."""
+    frames = [with_zero_images(random_periodic_network(100, seed=8))]
+    for k in range(1, n_frames):
+        frames.append(deformed(frames[-1], [[1e-3, 2e-3], [0.0, -1e-3]], 0.001, seed=k,
+                               timestep=100 * k))
+    return frames
+
+
+@pytest.mark.parametrize("scene", [_periodic_frames, _walled_frames, _same_contact_frames])
+def test_frames_with_the_contacts_of_the_frame_before_give_the_numbers_from_scratch(
+        scene, monkeypatch):
+    """Trajectory.begin hands the previous network to the next one (ContactNetwork.compute
+    ``like``): its pruning and rotation system are reused while the contacts stay the same.
+    The trajectory's numbers are those of networks made from scratch, to the bit."""
+    import dem_strain.network as network
+    frames = [_with_forces(s, k) for k, s in enumerate(scene(4))]
+    reused = Trajectory()
+    calls = []
+    compute = network.ContactNetwork.compute
+
+    def spy(self, snapshot, like=None):
+        out = compute(self, snapshot, like=like)
+        calls.append(like is not None and out.graph.pruning is like.graph.pruning)
+        return out
+    monkeypatch.setattr(network.ContactNetwork, "compute", spy)
+    reused.compute(frames)
+    monkeypatch.setattr(network.ContactNetwork, "compute",
+                        lambda self, snapshot, like=None: compute(self, snapshot))
+    fresh = Trajectory().compute(frames)
+    assert reused.as_dict() == fresh.as_dict()
+    if scene is _same_contact_frames and network.kernel.get() is not None:
+        assert calls == [False, True, True, True]  # the same contacts in every frame
+    if scene is _periodic_frames:
+        assert not any(calls)  # re-triangulated: other contacts in every frame

@@ -7,6 +7,8 @@
  *  next_half_edges the rotation system: half-edges sorted by tail vertex (counting sort)
  *                  and by angle at the vertex, then next(u -> v) = the half-edge before
  *                  v -> u counter-clockwise at v.
+ *  rotation_holds  whether a rotation system (the frame before's) is still the one
+ *                  next_half_edges computes: one pass instead of the sort.
  *  walk_faces      the cycles of that permutation (the faces), numbered in order of their
  *                  smallest half-edge, each walked from it: root, size, area, moments,
  *                  centroid, and the polygon vectors (20).
@@ -534,6 +536,87 @@ static PyObject *next_half_edges(PyObject *self, PyObject *args)
 done:
     free(start);
     free(sorted);
+    PyBuffer_Release(&et_b);
+    PyBuffer_Release(&eh_b);
+    PyBuffer_Release(&vec_b);
+    PyBuffer_Release(&nxt_b);
+    return ret;
+}
+
+/* rotation_holds(etail int32[E], ehead int32[E], evec float64[2E], n_vertices, nxt
+ * int32[2E]) -> whether nxt is the rotation system next_half_edges computes for these
+ * edges: then it is that permutation, to the bit. It is when nxt is a permutation in which
+ * prev(h) = nxt[h ^ 1], the half-edge before h counter-clockwise round its tail, leaves
+ * the same vertex, every prev has a smaller pseudo-angle than its h but for exactly one h
+ * per vertex (the wrap from the first to the last; h itself at a vertex of degree 1), and
+ * no two half-edges of a vertex have the same angle (then next_half_edges reports a tie:
+ * false, and the caller's sort finds it). The same angles as next_half_edges (pseudo_angle
+ * of l, of -l for 2e + 1). A network whose contacts are those of the frame before keeps
+ * its rotation system while no particle's contacts change their order round it (a slow
+ * deformation, frames a few steps apart): one pass instead of the sort. */
+static PyObject *rotation_holds(PyObject *self, PyObject *args)
+{
+    Py_buffer et_b, eh_b, vec_b, nxt_b;
+    Py_ssize_t nv;
+    if (!PyArg_ParseTuple(args, "y*y*y*ny*", &et_b, &eh_b, &vec_b, &nv, &nxt_b))
+        return NULL;
+    const Py_ssize_t ne = et_b.len / 4, n = 2 * ne;
+    PyObject *ret = NULL;
+    double *angle = NULL;
+    int32_t *wraps = NULL;
+    unsigned char *seen = NULL;
+    if (check_buffer(&eh_b, ne, 4, "head") || check_buffer(&vec_b, 2 * ne, 8, "vec") ||
+        check_buffer(&nxt_b, n, 4, "nxt") || nv < 0)
+        goto done;
+    if (n >= INT32_MAX || nv >= INT32_MAX) {
+        ret = PyBool_FromLong(0);
+        goto done;
+    }
+    const int32_t *etail = et_b.buf, *ehead = eh_b.buf, *nxt = nxt_b.buf;
+    const double *vec = vec_b.buf;
+    angle = scratch(sizeof(double) * (size_t)(n ? n : 1), 0);
+    wraps = scratch(sizeof(int32_t) * (size_t)(nv ? nv : 1), 1);
+    seen = scratch((size_t)(n ? n : 1), 1);
+    if (!angle || !wraps || !seen) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    int holds = 1;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t e = 0; e < ne; e++) {
+        const double x = vec[2 * e], y = vec[2 * e + 1];
+        angle[2 * e] = pseudo_angle(x, y);
+        angle[2 * e + 1] = pseudo_angle(-x, -y);
+        if ((uint32_t)etail[e] >= (uint32_t)nv || (uint32_t)ehead[e] >= (uint32_t)nv)
+            holds = 0;
+    }
+    for (Py_ssize_t h = 0; h < n && holds; h++) {
+        const int32_t p = nxt[h ^ 1];
+        if ((uint32_t)p >= (uint32_t)n || seen[p]) { /* out of range, or not a permutation */
+            holds = 0;
+            break;
+        }
+        seen[p] = 1;
+        const int32_t t = (h & 1) ? ehead[h >> 1] : etail[h >> 1];
+        const int32_t tp = (p & 1) ? ehead[p >> 1] : etail[p >> 1];
+        if (tp != t || (p != h && angle[p] == angle[h])) {
+            holds = 0;
+            break;
+        }
+        if (p == h || angle[p] > angle[h])
+            wraps[t]++;
+    }
+    /* a vertex's half-edges in one cycle with one wrap are in the sorted cyclic order; in
+     * more cycles (or none sorted) they wrap more than once */
+    for (Py_ssize_t v = 0; v < nv && holds; v++)
+        if (wraps[v] > 1)
+            holds = 0;
+    Py_END_ALLOW_THREADS
+    ret = PyBool_FromLong(holds);
+done:
+    free(angle);
+    free(wraps);
+    free(seen);
     PyBuffer_Release(&et_b);
     PyBuffer_Release(&eh_b);
     PyBuffer_Release(&vec_b);
@@ -1846,6 +1929,8 @@ static PyMethodDef methods[] = {
     {"walk_faces", walk_faces, METH_VARARGS,
      "walk_faces(tail, head, vec, shift, nxt, pos, H, face, size, area, centroid, h) -> "
      "(number of faces, number wrapping)"},
+    {"rotation_holds", rotation_holds, METH_VARARGS,
+     "rotation_holds(tail, head, vec, n_vertices, nxt) -> whether nxt is next_half_edges'"},
     {"has_duplicate_contacts", has_duplicate_contacts, METH_VARARGS,
      "has_duplicate_contacts(i1, i2, shift, n_particles) -> bool"},
     {"find", find, METH_VARARGS, "find(data, offset, marker) -> position or -1"},

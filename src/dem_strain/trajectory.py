@@ -428,8 +428,9 @@ class Trajectory:
         the forces are known, in another thread (:meth:`LammpsRun.run
         <dem_strain.protocols.runner.LammpsRun.run>` does, while LAMMPS computes them).
         :meth:`finish` completes the frame."""
-        net = ContactNetwork(self.method).compute(snapshot)
         previous = self.previous
+        # the previous frame's network: its pruning and rotation system, while they hold
+        net = ContactNetwork(self.method).compute(snapshot, like=previous)
         increment = None
         if previous is not None:
             increment = Increment(previous, self.wall_kinematics).compute(snapshot)

@@ -21,6 +21,30 @@ from . import fast
 from .graph import CONTACT, CORNER, PARTICLE, SIDE, WALL, WALL_POINT, NetworkGraph, build_graph
 from .tessellation import Tessellation
 
+def _same_contacts(like: "ContactNetwork", snapshot: Snapshot) -> bool:
+    """Whether ``snapshot`` has the particles and contacts of ``like``'s snapshot, in the
+    same rows (then its pruning is ``like``'s), and ``like`` was made by the compiled
+    kernel (its pruning by union-find, its rotation system kept)."""
+    old = like._snapshot
+    if old is None or like._tess is None or like._tess.rotation is None:
+        return False
+    if old is snapshot:
+        return True
+    if (old.n_particles != snapshot.n_particles or old.n_contacts != snapshot.n_contacts
+            or old.cell.periodic != snapshot.cell.periodic
+            or (old.walls is None) != (snapshot.walls is None)
+            or (old.wall_contacts is None) != (snapshot.wall_contacts is None)):
+        return False
+    a, b = old.contacts, snapshot.contacts
+    if not (np.array_equal(a.id1, b.id1) and np.array_equal(a.id2, b.id2)
+            and np.array_equal(old.ids, snapshot.ids)):
+        return False
+    if old.wall_contacts is not None:
+        # the pruning counts wall contacts by particle (graph.prune: wall_indices)
+        return np.array_equal(old.wall_contacts.particle, snapshot.wall_contacts.particle)
+    return True
+
+
 def _reference_tessellate(graph: NetworkGraph) -> Tessellation:
     from . import reference  # networkx + shapely: imported only when asked for
     return reference.tessellate(graph)
@@ -48,11 +72,19 @@ class ContactNetwork:
         self._tess: Tessellation | None = None
         self._frames: HalfEdgeFrames | None = None
 
-    def compute(self, snapshot: Snapshot) -> "ContactNetwork":
-        """Prune, lay out and tessellate the network of ``snapshot``."""
+    def compute(self, snapshot: Snapshot, like: "ContactNetwork | None" = None
+                ) -> "ContactNetwork":
+        """Prune, lay out and tessellate the network of ``snapshot``.
+
+        ``like``: the network of an earlier frame (a trajectory's previous one). When
+        ``snapshot`` has the same particles and contacts (the same ids, pairs and wall
+        contacts, in the same rows), its pruning is reused and its rotation system is
+        checked in one pass instead of sorted again, and kept when it still holds (no
+        particle's contacts changed their order round it). The result is the same to the
+        bit as without ``like``."""
         try:
             _require_load_bearing(snapshot)
-            graph, tess = self._tessellate(snapshot)
+            graph, tess = self._tessellate(snapshot, like)
         except NetworkError as err:
             if err.file is None and err.frame is None:
                 err = err.located(file=snapshot.source, frame=snapshot.frame,
@@ -71,9 +103,17 @@ class ContactNetwork:
         later."""
         self._snapshot = snapshot
 
-    def _tessellate(self, snapshot: Snapshot) -> tuple[NetworkGraph, Tessellation]:
+    def _tessellate(self, snapshot: Snapshot, like: "ContactNetwork | None" = None
+                    ) -> tuple[NetworkGraph, Tessellation]:
         if self.method == "fast":
             if kernel.get() is not None:
+                if like is not None and _same_contacts(like, snapshot):
+                    graph = build_graph(snapshot, pruning=like.graph.pruning)
+                    old = like.graph
+                    same_edges = (np.array_equal(graph.tail, old.tail)
+                                  and np.array_equal(graph.head, old.head))
+                    return graph, fast.tessellate(
+                        graph, like.tessellation.rotation if same_edges else None)
                 # union-find finds the floating clusters at once: one face walk
                 graph = build_graph(snapshot)
                 return graph, fast.tessellate(graph)

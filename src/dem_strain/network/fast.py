@@ -200,11 +200,14 @@ def _kernel_for(graph: NetworkGraph):
     return kernel.get() if fits else None
 
 
-def tessellate(graph: NetworkGraph) -> Tessellation:
-    """Faces, areas, centroids and polygon vectors (20) of the network, vectorised."""
+def tessellate(graph: NetworkGraph, rotation: np.ndarray | None = None) -> Tessellation:
+    """Faces, areas, centroids and polygon vectors (20) of the network, vectorised.
+    ``rotation``: a rotation system to try first (that of the frame before, when the
+    network has its edges, in its order): used when it is the one the sort would give
+    (checked by the kernel in one pass), else the sort runs. The same result either way."""
     compiled = _kernel_for(graph)
     if compiled is not None:
-        return _faces_compiled(compiled, graph, _walk_compiled(compiled, graph))
+        return _faces_compiled(compiled, graph, _walk_compiled(compiled, graph, rotation))
     tail, vec = half_edge_tails(graph)  # shifts: only where faces cross the cell (below)
     nxt = next_half_edge(graph, tail, vec)
     n_faces, face = label_cycles(nxt)
@@ -284,27 +287,34 @@ class _Walk:
     """What the kernel's face walk returns (arrays over half-edges; per face: the first
     ``n_faces`` rows; the polygon vectors per edge)."""
 
-    def __init__(self, n_faces, wrapping, face, size, area, centroid, h):
+    def __init__(self, n_faces, wrapping, face, size, area, centroid, h, nxt):
         self.n_faces, self.wrapping = n_faces, wrapping
-        self.face, self.h = face, h
+        self.face, self.h, self.nxt = face, h, nxt
         self.size, self.area = size[:n_faces], area[:n_faces]
         self.centroid = centroid[:n_faces]
 
 
-def _walk_compiled(compiled, graph: NetworkGraph) -> _Walk:
+def _walk_compiled(compiled, graph: NetworkGraph, rotation: np.ndarray | None = None
+                   ) -> _Walk:
     """Rotation system and face walk by the kernel: the same permutation and face numbers
     as :func:`next_half_edge` and :func:`label_cycles`, the face sums of :func:`_face_sums`
     (in its order, by half-edge), the areas, centroids and the polygon vectors (20) of
     :func:`_polygon_vectors` (the outer face: the one of non-positive area, checked by the
-    caller). No half-edge arrays: the kernel reads the edges."""
+    caller). No half-edge arrays: the kernel reads the edges. ``rotation``: see
+    :func:`tessellate` (kept only when it is next_half_edges' permutation to the bit)."""
     tail = np.ascontiguousarray(graph.tail, np.int32)  # no copy: the graph's are int32
     head = np.ascontiguousarray(graph.head, np.int32)
     vec = np.ascontiguousarray(graph.edge_vector, np.float64)
     n = 2 * len(tail)
-    nxt = np.empty(n, np.int32)  # int32: half the memory (the caller checked the size)
-    tie = compiled.next_half_edges(tail, head, vec, graph.n_vertices, nxt)
-    if tie >= 0:
-        raise _same_direction(tie)
+    if (rotation is not None and rotation.dtype == np.int32 and len(rotation) == n
+            and rotation.flags.c_contiguous
+            and compiled.rotation_holds(tail, head, vec, graph.n_vertices, rotation)):
+        nxt = rotation  # read only, by the walk and the next frame's check
+    else:
+        nxt = np.empty(n, np.int32)  # int32: half the memory (the caller checked the size)
+        tie = compiled.next_half_edges(tail, head, vec, graph.n_vertices, nxt)
+        if tie >= 0:
+            raise _same_direction(tie)
     # per face: only the first n_faces rows are written (and so take memory)
     face, size, area, centroid = (np.empty(n, np.int32), np.empty(n, np.int64), np.empty(n),
                                   np.empty((n, 2)))
@@ -314,7 +324,7 @@ def _walk_compiled(compiled, graph: NetworkGraph) -> _Walk:
             tail, head, vec, _shift_for_kernel(graph.shift), nxt,
             np.ascontiguousarray(graph.positions, np.float64),
             np.ascontiguousarray(graph.cell_matrix, np.float64), face, size, area, centroid, h)
-    return _Walk(n_faces, wrapping, face, size, area, centroid, h)
+    return _Walk(n_faces, wrapping, face, size, area, centroid, h, nxt)
 
 
 def _shift_for_kernel(shift: np.ndarray) -> np.ndarray:
@@ -334,9 +344,11 @@ def _faces_compiled(compiled, graph: NetworkGraph, walk: _Walk) -> Tessellation:
     centroid = walk.centroid
     if outer >= 0:
         centroid[outer] = np.nan
+    walk.nxt.flags.writeable = False  # the next frame's network may walk on it
     return Tessellation(left_face=face[0::2], right_face=face[1::2], face_area=walk.area,
                         face_centroid=centroid, face_size=walk.size,
-                        polygon_vectors=walk.h, outer_face=outer, area=total_area)
+                        polygon_vectors=walk.h, outer_face=outer, area=total_area,
+                        rotation=walk.nxt)
 
 
 def _faces(graph: NetworkGraph, tail: np.ndarray, vec: np.ndarray, nxt: np.ndarray,

@@ -256,10 +256,14 @@ def _adjacency(rows: np.ndarray, cols: np.ndarray, n: int):
     return coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
 
 
-def build_graph(snapshot: Snapshot, floating: bool = True) -> NetworkGraph:
+def build_graph(snapshot: Snapshot, floating: bool = True,
+                pruning: Pruning | None = None) -> NetworkGraph:
     """Lay out the vertices and edges of the snapshot's load-bearing contact network
-    (``floating``: see :func:`prune`)."""
-    pruning = prune(snapshot, floating)
+    (``floating``: see :func:`prune`). ``pruning``: :func:`prune` of a snapshot with the
+    same particles and contacts (ids, pairs and wall contacts, in the same rows), which is
+    this one's: the pruning depends on which pairs touch, nothing else."""
+    if pruning is None:
+        pruning = prune(snapshot, floating)
     kept = pruning.kept
     if kept.sum() < 3:
         raise NetworkError("fewer than three load-bearing particles: no contact network "

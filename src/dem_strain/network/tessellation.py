@@ -24,6 +24,10 @@ class Tessellation:
       left polygon to that of the right polygon (boundary sides use their midpoint for the
       outer side, eq. (17)).
     * ``area``: S, the area tessellated (cell area on the torus, enclosed area on the plane).
+    * ``rotation``: the rotation system the faces were walked on (next half-edge of every
+      half-edge, 2e along edge e and 2e + 1 against it), when the compiled kernel made it;
+      the next frame's network checks it rather than sorting again (``ContactNetwork.
+      compute(..., like=)``). None otherwise.
     """
 
     left_face: np.ndarray
@@ -34,6 +38,7 @@ class Tessellation:
     polygon_vectors: np.ndarray
     outer_face: int
     area: float
+    rotation: np.ndarray | None = None
 
     @property
     def n_faces(self) -> int:
