@@ -51,14 +51,20 @@ def test_scene_cache_round_trip(cache):
 
 
 def test_snapshot_and_reference_tasks_in_process():
-    a = Namespace(kind="lattice", n=300, seed=0, frames=3)
+    a = Namespace(kind="lattice", n=300, seed=0, frames=5)
     out = tasks.task_snapshot(a)
     assert out["increment_vs_cell"] < 1e-13 and out["identity_residual"] < 1e-12
     assert set(out["parts_s"]) == {"validate", "network", "stress+identity", "increment"}
-    # the first frame apart, the figures the median of the two after it
-    assert out["frames"] == 3 and out["steady_frames"] == 2 and len(out["all_cpu_s"]) == 3
+    # the first frame apart, frames 1 and 3 from scratch, 2 and 4 reusing the previous
+    # network (the next frame has the scene's contacts)
+    assert out["frames"] == 5 and out["steady_frames"] == 2 and len(out["all_cpu_s"]) == 5
     assert out["first_frame"]["cpu_s"] == out["all_cpu_s"][0]
-    assert min(out["all_cpu_s"][1:]) <= out["cpu_s"] <= max(out["all_cpu_s"][1:])
+    cpu = out["all_cpu_s"]
+    assert min(cpu[1], cpu[3]) <= out["cpu_s"] <= max(cpu[1], cpu[3])
+    reuse = out["reuse"]
+    assert reuse["frames"] == 2 and reuse["all_reused"]
+    assert min(cpu[2], cpu[4]) <= reuse["cpu_s"] <= max(cpu[2], cpu[4])
+    assert reuse["increment_vs_cell"] < 1e-13 and reuse["identity_residual"] < 1e-12
     assert out["half_edge_argsort_cpu_s"] >= 0.0
     ref = tasks.task_reference(a)
     assert ref["max_polygon_vector_difference"] < 1e-12
@@ -88,7 +94,10 @@ def _fake_results():
     row = {"n_particles": 1000000, "n_contacts": 2000000, "cpu_s": 0.45, "wall_s": 0.5,
            "process_peak_mb": 900.0, "identity_residual": 1e-15, "increment_vs_cell": 1e-17,
            "parts_s": {"validate": 0.5, "network": 1.5, "stress+identity": 0.1,
-                       "increment": 0.4}}
+                       "increment": 0.4},
+           "reuse": {"cpu_s": 0.55, "wall_s": 0.56, "frames": 2, "all_reused": True,
+                     "parts_cpu_s": {"validate": 0.1, "network": 0.3, "stress+identity": 0.1,
+                                     "increment": 0.05}}}
     small = dict(row, n_particles=10000, cpu_s=0.02, wall_s=0.03, process_peak_mb=110.0)
     return {
         "machine": {"cpu": "X", "cores": 2, "ram_gb": 1.0, "platform": "p",
@@ -122,12 +131,18 @@ def _fake_results():
     }
 
 
+BIG = ("10^6 disks from memory, one core: CPU time per frame of a trajectory whose contacts "
+       "changed since the frame before (the network from scratch) (median of frames 2 and 4 "
+       "of 5)")
+
+
 def test_report_marks_targets_and_writes_figures(tmp_path):
     r = _fake_results()
     targets = {t["target"]: t for t in report._targets(r)}
-    assert targets["10^6 disks from memory, one core: CPU time per frame of a trajectory"]["met"] is True
+    assert targets[BIG]["met"] is True and targets[BIG]["limit"] == 0.5
+    reuse = next(t for n, t in targets.items() if n.startswith("the same, the contacts of"))
+    assert reuse["met"] is False and reuse["measured"] == 0.55  # each row its own verdict
     assert targets["fast / reference speed-up at 10^5"]["met"] is True
-    assert targets["10^6 disks from memory, one core: CPU time per frame of a trajectory"]["limit"] == 0.5
     assert targets["steady: slowest / median of 10 `analyze` runs, delaunay"]["met"] is False
     name = ("`analyze` / fastest pandas parse `sep=' '` of both files, whole processes, "
             "200000 disks, lattice")
@@ -136,7 +151,7 @@ def test_report_marks_targets_and_writes_figures(tmp_path):
     figs = plot_benchmarks(r, tmp_path / "bench")
     assert "scale.png" in figs and (tmp_path / "bench" / "scale.png").stat().st_size > 1000
     text = report.markdown(r, figs, "b.json")
-    assert "| 10^6 disks from memory, one core: CPU time per frame of a trajectory | 0.45 s" in text
+    assert f"| {BIG} | 0.45 s" in text
     assert "analyze / pandas **1.25x**" in text and "files.png" in figs
     assert "not installed" in text and "Growth law" in text
 

@@ -68,11 +68,23 @@ def _targets(r: dict) -> list[dict]:
         first_part = (f"; the first frame of the process (fresh memory): CPU "
                       f"{first['cpu_s']:.2f} s, {first['frame_sys_s']:.2f} s of it system "
                       f"({first['frame_minor_faults']:.0f} page faults)" if first else "")
-        add("10^6 disks from memory, one core: CPU time per frame of a trajectory"
-            + (f" (median of frames 2-{big['frames']})" if first else ""), big["cpu_s"], 0.5,
+        reuse = big.get("reuse")
+        scratch_frames = (" (median of frames 2 and 4 of 5)" if reuse else
+                          f" (median of frames 2-{big['frames']})" if first else "")
+        add("10^6 disks from memory, one core: CPU time per frame of a trajectory whose "
+            "contacts changed since the frame before (the network from scratch)"
+            + scratch_frames, big["cpu_s"], 0.5,
             "<=", " s", f"wall {big['wall_s']:.2f} s on the shared machine; "
             + ", ".join(f"{k} {v:.2f} s" for k, v in parts.items()) + sys_part + first_part
             + sort_part)
+        if reuse:
+            rp = reuse["parts_cpu_s"]
+            add("the same, the contacts of the frame before (a slow deformation, frames a "
+                "few steps apart: its pruning and rotation system reused, "
+                "`ContactNetwork.compute(like=)`; median of frames 3 and 5)",
+                reuse["cpu_s"], 0.5, "<=", " s",
+                f"wall {reuse['wall_s']:.2f} s; "
+                + ", ".join(f"{k} {v:.2f} s" for k, v in rp.items()))
         add("10^6 disks from memory: peak memory of the process", big["process_peak_mb"] / 1024,
             1.0, "<=", " GB")
     else:

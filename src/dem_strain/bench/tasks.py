@@ -41,10 +41,13 @@ def task_make_scene(a) -> dict:
     return {"n_particles": s.n_particles, "n_contacts": s.n_contacts}
 
 
-def _frame_work(prev, cur) -> dict:
+def _frame_work(prev, cur, like=None) -> dict:
     """The per-frame work of a trajectory on snapshot ``cur`` (as a reader hands it over)
     after ``prev`` (the previous frame's network): validate, network, stress and identity,
-    increment. Wall and CPU seconds of each part, page faults and system time."""
+    increment. Wall and CPU seconds of each part, page faults and system time. ``like``:
+    the network handed to ``ContactNetwork.compute`` (``Trajectory.begin`` hands it the
+    previous one); None makes the network from scratch, as for a frame whose contacts
+    changed."""
     import numpy as np
     from ..network import ContactNetwork
     from ..strain import Increment
@@ -54,7 +57,7 @@ def _frame_work(prev, cur) -> dict:
     stamps = [tuple(c() for c in clock)]
     cur = cur.validated()
     stamps.append(tuple(c() for c in clock))
-    net = ContactNetwork().compute(cur)
+    net = ContactNetwork().compute(cur, like=like)
     stamps.append(tuple(c() for c in clock))
     frame = analyze_frame(cur, net, 1)
     stamps.append(tuple(c() for c in clock))
@@ -69,6 +72,7 @@ def _frame_work(prev, cur) -> dict:
             "parts_s": {k: stamps[i + 1][0] - stamps[i][0] for i, k in enumerate(names)},
             "parts_cpu_s": {k: stamps[i + 1][1] - stamps[i][1] for i, k in enumerate(names)},
             "n_rattlers": frame.n_rattlers, "identity_residual": frame.identity_residual,
+            "reused": like is not None and net.graph.pruning is like.graph.pruning,
             "increment_vs_cell": err,
             # the frame's own page faults and system time (the system zeroing fresh pages)
             "frame_minor_faults": ru1.ru_minflt - ru0.ru_minflt,
@@ -85,23 +89,41 @@ def task_snapshot(a) -> dict:
     memory the frame before freed (glibc keeps it, see ``kernel.py``), as every frame of a
     trajectory but its first does. The figures are the median of the frames after the first
     (the steady per-frame cost), and ``first_frame`` is the first; the peak memory is the
-    process's over all frames."""
+    process's over all frames.
+
+    The next frame has the scene's contacts, so a trajectory's network reuses the previous
+    one's pruning and rotation system (``ContactNetwork.compute(..., like=)``). The frames
+    alternate: odd ones (the first included) from scratch, as when the contacts changed
+    since the frame before (``cpu_s``, ``parts_cpu_s``...); even ones handed the previous
+    network, as ``Trajectory.begin`` does (``reuse``: the same figures of those)."""
     from ..network import ContactNetwork
     from .scenes import next_frame, scene
     ref = scene(a.kind, a.n, a.seed).validated()
     prev = ContactNetwork().compute(ref)
     base_mb = _peak_mb()
     runs = []
-    for _ in range(max(a.frames, 1)):
-        runs.append(_frame_work(prev, next_frame(a.kind, a.n, a.seed)))
-    first, steady = runs[0], runs[1:] or runs[:1]
+    for k in range(max(a.frames, 1)):
+        runs.append(_frame_work(prev, next_frame(a.kind, a.n, a.seed),
+                                like=prev if k % 2 == 0 and k > 0 else None))
+    first = runs[0]
+    scratch = [r for k, r in enumerate(runs) if k % 2 == 1] or runs[:1]
+    reused = [r for k, r in enumerate(runs) if k % 2 == 0 and k > 0]
+
+    def medians(frames) -> dict:
+        out = {key: median(r[key] for r in frames)
+               for key in ("wall_s", "cpu_s", "frame_minor_faults", "frame_sys_s")}
+        for key in ("parts_s", "parts_cpu_s"):
+            out[key] = {k: median(r[key][k] for r in frames) for k in first[key]}
+        return out
     out = {k: first[k] for k in ("n_particles", "n_contacts", "n_rattlers",
                                  "identity_residual", "increment_vs_cell")}
-    for key in ("wall_s", "cpu_s", "frame_minor_faults", "frame_sys_s"):
-        out[key] = median(r[key] for r in steady)
-    for key in ("parts_s", "parts_cpu_s"):
-        out[key] = {k: median(r[key][k] for r in steady) for k in first[key]}
-    out.update(frames=len(runs), steady_frames=len(steady), first_frame=first,
+    out.update(medians(scratch))
+    if reused:
+        out["reuse"] = dict(medians(reused), frames=len(reused),
+                            all_reused=all(r["reused"] for r in reused),
+                            identity_residual=max(r["identity_residual"] for r in reused),
+                            increment_vs_cell=max(r["increment_vs_cell"] for r in reused))
+    out.update(frames=len(runs), steady_frames=len(scratch), first_frame=first,
                all_cpu_s=[r["cpu_s"] for r in runs], peak_before_mb=base_mb,
                peak_mb=_peak_mb())
     out["half_edge_argsort_cpu_s"] = _half_edge_argsort_cpu_s(prev)
@@ -297,7 +319,7 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=int, default=0)
     p.add_argument("--cutoff", type=float, default=1.5)
     p.add_argument("--sample", type=int, default=8)
-    p.add_argument("--frames", type=int, default=3,
+    p.add_argument("--frames", type=int, default=5,
                    help="snapshot: frames analysed (the first, then the steady ones)")
     a = p.parse_args(argv)
     print(strict_json(TASKS[a.task](a), indent=None), end="")
