@@ -104,8 +104,11 @@ class Cell:
 
     @cached_property
     def inverse(self) -> np.ndarray:
-        # cached: np.linalg.inv of a 2x2 costs more than a pass over 10^4 rows
-        inv = np.linalg.inv(self.matrix)
+        # cached, and by the 2x2 adjugate (the area is positive: __post_init__): np.linalg.inv
+        # of a 2x2 costs more (~15 us in calls) than a pass over 10^4 rows
+        (a, b), (c, d) = self.matrix.tolist()
+        det = a * d - b * c
+        inv = np.array([[d / det, -b / det], [-c / det, a / det]])
         inv.flags.writeable = False
         return inv
 

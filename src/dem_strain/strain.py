@@ -246,7 +246,7 @@ class Increment:
         if ref.walls is not None:
             return Tensor2(np.diag(ref.walls.stretch_to(cur.walls)))
         if ref.cell.periodic:
-            return Tensor2(cur.cell.matrix @ np.linalg.inv(ref.cell.matrix) - np.eye(2))
+            return Tensor2(cur.cell.matrix @ ref.cell.inverse - np.eye(2))
         return None
 
     @computed("_theta", "current")
@@ -287,7 +287,7 @@ def boundary_displacement_gradient(network: ContactNetwork, current: Snapshot,
     """
     ref = network.snapshot
     if ref.cell.periodic:
-        return Tensor2(current.cell.matrix @ np.linalg.inv(ref.cell.matrix) - np.eye(2))
+        return Tensor2(current.cell.matrix @ ref.cell.inverse - np.eye(2))
     if vertex_displacements is None:
         vertex_displacements = Increment(network).compute(current)._u
     g = network.graph

@@ -300,6 +300,34 @@ def _orientation_statistics(snapshot: Snapshot) -> dict:
     return _orientation_from_sums(snapshot, m, sums, rhs)
 
 
+def _normal_equations(sums: np.ndarray, rhs: np.ndarray):
+    """(cn, ct): the solutions of ``sums`` cn = rhs[:, 0] (normal forces: 1, cos 2 phi,
+    sin 2 phi) and ``sums[1:, 1:]`` ct = rhs[1:, 1] (tangential forces: cos, sin), by
+    Cramer's rule: a numpy solve of a 3x3 costs ~20 us in calls, more than the frame's sums
+    at 10^4 contacts. None when ``sums`` is not finite or may be ill-conditioned, and the
+    caller falls back to the SVD fits: ``sums`` = B^T B is symmetric positive
+    semi-definite, with a condition number at most trace^3 / det (lambda_max <= trace,
+    lambda_min >= det / lambda_max^2), so trace^3 / det < 1e8 keeps both solves (the 2x2
+    is a principal block: no worse conditioned) within cond < 1e8."""
+    (a, b, c), (_, d, e), (_, _, f) = sums.tolist()
+    if not np.all(np.isfinite(sums)):
+        return None
+    # cofactors of the symmetric matrix [[a, b, c], [b, d, e], [c, e, f]]
+    c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d
+    det = a * c00 + b * c01 + c * c02
+    trace = a + d + f
+    if not (det > 0.0 and trace ** 3 < 1e8 * det):
+        return None
+    c11, c12, c22 = a * f - c * c, b * c - a * e, a * d - b * b
+    r0, r1, r2 = rhs[:, 0].tolist()
+    cn = np.array([c00 * r0 + c01 * r1 + c02 * r2, c01 * r0 + c11 * r1 + c12 * r2,
+                   c02 * r0 + c12 * r1 + c22 * r2]) / det
+    t1, t2 = rhs[1, 1], rhs[2, 1]
+    det2 = c00  # of [[d, e], [e, f]]: positive, and no worse conditioned than sums
+    ct = np.array([f * t1 - e * t2, d * t2 - e * t1]) / det2
+    return cn, ct
+
+
 def _orientation_from_sums(snapshot: Snapshot, m: int, sums: np.ndarray,
                            rhs: np.ndarray) -> dict:
     """Fabric and anisotropy from the normal equations: ``sums`` = B^T B and ``rhs`` =
@@ -307,11 +335,11 @@ def _orientation_from_sums(snapshot: Snapshot, m: int, sums: np.ndarray,
     from .fabric import Anisotropy, second_harmonic, anisotropy, fabric_tensor
     fab = np.array([[0.5 * (1.0 + sums[0, 1] / m), 0.5 * sums[0, 2] / m],
                     [0.5 * sums[0, 2] / m, 0.5 * (1.0 - sums[0, 1] / m)]])
-    if not (np.all(np.isfinite(sums)) and np.linalg.cond(sums) < 1e8):
+    solved = _normal_equations(sums, rhs)
+    if solved is None:
         return {"fabric": fabric_tensor(snapshot.contact_vectors()),
                 "anisotropy": anisotropy(snapshot).as_dict()}
-    cn = np.linalg.solve(sums, rhs[:, 0])
-    ct = np.linalg.solve(sums[1:, 1:], rhs[1:, 1])
+    cn, ct = solved
     a, theta_a = second_harmonic(2 * (fab[0, 0] - fab[1, 1]), 4 * fab[0, 1])
     f0 = float(cn[0])
     amp_n, theta_n = second_harmonic(cn[1], cn[2])

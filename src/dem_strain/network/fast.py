@@ -429,7 +429,8 @@ def _check_embedding(graph: NetworkGraph, area: np.ndarray, n_faces: int):
             raise NetworkError("the contact graph is not a cellular embedding on the torus "
                                f"(V - E + F = {graph.n_vertices - graph.n_edges + n_faces}, "
                                "expected 0): contacts cross or the network does not percolate")
-        total_area = float(np.linalg.det(graph.cell_matrix))
+        (a, b), (c, d) = graph.cell_matrix.tolist()
+        total_area = a * d - b * c  # the cell's area (np.linalg.det: ~10 us of calls)
     else:
         if len(negative) != 1:
             raise NetworkError(f"the contact graph is not planar: {len(negative)} faces with "
