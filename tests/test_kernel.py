@@ -680,3 +680,20 @@ def test_rotation_holds_not_where_two_half_edges_share_a_direction():
     assert compiled.next_half_edges(tail, head, vec, g.n_vertices,
                                     np.empty_like(nxt)) == tail[0]
     assert not compiled.rotation_holds(tail, head, vec, g.n_vertices, nxt)
+
+
+@pytest.mark.parametrize("use_kernel", [True, False])
+def test_equal_integers_is_array_equal(use_kernel):
+    rng = np.random.default_rng(40)
+    a = rng.integers(0, 1000, 5000)
+    cases = [(a, a.copy(), True), (a, a[::-1].copy(), False), (a, a[:-1], False),
+             (a, a.astype(np.int32), True), (a[::2], a[::2].copy(), True),
+             (a.reshape(50, 100), a.reshape(100, 50), False), (a[:0], a[:0].copy(), True)]
+    b = a.copy()
+    b[-1] += 1  # the last byte differs
+    cases.append((a, b, False))
+    from contextlib import nullcontext
+    with kernel.disabled() if not use_kernel else nullcontext():
+        for x, y, want in cases:
+            assert kernel.equal_integers(x, y) is want
+            assert bool(np.array_equal(x, y)) is want

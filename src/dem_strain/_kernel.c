@@ -14,6 +14,7 @@
  *                  centroid, and the polygon vectors (20).
  *  has_duplicate_contacts  whether two contacts may join the same pair with the same
  *                  shift (the caller's exact check decides a yes).
+ *  same_bytes      whether two buffers hold the same bytes (integer arrays compared).
  *  find            the first occurrence of a marker (the next frame's 'ITEM:').
  *  two_core        the pruning of rattlers and dangling chains (a queue of leaves).
  *  network_edges   the contacts between kept particles as the network's edges, one pass.
@@ -1832,6 +1833,19 @@ done:
     return ret;
 }
 
+/* same_bytes(a, b) -> whether the two buffers hold the same bytes (memcmp): equality of
+ * two integer arrays of one dtype in one call (np.array_equal makes a bool array first). */
+static PyObject *same_bytes(PyObject *self, PyObject *args)
+{
+    Py_buffer ab, bb;
+    if (!PyArg_ParseTuple(args, "y*y*", &ab, &bb))
+        return NULL;
+    int same = ab.len == bb.len && (ab.len == 0 || memcmp(ab.buf, bb.buf, (size_t)ab.len) == 0);
+    PyBuffer_Release(&ab);
+    PyBuffer_Release(&bb);
+    return PyBool_FromLong(same);
+}
+
 /* find(data, offset, marker) -> position of the first marker at or after offset, or -1:
  * memchr for its first byte (rare in numeric rows), then a compare. */
 static PyObject *find(PyObject *self, PyObject *args)
@@ -1929,6 +1943,7 @@ static PyMethodDef methods[] = {
     {"walk_faces", walk_faces, METH_VARARGS,
      "walk_faces(tail, head, vec, shift, nxt, pos, H, face, size, area, centroid, h) -> "
      "(number of faces, number wrapping)"},
+    {"same_bytes", same_bytes, METH_VARARGS, "same_bytes(a, b) -> whether a and b hold the same bytes"},
     {"rotation_holds", rotation_holds, METH_VARARGS,
      "rotation_holds(tail, head, vec, n_vertices, nxt) -> whether nxt is next_half_edges'"},
     {"has_duplicate_contacts", has_duplicate_contacts, METH_VARARGS,

@@ -37,6 +37,8 @@ from __future__ import annotations
 import os
 from contextlib import contextmanager
 
+import numpy as np
+
 try:
     from . import _kernel as _compiled
 except ImportError:  # not built: the numpy paths
@@ -60,6 +62,21 @@ if _compiled is not None and _enabled:
 def get():
     """The compiled kernel module, or None (use the numpy path)."""
     return _compiled if _enabled else None
+
+
+def equal_integers(a, b) -> bool:
+    """``np.array_equal`` of two integer arrays: one memcmp by the kernel when they have the
+    same shape, dtype and layout (the per-frame checks that a frame's ids or contacts are
+    the frame before's: np.array_equal makes a bool array first, ~20 us at 3x10^4)."""
+    if a is b:
+        return True
+    a, b = np.asarray(a), np.asarray(b)
+    if a.shape != b.shape:
+        return False
+    if (_compiled is not None and _enabled and a.dtype == b.dtype and a.dtype.kind in "iu"
+            and a.flags.c_contiguous and b.flags.c_contiguous):
+        return _compiled.same_bytes(a, b)
+    return bool(np.array_equal(a, b))
 
 
 def available() -> bool:

@@ -34,8 +34,7 @@ def _rows_now(ref: Snapshot, cur: Snapshot, rows_ref: np.ndarray) -> np.ndarray:
     list the same ids in the same order (a dump sorted the same way each frame, frames taken
     in situ) they are ``rows_ref`` themselves: two arrays compared in order, instead of a
     lookup of each id in no order."""
-    if len(ref.ids) == len(cur.ids) and (ref.ids is cur.ids or (
-            np.array_equal(ref.ids[:64], cur.ids[:64]) and np.array_equal(ref.ids, cur.ids))):
+    if len(ref.ids) == len(cur.ids) and kernel.equal_integers(ref.ids, cur.ids):
         return rows_ref
     return cur.index_of(np.take(ref.ids, rows_ref), "reference network particle (missing now)")
 

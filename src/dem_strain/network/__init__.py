@@ -36,12 +36,13 @@ def _same_contacts(like: "ContactNetwork", snapshot: Snapshot) -> bool:
             or (old.wall_contacts is None) != (snapshot.wall_contacts is None)):
         return False
     a, b = old.contacts, snapshot.contacts
-    if not (np.array_equal(a.id1, b.id1) and np.array_equal(a.id2, b.id2)
-            and np.array_equal(old.ids, snapshot.ids)):
+    if not (kernel.equal_integers(a.id1, b.id1) and kernel.equal_integers(a.id2, b.id2)
+            and kernel.equal_integers(old.ids, snapshot.ids)):
         return False
     if old.wall_contacts is not None:
         # the pruning counts wall contacts by particle (graph.prune: wall_indices)
-        return np.array_equal(old.wall_contacts.particle, snapshot.wall_contacts.particle)
+        return kernel.equal_integers(old.wall_contacts.particle,
+                                     snapshot.wall_contacts.particle)
     return True
 
 
@@ -110,8 +111,8 @@ class ContactNetwork:
                 if like is not None and _same_contacts(like, snapshot):
                     graph = build_graph(snapshot, pruning=like.graph.pruning)
                     old = like.graph
-                    same_edges = (np.array_equal(graph.tail, old.tail)
-                                  and np.array_equal(graph.head, old.head))
+                    same_edges = (kernel.equal_integers(graph.tail, old.tail)
+                                  and kernel.equal_integers(graph.head, old.head))
                     return graph, fast.tessellate(
                         graph, like.tessellation.rotation if same_edges else None)
                 # union-find finds the floating clusters at once: one face walk
