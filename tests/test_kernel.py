@@ -697,3 +697,40 @@ def test_equal_integers_is_array_equal(use_kernel):
         for x, y, want in cases:
             assert kernel.equal_integers(x, y) is want
             assert bool(np.array_equal(x, y)) is want
+
+
+@needs_kernel
+@pytest.mark.parametrize("name,snap", list(_scenes()), ids=[n for n, _ in _scenes()])
+def test_walk_from_known_faces_equals_the_walk(name, snap):
+    """walk_faces given the faces its own walk found for the same next (a rotation system
+    kept from the frame before) skips the chase and gives every output to the bit; labels
+    that are not a walk's are an error."""
+    from dem_strain.network import fast
+    net = ContactNetwork().compute(snap)
+    g, t = net.graph, net.tessellation
+    args = (np.ascontiguousarray(g.tail, np.int32), np.ascontiguousarray(g.head, np.int32),
+            np.ascontiguousarray(g.edge_vector), fast._shift_for_kernel(g.shift),
+            t.rotation, np.ascontiguousarray(g.positions), np.ascontiguousarray(g.cell_matrix))
+    n = len(t.rotation)
+
+    def outs():
+        return (np.empty(n, np.int32), np.empty(n, np.int64), np.empty(n), np.empty((n, 2)),
+                np.empty((g.n_edges, 2)))
+    want, got = outs(), outs()
+    assert compiled.walk_faces(*args, *want) == compiled.walk_faces(
+        *args, *got, t.half_edge_face, t.n_faces)
+    nf = t.n_faces
+    for a, b, rows in zip(want, got, (n, nf, nf, nf, g.n_edges)):
+        assert np.array_equal(a[:rows], b[:rows])
+    if g.periodic:
+        assert np.any(g.shift != 0)  # faces crossing the cell were walked for their shifts
+    bad = t.half_edge_face.copy()
+    bad[0] = nf  # beyond the faces
+    with pytest.raises(ValueError, match="not a permutation"):
+        compiled.walk_faces(*args, *outs(), bad, nf)
+    swapped = t.half_edge_face.copy()
+    first = int(np.argmax(swapped == 1))
+    swapped[:first + 1] = np.where(swapped[:first + 1] == 0, 1, swapped[:first + 1])
+    swapped[first] = 0  # face 1's root before face 0's: not numbered by root
+    with pytest.raises(ValueError):
+        compiled.walk_faces(*args, *outs(), swapped, nf)

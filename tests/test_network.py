@@ -305,7 +305,7 @@ def _same_network(a: ContactNetwork, b: ContactNetwork) -> None:
                                                              pb.n_floating)
     ta, tb = a.tessellation, b.tessellation
     for field in ("left_face", "right_face", "face_area", "face_size", "polygon_vectors",
-                  "rotation"):
+                  "rotation", "half_edge_face"):
         assert np.array_equal(getattr(ta, field), getattr(tb, field)), field
     assert np.array_equal(ta.face_centroid, tb.face_centroid, equal_nan=True)
     assert (ta.outer_face, ta.area) == (tb.outer_face, tb.area)

@@ -629,8 +629,12 @@ done:
  *            nxt int32[2E], pos
  *            float64[2V], H float64[4] (row-major), face out int32[2E], size out int64[2E],
  *            area out float64[2E], centroid out float64[4E] (per face: the first F rows
- *            used), h out float64[2E])
+ *            used), h out float64[2E][, known int32[2E], F])
  *   -> (F, number of faces that wrap around the cell).
+ *
+ * known, F: the face of every half-edge and the number of faces, as this walk gave them for
+ * the same edges and next (a rotation system kept from the frame before, rotation_holds):
+ * the chase of pass (1) is skipped, only the faces with an edge crossing the cell walked.
  *
  * The cycles of next are the faces, numbered in order of their smallest half-edge (the
  * root). The tail of every half-edge is taken in its face's frame, the root's image
@@ -683,6 +687,105 @@ tail_in_face(const double *pos, const double *cen, int64_t t, int64_t f, int64_t
     return 0;
 }
 
+/* Round the face of root r (k half-edges) again: each half-edge whose tail is in another
+ * image than the root, with m, the image shifts passed so far, appended to shifted (grown
+ * as needed); wraps counts the face when its shifts do not sum to zero. 0, 1 when the
+ * face has more than k half-edges (next is not what the labels were walked on), 4 out of
+ * memory. */
+static inline __attribute__((always_inline)) int
+shifts_round_face(int64_t r, int64_t k, const int32_t *nxt, const int32_t *es32,
+                  const int64_t *es64, const int shift32, Shifted **shifted,
+                  Py_ssize_t *n_shifted, Py_ssize_t *cap_shifted, Py_ssize_t *wraps)
+{
+#define ES(i) (shift32 ? (int64_t)es32[i] : es64[i])
+    int64_t mx = 0, my = 0, g = r, steps = 0;
+    do {
+        if (++steps > k)
+            return 1;
+        if (mx | my) {
+            if (*n_shifted == *cap_shifted) {
+                Py_ssize_t c = *cap_shifted ? 2 * *cap_shifted : 1024;
+                Shifted *grown = realloc(*shifted, sizeof(Shifted) * (size_t)c);
+                if (!grown)
+                    return 4;
+                *shifted = grown;
+                *cap_shifted = c;
+            }
+            (*shifted)[(*n_shifted)++] = (Shifted){g, mx, my};
+        }
+        const int64_t e = g >> 1;
+        if (g & 1) {
+            mx -= ES(2 * e);
+            my -= ES(2 * e + 1);
+        } else {
+            mx += ES(2 * e);
+            my += ES(2 * e + 1);
+        }
+        g = nxt[g];
+    } while (g != r);
+    *wraps += (mx | my) != 0;
+    return 0;
+#undef ES
+}
+
+/* Pass (1) of walk_impl from known labels: those the walk gave for the same next (a
+ * rotation system kept from the frame before, with the same edges): face, size, the root
+ * positions and area 0 per face, then the faces with an edge crossing the cell walked
+ * again for their image shifts, in root order, as pass (1) does. The roots are the first
+ * half-edges of their labels (faces are numbered in order of their smallest half-edge):
+ * labels not numbered so are an error (1), as are labels beyond the faces. */
+static int known_labels(const int32_t *etail, const int32_t *ehead, const int32_t *nxt,
+                        const int32_t *es32, const int64_t *es64, const int shift32,
+                        const double *pos, Py_ssize_t n, Py_ssize_t nv, const int32_t *known,
+                        Py_ssize_t nf, const uint64_t *crossing, int32_t *face, int64_t *size,
+                        double *area, double *cen, Shifted **shifted, Py_ssize_t *n_shifted,
+                        Py_ssize_t *cap_shifted, Py_ssize_t *wraps)
+{
+    int32_t *root = scratch(sizeof(int32_t) * (size_t)(nf + 1), 0);
+    uint64_t *crosses = scratch(sizeof(uint64_t) * (size_t)(nf / 64 + 1), 1);
+    int bad = 0;
+    if (!root || !crosses) {
+        free(root);
+        free(crosses);
+        return 4;
+    }
+    for (Py_ssize_t f = 0; f < nf; f++)
+        size[f] = 0;
+    Py_ssize_t next = 0;
+    for (Py_ssize_t h = 0; h < n; h++) {
+        const int32_t f = known[h];
+        if (f < 0 || f > next || f >= nf) {
+            bad = 1;
+            break;
+        }
+        face[h] = f;
+        size[f]++;
+        if (f == next) {
+            const int64_t t = HE_TAIL(h);
+            if ((uint64_t)t >= (uint64_t)nv) {
+                bad = 2;
+                break;
+            }
+            root[f] = (int32_t)h;
+            area[f] = 0.0;
+            cen[2 * f] = pos[2 * t];
+            cen[2 * f + 1] = pos[2 * t + 1];
+            next++;
+        }
+        if ((crossing[(h >> 1) >> 6] >> ((h >> 1) & 63)) & 1)
+            crosses[f >> 6] |= UINT64_C(1) << (f & 63);
+    }
+    if (!bad && next != nf)
+        bad = 1;
+    for (Py_ssize_t f = 0; f < nf && !bad; f++)
+        if ((crosses[f >> 6] >> (f & 63)) & 1)
+            bad = shifts_round_face(root[f], size[f], nxt, es32, es64, shift32, shifted,
+                                    n_shifted, cap_shifted, wraps);
+    free(root);
+    free(crosses);
+    return bad;
+}
+
 /* The walk of walk_faces (below), for int32 (shift32) or int64 image shifts: 0, or what
  * went wrong (1 next is not a permutation, 2 a vertex out of range, 3 next out of range, 4
  * out of memory). */
@@ -691,7 +794,7 @@ walk_impl(const int32_t *etail, const int32_t *ehead, const double *vec, const i
           const int64_t *es64, const int32_t *nxt, const double *pos, const double *H,
           Py_ssize_t n, Py_ssize_t nv, int32_t *face, int64_t *size, double *area,
           double *cen, double *hout, Py_ssize_t *nf_out, Py_ssize_t *wraps_out,
-          const int shift32)
+          const int shift32, const int32_t *known, Py_ssize_t nf_known)
 {
 #define ES(i) (shift32 ? (int64_t)es32[i] : es64[i])
     const Py_ssize_t ne = n / 2;
@@ -710,10 +813,16 @@ walk_impl(const int32_t *etail, const int32_t *ehead, const double *vec, const i
             crossing[e >> 6] |= UINT64_C(1) << (e & 63);
     }
 #define CROSSING(e) ((crossing[(e) >> 6] >> ((e) & 63)) & 1)
-    for (Py_ssize_t h = 0; h < n; h++)
+    if (known) { /* (1) from the labels of the same rotation system: no chase */
+        bad = known_labels(etail, ehead, nxt, es32, es64, shift32, pos, n, nv, known, nf_known,
+                           crossing, face, size, area, cen, &shifted, &n_shifted,
+                           &cap_shifted, &wraps);
+        nf = nf_known;
+    }
+    for (Py_ssize_t h = 0; h < n && !known; h++)
         face[h] = -1;
     /* (1) labels; per face: size, root position (in cen, for now), area sum 0 */
-    for (Py_ssize_t r = 0; r < n; r++) {
+    for (Py_ssize_t r = 0; r < n && !known; r++) {
         if (face[r] >= 0)
             continue;
         const int64_t tr = HE_TAIL(r);
@@ -743,37 +852,9 @@ walk_impl(const int32_t *etail, const int32_t *ehead, const double *vec, const i
         area[nf] = 0.0;
         cen[2 * nf] = pos[2 * tr];
         cen[2 * nf + 1] = pos[2 * tr + 1];
-        if (crosses) { /* again round the face: the image shifts m passed so far */
-            int64_t mx = 0, my = 0;
-            g = r;
-            do {
-                if (mx | my) {
-                    if (n_shifted == cap_shifted) {
-                        Py_ssize_t c = cap_shifted ? 2 * cap_shifted : 1024;
-                        Shifted *grown = realloc(shifted, sizeof(Shifted) * (size_t)c);
-                        if (!grown) {
-                            bad = 4;
-                            break;
-                        }
-                        shifted = grown;
-                        cap_shifted = c;
-                    }
-                    shifted[n_shifted++] = (Shifted){g, mx, my};
-                }
-                const int64_t e = g >> 1;
-                if (g & 1) {
-                    mx -= ES(2 * e);
-                    my -= ES(2 * e + 1);
-                } else {
-                    mx += ES(2 * e);
-                    my += ES(2 * e + 1);
-                }
-                g = nxt[g];
-            } while (g != r);
-            if (bad)
-                break;
-            wraps += (mx | my) != 0;
-        }
+        if (crosses && (bad = shifts_round_face(r, k, nxt, es32, es64, shift32, &shifted,
+                                                &n_shifted, &cap_shifted, &wraps)))
+            break;
         nf++;
     }
 #undef CROSSING
@@ -869,9 +950,10 @@ walk_impl(const int32_t *etail, const int32_t *ehead, const double *vec, const i
 
 static PyObject *walk_faces(PyObject *self, PyObject *args)
 {
-    Py_buffer tb, hb_, vb, sb, nb, pb, Hb, fb, zb, ab, cb, gb;
-    if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*y*w*w*w*w*w*", &tb, &hb_, &vb, &sb, &nb, &pb,
-                          &Hb, &fb, &zb, &ab, &cb, &gb))
+    Py_buffer tb, hb_, vb, sb, nb, pb, Hb, fb, zb, ab, cb, gb, kb = {0};
+    Py_ssize_t nf_known = 0;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*y*w*w*w*w*w*|y*n", &tb, &hb_, &vb, &sb, &nb, &pb,
+                          &Hb, &fb, &zb, &ab, &cb, &gb, &kb, &nf_known))
         return NULL;
     Py_buffer *all[] = {&tb, &hb_, &vb, &sb, &nb, &pb, &Hb, &fb, &zb, &ab, &cb, &gb};
     PyObject *ret = NULL;
@@ -881,8 +963,14 @@ static PyObject *walk_faces(PyObject *self, PyObject *args)
         check_buffer(&nb, n, 4, "nxt") ||
         check_buffer(&Hb, 4, 8, "H") || check_buffer(&fb, n, 4, "face") ||
         check_buffer(&zb, n, 8, "size") || check_buffer(&ab, n, 8, "area") ||
-        check_buffer(&cb, 2 * n, 8, "centroid") || check_buffer(&gb, 2 * ne, 8, "h"))
+        check_buffer(&cb, 2 * n, 8, "centroid") || check_buffer(&gb, 2 * ne, 8, "h") ||
+        (kb.buf && kb.len && check_buffer(&kb, n, 4, "known faces")))
         goto done;
+    const int32_t *known = kb.buf && kb.len ? kb.buf : NULL;
+    if (known && (nf_known < 0 || nf_known > n)) {
+        PyErr_SetString(PyExc_ValueError, "walk_faces: number of known faces out of range");
+        goto done;
+    }
     if (n >= INT32_MAX) {
         PyErr_SetString(PyExc_OverflowError, "walk_faces: too many half-edges for int32");
         goto done;
@@ -905,10 +993,10 @@ static PyObject *walk_faces(PyObject *self, PyObject *args)
     Py_BEGIN_ALLOW_THREADS
     if (es32)
         bad = walk_impl(etail, ehead, vec, es32, NULL, nxt, pos, H, n, nv, face, size, area,
-                        cen, hout, &nf, &wraps, 1);
+                        cen, hout, &nf, &wraps, 1, known, nf_known);
     else
         bad = walk_impl(etail, ehead, vec, NULL, es64, nxt, pos, H, n, nv, face, size, area,
-                        cen, hout, &nf, &wraps, 0);
+                        cen, hout, &nf, &wraps, 0, known, nf_known);
     Py_END_ALLOW_THREADS
     if (bad) {
         if (bad == 4)
@@ -924,6 +1012,8 @@ static PyObject *walk_faces(PyObject *self, PyObject *args)
 done:
     for (size_t i = 0; i < sizeof all / sizeof all[0]; i++)
         PyBuffer_Release(all[i]);
+    if (kb.buf)
+        PyBuffer_Release(&kb);
     return ret;
 }
 
@@ -1941,8 +2031,8 @@ static PyMethodDef methods[] = {
     {"next_half_edges", next_half_edges, METH_VARARGS,
      "next_half_edges(tail, head, vec, n_vertices, nxt) -> -1 or a vertex with a tie"},
     {"walk_faces", walk_faces, METH_VARARGS,
-     "walk_faces(tail, head, vec, shift, nxt, pos, H, face, size, area, centroid, h) -> "
-     "(number of faces, number wrapping)"},
+     "walk_faces(tail, head, vec, shift, nxt, pos, H, face, size, area, centroid, h[, known, "
+     "F]) -> (number of faces, number wrapping)"},
     {"same_bytes", same_bytes, METH_VARARGS, "same_bytes(a, b) -> whether a and b hold the same bytes"},
     {"rotation_holds", rotation_holds, METH_VARARGS,
      "rotation_holds(tail, head, vec, n_vertices, nxt) -> whether nxt is next_half_edges'"},

@@ -113,8 +113,12 @@ class ContactNetwork:
                     old = like.graph
                     same_edges = (kernel.equal_integers(graph.tail, old.tail)
                                   and kernel.equal_integers(graph.head, old.head))
-                    return graph, fast.tessellate(
-                        graph, like.tessellation.rotation if same_edges else None)
+                    tess = like.tessellation
+                    if not same_edges:
+                        return graph, fast.tessellate(graph)
+                    faces = (None if tess.half_edge_face is None
+                             else (tess.half_edge_face, tess.n_faces))
+                    return graph, fast.tessellate(graph, tess.rotation, faces)
                 # union-find finds the floating clusters at once: one face walk
                 graph = build_graph(snapshot)
                 return graph, fast.tessellate(graph)

@@ -200,14 +200,18 @@ def _kernel_for(graph: NetworkGraph):
     return kernel.get() if fits else None
 
 
-def tessellate(graph: NetworkGraph, rotation: np.ndarray | None = None) -> Tessellation:
+def tessellate(graph: NetworkGraph, rotation: np.ndarray | None = None,
+               faces: tuple[np.ndarray, int] | None = None) -> Tessellation:
     """Faces, areas, centroids and polygon vectors (20) of the network, vectorised.
     ``rotation``: a rotation system to try first (that of the frame before, when the
     network has its edges, in its order): used when it is the one the sort would give
-    (checked by the kernel in one pass), else the sort runs. The same result either way."""
+    (checked by the kernel in one pass), else the sort runs; ``faces``: (the face of each
+    half-edge, the number of faces) that the walk on ``rotation`` gave, taken over when it
+    is used. The same result either way."""
     compiled = _kernel_for(graph)
     if compiled is not None:
-        return _faces_compiled(compiled, graph, _walk_compiled(compiled, graph, rotation))
+        return _faces_compiled(compiled, graph, _walk_compiled(compiled, graph, rotation,
+                                                               faces))
     tail, vec = half_edge_tails(graph)  # shifts: only where faces cross the cell (below)
     nxt = next_half_edge(graph, tail, vec)
     n_faces, face = label_cycles(nxt)
@@ -294,14 +298,15 @@ class _Walk:
         self.centroid = centroid[:n_faces]
 
 
-def _walk_compiled(compiled, graph: NetworkGraph, rotation: np.ndarray | None = None
-                   ) -> _Walk:
+def _walk_compiled(compiled, graph: NetworkGraph, rotation: np.ndarray | None = None,
+                   faces: tuple[np.ndarray, int] | None = None) -> _Walk:
     """Rotation system and face walk by the kernel: the same permutation and face numbers
     as :func:`next_half_edge` and :func:`label_cycles`, the face sums of :func:`_face_sums`
     (in its order, by half-edge), the areas, centroids and the polygon vectors (20) of
     :func:`_polygon_vectors` (the outer face: the one of non-positive area, checked by the
     caller). No half-edge arrays: the kernel reads the edges. ``rotation``: see
-    :func:`tessellate` (kept only when it is next_half_edges' permutation to the bit)."""
+    :func:`tessellate` (kept only when it is next_half_edges' permutation to the bit; then
+    ``faces``, its walk's labels, spare the walk its chase round every face)."""
     tail = np.ascontiguousarray(graph.tail, np.int32)  # no copy: the graph's are int32
     head = np.ascontiguousarray(graph.head, np.int32)
     vec = np.ascontiguousarray(graph.edge_vector, np.float64)
@@ -310,7 +315,11 @@ def _walk_compiled(compiled, graph: NetworkGraph, rotation: np.ndarray | None = 
             and rotation.flags.c_contiguous
             and compiled.rotation_holds(tail, head, vec, graph.n_vertices, rotation)):
         nxt = rotation  # read only, by the walk and the next frame's check
+        if faces is not None and not (faces[0].dtype == np.int32 and len(faces[0]) == n
+                                      and faces[0].flags.c_contiguous):
+            faces = None
     else:
+        faces = None
         nxt = np.empty(n, np.int32)  # int32: half the memory (the caller checked the size)
         tie = compiled.next_half_edges(tail, head, vec, graph.n_vertices, nxt)
         if tie >= 0:
@@ -320,10 +329,12 @@ def _walk_compiled(compiled, graph: NetworkGraph, rotation: np.ndarray | None = 
                                   np.empty((n, 2)))
     h = np.empty((len(tail), 2))
     with np.errstate(invalid="ignore", divide="ignore"):
+        known = () if faces is None else (faces[0], int(faces[1]))
         n_faces, wrapping = compiled.walk_faces(
             tail, head, vec, _shift_for_kernel(graph.shift), nxt,
             np.ascontiguousarray(graph.positions, np.float64),
-            np.ascontiguousarray(graph.cell_matrix, np.float64), face, size, area, centroid, h)
+            np.ascontiguousarray(graph.cell_matrix, np.float64), face, size, area, centroid, h,
+            *known)
     return _Walk(n_faces, wrapping, face, size, area, centroid, h, nxt)
 
 
@@ -344,11 +355,12 @@ def _faces_compiled(compiled, graph: NetworkGraph, walk: _Walk) -> Tessellation:
     centroid = walk.centroid
     if outer >= 0:
         centroid[outer] = np.nan
-    walk.nxt.flags.writeable = False  # the next frame's network may walk on it
+    walk.nxt.flags.writeable = False  # the next frame's network may walk on them
+    face.flags.writeable = False
     return Tessellation(left_face=face[0::2], right_face=face[1::2], face_area=walk.area,
                         face_centroid=centroid, face_size=walk.size,
                         polygon_vectors=walk.h, outer_face=outer, area=total_area,
-                        rotation=walk.nxt)
+                        rotation=walk.nxt, half_edge_face=face)
 
 
 def _faces(graph: NetworkGraph, tail: np.ndarray, vec: np.ndarray, nxt: np.ndarray,

@@ -27,7 +27,10 @@ class Tessellation:
     * ``rotation``: the rotation system the faces were walked on (next half-edge of every
       half-edge, 2e along edge e and 2e + 1 against it), when the compiled kernel made it;
       the next frame's network checks it rather than sorting again (``ContactNetwork.
-      compute(..., like=)``). None otherwise.
+      compute(..., like=)``), and while it holds takes ``half_edge_face`` over rather than
+      walking round every face again. None otherwise.
+    * ``half_edge_face``: with ``rotation``, the face of every half-edge (``left_face`` and
+      ``right_face`` are its even and odd entries). None otherwise.
     """
 
     left_face: np.ndarray
@@ -39,6 +42,7 @@ class Tessellation:
     outer_face: int
     area: float
     rotation: np.ndarray | None = None
+    half_edge_face: np.ndarray | None = None
 
     @property
     def n_faces(self) -> int:
