@@ -136,8 +136,12 @@ def test_one_pass_frame_kernel_equals_the_two_kernels(n_ids, m, lo, repeats, sel
     for radii in (radius, None):
         got = _frame_contacts_geometry(pairs, forces, lo, x, radii, cell)
         assert got is not None
-        contacts, rows, canonical, cache = got
-        want, want_rows, want_canonical = _frame_contacts(pairs, forces, lo, n_ids)
+        contacts, rows, canonical, cache, (kept_pairs, order) = got
+        want_order = np.empty(len(pairs), np.int64)
+        want, want_rows, want_canonical = _frame_contacts(pairs, forces, lo, n_ids,
+                                                          want_order)
+        # the sort's order, and the pairs it sorted (for the next frame's build_frame)
+        assert _same(order, want_order) and _same(kept_pairs, pairs.reshape(-1, 2))
         for name in ("id1", "id2", "force", "branch"):
             assert _same(getattr(contacts, name), getattr(want, name)), name
         assert _same(rows[0], want_rows[0]) and _same(rows[1], want_rows[1])
@@ -444,3 +448,51 @@ def test_frame_forces_orders_like_the_sort():
     order[3] = m
     with pytest.raises(ValueError, match="order out of range"):
         compiled.frame_forces(pairs, forces, order, again, again_branch)
+
+
+# the next frame in the contact order of the frame before (build_frame's like) -------------
+def _moved(raw, meta, rng, pairs=None):
+    """The next step's raw arrays: atoms moved a little, new forces, the same pairs (or
+    ``pairs``), the same branch vectors."""
+    nxt = dict(raw, x=raw["x"] + rng.uniform(-1e-5, 1e-5, raw["x"].shape),
+               forces=np.column_stack([rng.standard_normal((len(raw["forces"]), 4)),
+                                       raw["forces"][:, 4:]]))
+    if pairs is not None:
+        nxt["pairs"] = pairs
+    return nxt, dict(meta, timestep=meta["timestep"] + 10)
+
+
+@needs_kernel
+@pytest.mark.parametrize("shuffle_ids,id_offset", [(True, 1), (False, 1), (True, 500)])
+def test_a_frame_with_the_pairs_of_the_frame_before_is_the_frame_made_at_once(
+        shuffle_ids, id_offset):
+    rng = np.random.default_rng(31)
+    raw, meta, _ = _raw_frame(rng, shuffle_ids=shuffle_ids, id_offset=id_offset)
+    first = build_frame(raw, meta)
+    order = first.snapshot._cache["pair_rows"][1]
+    raw2, meta2 = _moved(raw, meta, rng)
+    ordered = build_frame(raw2, meta2, like=first)
+    _frames_equal(ordered, build_frame(raw2, meta2))
+    # the order taken over, not sorted again
+    assert ordered.snapshot._cache["pair_rows"][1] is order
+    # the pairs kept are a copy: LAMMPS rewrites its own arrays on the next step
+    raw["pairs"][:] = -1.0
+    assert not np.any(first.snapshot._cache["pair_rows"][0] == -1.0)
+
+
+@needs_kernel
+def test_a_frame_whose_pairs_changed_is_sorted_afresh():
+    rng = np.random.default_rng(32)
+    raw, meta, _ = _raw_frame(rng)
+    first = build_frame(raw, meta)
+    swapped = raw["pairs"].copy()
+    swapped[[3, 4]] = swapped[[4, 3]]  # the neighbour list rebuilt: another row order
+    for pairs in (swapped, raw["pairs"][:-1]):
+        raw2, meta2 = _moved(raw, meta, rng, pairs)
+        if len(pairs) < len(raw["pairs"]):
+            raw2["forces"] = raw2["forces"][:-1]  # a contact broken
+        else:
+            raw2["forces"][[3, 4]] = raw2["forces"][[4, 3]]
+        got = build_frame(raw2, meta2, like=first)
+        _frames_equal(got, build_frame(raw2, meta2))
+        assert got.snapshot._cache["pair_rows"][1] is not first.snapshot._cache["pair_rows"][1]

@@ -613,3 +613,38 @@ def test_virial_needs_a_request_on_callback_steps(prepared):
     frames = run.run(20, analyze_every=7)  # the runner's own request makes it work
     assert all(np.all(np.isfinite(f.pressure)) for f in frames) and len(frames) == 4
     run.close()
+
+
+# (h) a frame in the contact order of the frame before --------------------------------------
+def test_frames_in_the_order_of_the_frame_before_are_the_frames_sorted_afresh(prepared,
+                                                                              monkeypatch):
+    """The runner hands build_frame the frame before: while LAMMPS lists the same pairs in
+    the same rows, their order is taken over. Each frame of a real run equals the frame
+    built from the same raw arrays from scratch, to the bit."""
+    from dem_strain.protocols import frames as frames_mod
+    from dem_strain.protocols import runner as runner_mod
+    build = frames_mod.build_frame
+    taken = []
+
+    def both(raw, meta, **kw):
+        got = build(raw, meta, **kw)
+        fresh = build({k: np.array(v) for k, v in raw.items()}, meta)
+        a, b = got.snapshot, fresh.snapshot
+        for name in ("ids", "positions", "radii", "image"):
+            assert np.array_equal(getattr(a, name), getattr(b, name)), name
+        for name in ("id1", "id2", "force", "branch"):
+            assert np.array_equal(getattr(a.contacts, name), getattr(b.contacts, name)), name
+        for key in ("contact_shifts", "max_overlap", "canonical_contacts"):
+            assert np.array_equal(a._cache.get(key), b._cache.get(key)), key
+        prev = kw.get("like")
+        taken.append(prev is not None and "pair_rows" in a._cache
+                     and a._cache["pair_rows"][1] is prev.snapshot._cache.get("pair_rows",
+                                                                              (0, 0))[1])
+        return got
+    monkeypatch.setattr(runner_mod, "build_frame", both)
+    run = LammpsRun(deck_path("shear"), {"restart": prepared, "steps": 0})
+    frames = run.run(30, analyze_every=1)
+    run.close()
+    assert len(frames) == 31 and any(taken)  # most steps list the same pairs
+    # only the latest frame keeps its pairs and order
+    assert sum("pair_rows" in f.snapshot._cache for f in frames) == 1

@@ -319,7 +319,7 @@ static inline void finite_atoms(const double *pos, const double *radii, Py_ssize
  *                         radii float64[n] or empty, periodic, H float64[4], Hinv float64[4],
  *                         tolerance, absolute, id1 out int64[M], id2 out int64[M], force
  *                         out float64[2M], branch out float64[2M], rows1 out int64[M], rows2
- *                         out int64[M], shift out int64[2M])
+ *                         out int64[M], shift out int64[2M][, order out int64[M]])
  *   -> (status, flags, bad, first, worst)
  *
  * frame_contacts and frame_geometry in one call, for a frame whose atoms are the ids lo ..
@@ -333,16 +333,18 @@ static inline void finite_atoms(const double *pos, const double *radii, Py_ssize
  * 4 = a contact joins a particle to itself, and frame_geometry's finite flags shifted by 4
  * (16 = every position finite, 32 = every radius, 64 = every force, 128 = every branch).
  * bad / first / worst: frame_geometry's (the bad branch vectors' count, the first one, the
- * largest overlap / smaller radius: NaN if any is, -inf without contacts or radii). */
+ * largest overlap / smaller radius: NaN if any is, -inf without contacts or radii).
+ * order (optional): the input row of each output row, as frame_contacts'. */
 static PyObject *frame_contacts_geometry(PyObject *self, PyObject *args)
 {
     Py_buffer pb, fb, xb, qb, Hb, Ib, ab, bb, ob, rb, r1b, r2b, sb;
     long long lo_id;
     int periodic;
     double tol, abs_tol;
-    if (!PyArg_ParseTuple(args, "y*y*Ly*y*py*y*ddw*w*w*w*w*w*w*", &pb, &fb, &lo_id, &xb, &qb,
+    Py_buffer kb = {0};
+    if (!PyArg_ParseTuple(args, "y*y*Ly*y*py*y*ddw*w*w*w*w*w*w*|w*", &pb, &fb, &lo_id, &xb, &qb,
                           &periodic, &Hb, &Ib, &tol, &abs_tol, &ab, &bb, &ob, &rb, &r1b, &r2b,
-                          &sb))
+                          &sb, &kb))
         return NULL;
     Py_buffer *all[] = {&pb, &fb, &xb, &qb, &Hb, &Ib, &ab, &bb, &ob, &rb, &r1b, &r2b, &sb};
     PyObject *ret = NULL;
@@ -355,8 +357,9 @@ static PyObject *frame_contacts_geometry(PyObject *self, PyObject *args)
         check_buffer(&ab, m, 8, "id1") || check_buffer(&bb, m, 8, "id2") ||
         check_buffer(&ob, 2 * m, 8, "force") || check_buffer(&rb, 2 * m, 8, "branch") ||
         check_buffer(&r1b, m, 8, "rows1") || check_buffer(&r2b, m, 8, "rows2") ||
-        check_buffer(&sb, 2 * m, 8, "shift"))
+        check_buffer(&sb, 2 * m, 8, "shift") || (kb.buf && check_buffer(&kb, m, 8, "order")))
         goto done;
+    int64_t *order = kb.buf; /* optional: the input row of each output row */
     if (n <= 0) {
         ret = Py_BuildValue("iinnd", 1, 0, (Py_ssize_t)0, (Py_ssize_t)-1, -INFINITY);
         goto done;
@@ -432,6 +435,8 @@ static PyObject *frame_contacts_geometry(PyObject *self, PyObject *args)
             branch[2 * i + 1] = by;
             rows1[i] = r1;
             rows2[i] = r2;
+            if (order)
+                order[i] = key->k;
             /* frame_geometry */
             double sx = pos[2 * r2] - x1;
             double sy = pos[2 * r2 + 1] - y1;
@@ -466,6 +471,8 @@ done:
     free(keys);
     for (size_t i = 0; i < sizeof all / sizeof all[0]; i++)
         PyBuffer_Release(all[i]);
+    if (kb.buf)
+        PyBuffer_Release(&kb);
     return ret;
 }
 

@@ -63,7 +63,7 @@ def concat_parts(parts: Sequence[Mapping[str, np.ndarray]]) -> dict[str, np.ndar
 
 
 def build_frame(raw: Mapping[str, np.ndarray], meta: Mapping, *,
-                geometry_only: bool = False) -> Frame:
+                geometry_only: bool = False, like: Frame | None = None) -> Frame:
     """A :class:`Frame` from the raw arrays LAMMPS gave (all ranks joined) and the global
     part of the frame: atoms sorted by id, contacts oriented id1 < id2 and sorted, image
     flags unpacked. Independent of the rank layout, so 1 and N ranks give the same frame.
@@ -72,7 +72,12 @@ def build_frame(raw: Mapping[str, np.ndarray], meta: Mapping, *,
 
     ``geometry_only``: the frame before pair/local has run (``raw`` without "forces"): the
     contacts' pairs in the same order, zero forces and no branch vectors, so the snapshot's
-    image shifts are the minimum image. What ``Trajectory.begin`` needs, and no more."""
+    image shifts are the minimum image. What ``Trajectory.begin`` needs, and no more.
+
+    ``like``: the frame before (the runner's previous frame). When its property/local pairs
+    were these, row for row (no neighbour list rebuilt, no contact made or broken), its
+    contacts' order is taken over and only the forces are put in it (``frame_forces``, as
+    :func:`complete_frame`): the same arrays to the bit, without the sort."""
     atoms = _frame_atoms(raw)
     if atoms is not None:  # ids lo .. lo + N - 1: one pass of the kernel
         lo, ids, x, radius, types, unpacked = atoms
@@ -90,10 +95,19 @@ def build_frame(raw: Mapping[str, np.ndarray], meta: Mapping, *,
     xlo, xhi, ylo, yhi, xy = meta["bounds"]
     periodic = meta["periodic"]
     cell = Cell.from_bounds(xlo, xhi, ylo, yhi, xy, periodic=periodic)
-    fused = _frame_contacts_geometry(raw["pairs"], raw["forces"], lo, x, radius,
-                                     cell) if dense and not geometry_only else None
-    if fused is not None:
-        contacts, rows, canonical, geometry = fused
+    ordered = (_order_like(like, raw, lo, len(ids)) if dense and not geometry_only
+               and like is not None else None)
+    fused = None
+    if ordered is not None:
+        contacts, rows, pairs, order = ordered
+        canonical, geometry = True, None
+    else:
+        fused = _frame_contacts_geometry(raw["pairs"], raw["forces"], lo, x, radius,
+                                         cell) if dense and not geometry_only else None
+    if ordered is not None:
+        pass
+    elif fused is not None:
+        contacts, rows, canonical, geometry, (pairs, order) = fused
     elif geometry_only:
         geometry = None
         pairs = np.ascontiguousarray(raw["pairs"], dtype=np.float64).reshape(-1, 2)
@@ -142,8 +156,10 @@ def build_frame(raw: Mapping[str, np.ndarray], meta: Mapping, *,
                 _frame_geometry(snap)
     if canonical:
         snap._cache["canonical_contacts"] = True
-        if geometry_only and rows is not None and order[:1].size and order[0] >= 0:
-            snap._cache["pair_rows"] = (pairs, order)  # for complete_frame
+        if (geometry_only or ordered is not None or fused is not None) and rows is not None \
+                and order[:1].size and order[0] >= 0:
+            # for complete_frame, and for the next frame (build_frame's like)
+            snap._cache["pair_rows"] = (pairs, order)
     return Frame(snap, np.array(meta["pressure"], dtype=float), int(meta["natoms"]),
                  float(meta["kinetic_energy"]), types, tuple(meta["bounds"]),
                  tuple(meta.get("wall_fixes") or ()))
@@ -241,21 +257,47 @@ def _frame_atoms(raw: Mapping[str, np.ndarray]):
     return lo, out_ids, out_x, out_radius, out_types, out_image
 
 
+def _order_like(like: Frame, raw: Mapping[str, np.ndarray], lo: int, n: int):
+    """(contacts, rows, pairs, order) of the frame ``raw`` in the contact order of the
+    frame before, ``like``, when its pairs were ``raw``'s row for row (and its atoms the ids
+    lo .. lo + n - 1): the ids and rows taken over, the forces and branch vectors put in
+    that order by the kernel (``frame_forces``, the sort's operations). None otherwise."""
+    compiled = kernel.get()
+    prev = like.snapshot
+    ordered = prev._cache.get("pair_rows")
+    rows = prev._cache.get("contact_indices")
+    if (compiled is None or ordered is None or rows is None
+            or prev._cache.get("id_table") != (lo, None) or prev.n_particles != n):
+        return None
+    pairs, order = ordered
+    new = np.asarray(raw["pairs"]).reshape(-1, 2)
+    forces = np.ascontiguousarray(raw["forces"], dtype=np.float64).reshape(-1, 6)
+    if new.shape != pairs.shape or len(forces) != len(order) or not np.array_equal(new, pairs):
+        return None
+    m = len(order)
+    force, branch = np.empty((m, 2)), np.empty((m, 2))
+    compiled.frame_forces(pairs, forces, order, force, branch)
+    c = prev.contacts
+    return Contacts(c.id1, c.id2, force, branch), rows, pairs, order
+
+
 def _frame_contacts_geometry(pairs: np.ndarray, forces: np.ndarray, lo: int, x: np.ndarray,
                              radius: np.ndarray, cell: Cell):
     """:func:`_frame_contacts` and :func:`_frame_geometry` in one call of the compiled
     kernel, for atoms that are the ids lo .. lo + N - 1 in row order (``x`` and ``radius``
-    sorted by id): the contacts, their rows, whether they are canonical, and the snapshot
-    cache entries of :func:`_frame_geometry`, the same numbers. None without the kernel or
+    sorted by id): the contacts, their rows, whether they are canonical, the snapshot
+    cache entries of :func:`_frame_geometry`, the same numbers, and (the pairs, the sort's
+    order: the input row of each contact) for the next frame. None without the kernel or
     where it declines (an id outside the atoms' range, a pair twice with a non-finite
     branch): the caller takes the two-step path, which names the problem."""
     compiled = kernel.get()
+    raw_pairs = pairs
     pairs = np.ascontiguousarray(pairs, dtype=np.float64).reshape(-1, 2)
     forces = np.ascontiguousarray(forces, dtype=np.float64).reshape(-1, 6)
     if compiled is None or len(pairs) != len(forces) or not len(x):
         return None
     m = len(pairs)
-    id1, id2, rows1, rows2 = (np.empty(m, np.int64) for _ in range(4))
+    id1, id2, rows1, rows2, order = (np.empty(m, np.int64) for _ in range(5))
     force, branch = np.empty((m, 2)), np.empty((m, 2))
     shifts = np.empty((m, 2), np.int64)
     status, flags, bad, _, worst = compiled.frame_contacts_geometry(
@@ -263,7 +305,7 @@ def _frame_contacts_geometry(pairs: np.ndarray, forces: np.ndarray, lo: int, x: 
         b"" if radius is None else np.ascontiguousarray(radius, np.float64),
         bool(cell.periodic), np.ascontiguousarray(cell.matrix),
         np.ascontiguousarray(cell.inverse), BRANCH_TOLERANCE, 1e-9 * max(cell.lx, cell.ly),
-        id1, id2, force, branch, rows1, rows2, shifts)
+        id1, id2, force, branch, rows1, rows2, shifts, order)
     if status:
         return None
     cache = {"finite": tuple(name for bit, name in ((16, "positions"), (32, "radii"),
@@ -273,7 +315,9 @@ def _frame_contacts_geometry(pairs: np.ndarray, forces: np.ndarray, lo: int, x: 
         cache["contact_shifts"] = shifts
     if radius is not None and m:
         cache["max_overlap"] = worst
-    return Contacts(id1, id2, force, branch), (rows1, rows2), bool(flags & 2), cache
+    # the pairs copied: raw may hold views into LAMMPS memory, which the next step rewrites
+    return (Contacts(id1, id2, force, branch), (rows1, rows2), bool(flags & 2), cache,
+            (pairs.copy() if np.shares_memory(pairs, raw_pairs) else pairs, order))
 
 
 def _frame_geometry(snap: Snapshot) -> None:

@@ -122,6 +122,7 @@ class LammpsRun:
         self.max_overlap = float(max_overlap)
         self.overlap = bool(overlap)
         self._pool = None  # the thread of the overlapped frames, made when first needed
+        self._last_frame: Frame | None = None  # the last frame built (for build_frame's like)
         self._defined = False
         self._walls: list[str] | None = None
         self._pending: BaseException | None = None
@@ -378,7 +379,12 @@ class LammpsRun:
         # serially build_frame reads the LAMMPS views and copies them (its gathers by id),
         # before LAMMPS runs on; under MPI the gather pickles copies anyway
         mpi = self.comm is not None and self.comm.Get_size() > 1
-        frame = build_frame(concat_parts(self._gather(self._raw_local(copy=mpi))), meta)
+        # the frame before's contact order, when its pairs were these (build_frame's like)
+        frame = build_frame(concat_parts(self._gather(self._raw_local(copy=mpi))), meta,
+                            like=self._last_frame)
+        if self._last_frame is not None:  # only the latest frame keeps its pairs and order
+            self._last_frame.snapshot._cache.pop("pair_rows", None)
+        self._last_frame = frame
         self._check_blowup(frame)
         return frame
 
