@@ -241,3 +241,15 @@ def test_the_alternating_bench_also_times_the_overlap_between_the_same_bare_segm
     assert out["overlap_ratios"] == pytest.approx([o[0] / (0.5 * (b[1] + b[2])),
                                                    o[1] / (0.5 * (b[3] + b[4]))], rel=1e-12)
     assert out["frames"] == 12 and out["callback_s"] > 0.0 and out["overlap_callback_s"] > 0.0
+
+
+def test_the_alternating_bench_also_times_the_frames_alone_between_the_same_bare_segments(
+        prepared):
+    from dem_strain.bench.insitu import alternate
+    out = alternate(str(prepared), 20, 10, 2, extract_too=True)
+    assert out["segment_kinds"] == ["callback", "extract"] * 2
+    b, e = out["bare_s"], out["extract_segment_s"]
+    assert out["extract_ratios"] == pytest.approx([e[0] / (0.5 * (b[1] + b[2])),
+                                                   e[1] / (0.5 * (b[3] + b[4]))], rel=1e-12)
+    # the frames are made in the callback and go nowhere: the analysis saw only the others
+    assert out["extract_callback_s"] > 0.0 and out["frames"] == 6

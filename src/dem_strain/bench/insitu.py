@@ -182,7 +182,8 @@ def run(restart: str, steps: int, every: int, gammadot: float = 1e-3,
 
 
 def alternate(restart: str, steps: int, every: int, segments: int,
-              gammadot: float = 1e-3, overlap_too: bool = False) -> dict:
+              gammadot: float = 1e-3, overlap_too: bool = False,
+              extract_too: bool = False) -> dict:
     """Added wall time of the callback mode measured in one LAMMPS process: segments of
     ``steps`` steps, bare and with the analysis every ``every`` steps in the callback, one
     after the other (bare, callback, bare, ..., bare: ``segments`` callback segments, each
@@ -199,21 +200,26 @@ def alternate(restart: str, steps: int, every: int, segments: int,
     ``overlap_too``: every callback segment is followed by one more with
     ``LammpsRun(overlap=True)`` (pair/local in a second thread while the network is
     built; and a bare segment), compared the same way (``overlap_ratios``,
-    ``overlap_overhead``, ``overlap_callback_s``): the two modes side by side."""
+    ``overlap_overhead``, ``overlap_callback_s``): the two modes side by side.
+    ``extract_too``: likewise one more segment with the frames made and not analysed
+    (LAMMPS's computes, the frame, the blow-up check: ``extract_ratios``,
+    ``extract_overhead``, ``extract_callback_s``), the part of the added time that is not
+    the analysis."""
     from ..protocols import deck_path
     from ..protocols.insitu import InSituTrajectory
     analysis = InSituTrajectory()
     bare, timed, kinds = [], [], []
     with _bench_run(False)(deck_path("shear"), {"restart": restart, "steps": 0,
                                                  "gammadot": gammadot}) as lr:
-        in_callback = {"callback": 0.0, "overlap": 0.0}
+        in_callback = {"callback": 0.0, "overlap": 0.0, "extract": 0.0}
 
         def segment(kind: str | None) -> float:
             lr.overlap = kind == "overlap"
             before = lr.callback_s
             t0 = time.perf_counter()
             if kind:
-                lr.run(steps, analyze_every=every, keep=False, callback=analysis)
+                lr.run(steps, analyze_every=every, keep=False,
+                       callback=_nothing if kind == "extract" else analysis)
             else:
                 lr.run(steps, keep=False)
             wall = time.perf_counter() - t0
@@ -222,8 +228,10 @@ def alternate(restart: str, steps: int, every: int, segments: int,
             return wall
         lr.run(steps, keep=False)  # warm-up: the first run's setup, not counted
         bare.append(segment(None))
+        kinds_each = (("callback",) + (("overlap",) if overlap_too else ())
+                      + (("extract",) if extract_too else ()))
         for _ in range(segments):
-            for kind in ("callback", "overlap") if overlap_too else ("callback",):
+            for kind in kinds_each:
                 timed.append(segment(kind))
                 kinds.append(kind)
                 bare.append(segment(None))
@@ -239,11 +247,12 @@ def alternate(restart: str, steps: int, every: int, segments: int,
            "bare_s": bare, "callback_segment_s": walls, "ratios": ratios,
            "overhead": median(ratios) - 1.0, "callback_s": in_callback["callback"],
            "frames_per_segment": steps // every + 1}
-    if overlap_too:
-        ratios, walls = of("overlap")
-        out.update(overlap_segment_s=walls, overlap_ratios=ratios,
-                   overlap_overhead=median(ratios) - 1.0,
-                   overlap_callback_s=in_callback["overlap"], segment_kinds=kinds)
+    for kind, wanted in (("overlap", overlap_too), ("extract", extract_too)):
+        if wanted:
+            ratios, walls = of(kind)
+            out.update({f"{kind}_segment_s": walls, f"{kind}_ratios": ratios,
+                        f"{kind}_overhead": median(ratios) - 1.0,
+                        f"{kind}_callback_s": in_callback[kind], "segment_kinds": kinds})
     out.update(summary(analysis))
     out["rank"] = rank
     return out
@@ -275,6 +284,9 @@ def main(argv=None) -> int:
                    help="with --alternate: each callback segment also once more with "
                         "pair/local in a second thread (LammpsRun(overlap=True)), compared "
                         "the same way")
+    p.add_argument("--extract-too", action="store_true",
+                   help="with --alternate: each callback segment also once more with the "
+                        "frames made and not analysed, compared the same way")
     a = p.parse_args(argv)
     if a.prepare:
         make = lattice_restart if a.packing == "lattice" else prepared_restart
@@ -286,7 +298,8 @@ def main(argv=None) -> int:
     if a.alternate:
         if a.worker or a.extract_only or a.fixes_only or a.dump_every or not a.every:
             p.error("--alternate needs --every k and goes with no other mode")
-        out = alternate(a.restart, a.steps, a.every, a.alternate, a.gammadot, a.overlap_too)
+        out = alternate(a.restart, a.steps, a.every, a.alternate, a.gammadot, a.overlap_too,
+                        a.extract_too)
     else:
         out = run(a.restart, a.steps, a.every, a.gammadot, a.dump_every, a.dump_dir,
                   a.worker, a.extract_only, a.fixes_only)

@@ -143,6 +143,10 @@ def _alternating_note(alt: dict, kind: str = "") -> str:
             f"({alt['frames_per_segment']} frames a segment)")
     if not kind and "overlap_ratios" not in alt:  # the analysis time is of every segment
         note += f", analysis {1e3 * alt['analysis_s'] / alt['frames']:.1f} ms of it"
+    if not kind and "extract_overhead" in alt:
+        note += (f"; its segments with the frames made and not analysed (LAMMPS's computes, "
+                 f"the frame, the blow-up check) {100 * alt['extract_overhead']:+.0f} %, "
+                 f"{1e3 * alt['extract_callback_s'] / frames:.1f} ms per frame in the callback")
     return note + f"; bare {per_step:.2f} ms per step"
 
 

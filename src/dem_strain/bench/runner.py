@@ -457,7 +457,7 @@ def bench_lammps(n, steps, everies, repeat, mpi_every, strain_steps, strain_dump
     res["insitu_alternating"] = child(
         [PY, "-m", "dem_strain.bench.insitu", "--restart", str(restart), "--steps",
          str(INSITU_SEGMENT_STEPS), "--every", str(e), "--alternate", str(INSITU_SEGMENTS),
-         "--overlap-too"])
+         "--overlap-too", "--extract-too"])
     # MPI
     mpi = {"available": shutil.which("mpiexec", path=str(BIN)) is not None}
     try:
