@@ -26,7 +26,8 @@ def _same_contacts(like: "ContactNetwork", snapshot: Snapshot) -> bool:
     same rows (then its pruning is ``like``'s), and ``like`` was made by the compiled
     kernel (its pruning by union-find, its rotation system kept)."""
     old = like._snapshot
-    if old is None or like._tess is None or like._tess.rotation is None:
+    if (old is None or like._tess is None or like._tess.rotation is None
+            or like._tess.half_edge_face is None):
         return False
     if old is snapshot:
         return True
@@ -110,15 +111,12 @@ class ContactNetwork:
             if kernel.get() is not None:
                 if like is not None and _same_contacts(like, snapshot):
                     graph = build_graph(snapshot, pruning=like.graph.pruning)
-                    old = like.graph
-                    same_edges = (kernel.equal_integers(graph.tail, old.tail)
-                                  and kernel.equal_integers(graph.head, old.head))
-                    tess = like.tessellation
-                    if not same_edges:
-                        return graph, fast.tessellate(graph)
-                    faces = (None if tess.half_edge_face is None
-                             else (tess.half_edge_face, tess.n_faces))
-                    return graph, fast.tessellate(graph, tess.rotation, faces)
+                    old, tess = like.graph, like.tessellation
+                    if (kernel.equal_integers(graph.tail, old.tail)
+                            and kernel.equal_integers(graph.head, old.head)):
+                        return graph, fast.tessellate(
+                            graph, tess.rotation, (tess.half_edge_face, tess.n_faces))
+                    return graph, fast.tessellate(graph)
                 # union-find finds the floating clusters at once: one face walk
                 graph = build_graph(snapshot)
                 return graph, fast.tessellate(graph)
