@@ -378,3 +378,26 @@ def test_network_like_another_frame_with_other_contacts_is_made_from_scratch():
         b = ContactNetwork().compute(second)
     for field in ("left_face", "right_face", "polygon_vectors"):
         assert np.array_equal(getattr(a.tessellation, field), getattr(b.tessellation, field))
+
+
+@pytest.mark.skipif(not __import__("dem_strain.kernel", fromlist=["available"]).available(),
+                    reason="the compiled kernel was not built")
+@pytest.mark.parametrize("case", ["a particle across the cell", "a free assembly"])
+def test_network_like_the_frame_before_where_shifts_change_or_there_is_an_outer_face(case):
+    """The previous faces taken over while the image shifts change (a particle wrapped
+    into the next image: its contacts' shifts change, the faces crossing the cell with
+    them), and on a free assembly (an outer face): the network from scratch, to the bit."""
+    if case == "a free assembly":
+        first = random_planar_network(120, seed=6)
+        second = replace(first, positions=first.positions * (1.0 + 1e-6), _cache={})
+    else:
+        first = random_periodic_network(80, seed=9)
+        pos = first.positions.copy()
+        k = int(np.argmin(pos[:, 0]))  # the leftmost particle, moved one cell to the right
+        pos[k] += first.cell.matrix[:, 0]
+        second = replace(first, positions=pos, _cache={})
+        assert not np.array_equal(second.contact_shifts(), first.contact_shifts())
+    like = ContactNetwork().compute(first)
+    reused = ContactNetwork().compute(second, like=like)
+    _same_network(reused, ContactNetwork().compute(second))
+    assert reused.tessellation.rotation is like.tessellation.rotation
