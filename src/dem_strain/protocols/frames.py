@@ -173,20 +173,13 @@ def complete_frame(geometry: Frame, forces: np.ndarray) -> Frame | None:
     the contacts' geometry checked as :func:`build_frame` checks it. None where the
     geometry frame's contacts were not ordered by the kernel (no kernel, ids not lo .. lo +
     N - 1, a pair twice: then :func:`build_frame` makes the frame)."""
-    compiled = kernel.get()
     snap = geometry.snapshot
-    ordered = snap._cache.get("pair_rows")
-    forces = np.ascontiguousarray(forces, dtype=np.float64).reshape(-1, 6)
-    if compiled is None or ordered is None or len(forces) != len(ordered[1]):
+    contacts = _contacts_in_order(snap, forces)
+    if contacts is None:
         return None
-    pairs, order = ordered
-    m = len(order)
-    force, branch = np.empty((m, 2)), np.empty((m, 2))
-    compiled.frame_forces(pairs, forces, order, force, branch)
-    c = snap.contacts
-    full = Snapshot(snap.cell, snap.ids, snap.positions, Contacts(c.id1, c.id2, force, branch),
-                    radii=snap.radii, image=snap.image, walls=snap.walls,
-                    wall_contacts=snap.wall_contacts, timestep=snap.timestep)
+    full = Snapshot(snap.cell, snap.ids, snap.positions, contacts, radii=snap.radii,
+                    image=snap.image, walls=snap.walls, wall_contacts=snap.wall_contacts,
+                    timestep=snap.timestep)
     for key in ("id_table", "contact_indices", "canonical_contacts"):
         full._cache[key] = snap._cache[key]
     _frame_geometry(full)
@@ -262,23 +255,36 @@ def _order_like(like: Frame, raw: Mapping[str, np.ndarray], lo: int, n: int):
     frame before, ``like``, when its pairs were ``raw``'s row for row (and its atoms the ids
     lo .. lo + n - 1): the ids and rows taken over, the forces and branch vectors put in
     that order by the kernel (``frame_forces``, the sort's operations). None otherwise."""
-    compiled = kernel.get()
     prev = like.snapshot
     ordered = prev._cache.get("pair_rows")
     rows = prev._cache.get("contact_indices")
-    if (compiled is None or ordered is None or rows is None
-            or prev._cache.get("id_table") != (lo, None) or prev.n_particles != n):
+    if (ordered is None or rows is None or prev._cache.get("id_table") != (lo, None)
+            or prev.n_particles != n):
         return None
     pairs, order = ordered
     new = np.asarray(raw["pairs"]).reshape(-1, 2)
-    forces = np.ascontiguousarray(raw["forces"], dtype=np.float64).reshape(-1, 6)
-    if new.shape != pairs.shape or len(forces) != len(order) or not np.array_equal(new, pairs):
+    if new.shape != pairs.shape or not np.array_equal(new, pairs):
         return None
+    contacts = _contacts_in_order(prev, raw["forces"])
+    return None if contacts is None else (contacts, rows, pairs, order)
+
+
+def _contacts_in_order(snap: Snapshot, forces: np.ndarray) -> Contacts | None:
+    """The contacts of ``snap``, whose order the kernel's sort gave (its ``pair_rows``:
+    the pairs and each contact's input row), with pair/local's ``forces`` (M, 6) put in
+    that order by the kernel (``frame_forces``, the sort's operations). None without the
+    kernel, without that order, or when the rows do not match."""
+    compiled = kernel.get()
+    ordered = snap._cache.get("pair_rows")
+    forces = np.ascontiguousarray(forces, dtype=np.float64).reshape(-1, 6)
+    if compiled is None or ordered is None or len(forces) != len(ordered[1]):
+        return None
+    pairs, order = ordered
     m = len(order)
     force, branch = np.empty((m, 2)), np.empty((m, 2))
     compiled.frame_forces(pairs, forces, order, force, branch)
-    c = prev.contacts
-    return Contacts(c.id1, c.id2, force, branch), rows, pairs, order
+    c = snap.contacts
+    return Contacts(c.id1, c.id2, force, branch)
 
 
 def _frame_contacts_geometry(pairs: np.ndarray, forces: np.ndarray, lo: int, x: np.ndarray,
