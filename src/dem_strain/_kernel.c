@@ -642,8 +642,9 @@ done:
  * is half the shoelace sum of rel x l, its first moment the sum of (2 rel + l)(rel x l),
  * its centroid x_root + moment / (6 area); the polygon vector (20) of edge e is h = -e g,
  * g from the centroid of the left face (holding 2e) to that of the right face (holding
- * 2e + 1). These are the operations of the numpy path (fast._face_sums, _polygon_vectors),
- * the sums in its order too (by half-edge, as np.bincount sums). A face of non-positive
+ * 2e + 1). The area and centroid are the numpy path's operations (fast._face_sums), the
+ * sums in its order too (by half-edge, as np.bincount sums); g is summed in another order
+ * than _polygon_vectors' (pass 3 below: round-off). A face of non-positive
  * area is the outer face of a planar network (any other is an error the caller reports):
  * its side of a boundary edge is the edge's midpoint (eq. (17)); its centroid is left to
  * the caller. A face wraps if its image shifts do not sum to zero.
@@ -651,7 +652,9 @@ done:
  * In three passes, so that only the first chases next: (1) the walk round each face
  * labels its half-edges and nothing else (next and face are all it reads: the chase
  * waits on one load a step, not on six); (2) the sums, and (3) the polygon vectors, in
- * half-edge order (the edge arrays read in order, the faces' arrays near in order). Only
+ * half-edge order (the edge arrays read in order, the faces' arrays near in order), each
+ * face's sums in one record (one cache line a half-edge, not three), and (2) leaves each
+ * edge what (3) needs of its tails, so that (3) reads only the two faces. Only
  * the half-edges of faces with an edge crossing the cell boundary (a few per cent) have a
  * non-zero m: the walk lists them, in half-edge order for the passes to merge. */
 #define HE_TAIL(h) (((h) & 1) ? ehead[(h) >> 1] : etail[(h) >> 1])
@@ -665,26 +668,6 @@ static int shifted_cmp(const void *a, const void *b)
 {
     int64_t x = ((const Shifted *)a)->he, y = ((const Shifted *)b)->he;
     return (x > y) - (x < y);
-}
-
-/* The tail t of half-edge h relative to the root of its face f (whose position cen holds
- * during the walk), in the face's frame: x_t - x_root, plus H m when h is the next of the
- * half-edges with an image shift m (shifted[next], in half-edge order). Returns whether it
- * was, so that the caller moves its cursor on. Passes (2) and (3) of walk_faces share it. */
-static inline __attribute__((always_inline)) int
-tail_in_face(const double *pos, const double *cen, int64_t t, int64_t f, int64_t h,
-             const Shifted *shifted, Py_ssize_t n_shifted, Py_ssize_t next, double h00,
-             double h01, double h10, double h11, double *x, double *y)
-{
-    *x = pos[2 * t] - cen[2 * f];
-    *y = pos[2 * t + 1] - cen[2 * f + 1];
-    if (next < n_shifted && shifted[next].he == h) {
-        const double mx = (double)shifted[next].mx, my = (double)shifted[next].my;
-        *x += mx * h00 + my * h01;
-        *y += mx * h10 + my * h11;
-        return 1;
-    }
-    return 0;
 }
 
 /* Round the face of root r (k half-edges) again: each half-edge whose tail is in another
@@ -730,7 +713,7 @@ shifts_round_face(int64_t r, int64_t k, const int32_t *nxt, const int32_t *es32,
 
 /* Pass (1) of walk_impl from known labels: those the walk gave for the same next (a
  * rotation system kept from the frame before, with the same edges): face, size, the root
- * positions and area 0 per face, then the faces with an edge crossing the cell walked
+ * positions per face, then the faces with an edge crossing the cell walked
  * again for their image shifts, in root order, as pass (1) does. The roots are the first
  * half-edges of their labels (faces are numbered in order of their smallest half-edge):
  * labels not numbered so are an error (1), as are labels beyond the faces. */
@@ -767,7 +750,6 @@ static int known_labels(const int32_t *etail, const int32_t *ehead, const int32_
                 break;
             }
             root[f] = (int32_t)h;
-            area[f] = 0.0;
             cen[2 * f] = pos[2 * t];
             cen[2 * f + 1] = pos[2 * t + 1];
             next++;
@@ -785,6 +767,12 @@ static int known_labels(const int32_t *etail, const int32_t *ehead, const int32_
     free(crosses);
     return bad;
 }
+
+/* Per face during the walk: the root tail's position, twice the area (then the area) and
+ * the first moment (then the centroid relative to the root). */
+typedef struct {
+    double rx, ry, a, mx, my;
+} FaceSum;
 
 /* The walk of walk_faces (below), for int32 (shift32) or int64 image shifts: 0, or what
  * went wrong (1 next is not a permutation, 2 a vertex out of range, 3 next out of range, 4
@@ -804,7 +792,7 @@ walk_impl(const int32_t *etail, const int32_t *ehead, const double *vec, const i
     uint64_t *crossing = NULL;   /* bit e: edge e has a non-zero image shift */
     Shifted *shifted = NULL;     /* half-edges with m != 0 */
     Py_ssize_t n_shifted = 0, cap_shifted = 0;
-    double *moment = NULL;       /* per face: the first moment, then centroid - x_root */
+    FaceSum *sums = NULL;        /* per face: root, area and first moment, then centroid */
     crossing = scratch(sizeof(uint64_t) * (size_t)(ne / 64 + 1), 1);
     if (!crossing)
         return 4;
@@ -821,7 +809,7 @@ walk_impl(const int32_t *etail, const int32_t *ehead, const double *vec, const i
     }
     for (Py_ssize_t h = 0; h < n && !known; h++)
         face[h] = -1;
-    /* (1) labels; per face: size, root position (in cen, for now), area sum 0 */
+    /* (1) labels; per face: size, root position (in cen, for now) */
     for (Py_ssize_t r = 0; r < n && !known; r++) {
         if (face[r] >= 0)
             continue;
@@ -849,7 +837,6 @@ walk_impl(const int32_t *etail, const int32_t *ehead, const double *vec, const i
         if (bad)
             break;
         size[nf] = k;
-        area[nf] = 0.0;
         cen[2 * nf] = pos[2 * tr];
         cen[2 * nf + 1] = pos[2 * tr + 1];
         if (crosses && (bad = shifts_round_face(r, k, nxt, es32, es64, shift32, &shifted,
@@ -867,11 +854,15 @@ walk_impl(const int32_t *etail, const int32_t *ehead, const double *vec, const i
      * (few: the faces at the cell boundary) */
     if (n_shifted > 1)
         qsort(shifted, (size_t)n_shifted, sizeof(Shifted), shifted_cmp);
-    moment = scratch(sizeof(double) * (size_t)(2 * nf + 2), 1);
-    if (!moment) {
+    /* per face, in one place (one cache line for the sums of (2) and the reads of (3)):
+     * the root's position, then twice the area and the first moment */
+    sums = scratch(sizeof(FaceSum) * (size_t)(nf + 1), 0);
+    if (!sums) {
         free(shifted);
         return 4;
     }
+    for (Py_ssize_t f = 0; f < nf; f++)
+        sums[f] = (FaceSum){cen[2 * f], cen[2 * f + 1], 0.0, 0.0, 0.0};
     /* (2) the sums, by half-edge */
     Py_ssize_t next_shifted = 0;
     for (Py_ssize_t h = 0; h < n; h++) {
@@ -881,67 +872,86 @@ walk_impl(const int32_t *etail, const int32_t *ehead, const double *vec, const i
             bad = 2;
             break;
         }
-        double x, y;
-        next_shifted += tail_in_face(pos, cen, t, f, h, shifted, n_shifted, next_shifted, h00,
-                                     h01, h10, h11, &x, &y);
+        FaceSum *s = &sums[f];
+        double x = pos[2 * t] - s->rx, y = pos[2 * t + 1] - s->ry;
+        if (next_shifted < n_shifted && shifted[next_shifted].he == h) {
+            const double mx = (double)shifted[next_shifted].mx;
+            const double my = (double)shifted[next_shifted].my;
+            x += mx * h00 + my * h01;
+            y += mx * h10 + my * h11;
+            next_shifted++;
+        }
         const double sign = odd ? -1.0 : 1.0;
         const double lx = sign * vec[2 * e], ly = sign * vec[2 * e + 1];
         const double cross = x * ly - y * lx;
-        area[f] += cross;
-        moment[2 * f] += (2 * x + lx) * cross;
-        moment[2 * f + 1] += (2 * y + ly) * cross;
+        s->a += cross;
+        s->mx += (2 * x + lx) * cross;
+        s->my += (2 * y + ly) * cross;
+        /* for (3): per edge, its tails' places in their faces' frames, x_2e - x_2e+1 + l
+         * (here lx = -l for the odd half-edge), in hout, by edge: (3) then reads no
+         * positions */
+        if (odd) {
+            hout[2 * e] = (hout[2 * e] - x) - lx;
+            hout[2 * e + 1] = (hout[2 * e + 1] - y) - ly;
+        } else {
+            hout[2 * e] = x;
+            hout[2 * e + 1] = y;
+        }
     }
     if (bad) {
         free(shifted);
-        free(moment);
+        free(sums);
         return bad;
     }
     /* per face: area 0.5 * twice the area; centroid - x_root = moment / (6.0 * area) */
     for (Py_ssize_t f = 0; f < nf; f++) {
-        const double half = 0.5 * area[f];
+        const double half = 0.5 * sums[f].a;
         const double denom = 6.0 * half;
         area[f] = half;
-        moment[2 * f] = moment[2 * f] / denom;
-        moment[2 * f + 1] = moment[2 * f + 1] / denom;
+        sums[f].a = half;
+        sums[f].mx = sums[f].mx / denom;
+        sums[f].my = sums[f].my / denom;
     }
     /* (3) the polygon vectors, by edge: each side's vector from its tail to its face's
      * centroid (the outer face's: to the edge's midpoint), the right one + l; g = right -
-     * left, h = -e g (20) */
-    next_shifted = 0;
+     * left, h = -e g (20). With x_s the tail of side s in its face's frame and c_s that
+     * face's centroid there, g = (c_1 - x_1 + l) - (c_0 - x_0) = (c_1 - c_0) + (x_0 - x_1
+     * + l), the last term from (2): only the two faces are read. An edge of the outer face
+     * (only in a bounded network, which has no image shifts) takes its tails again, as (2)
+     * did. */
     for (Py_ssize_t e = 0; e < ne; e++) {
-        const double lx = vec[2 * e], ly = vec[2 * e + 1];
-        double side[2][2];
-        for (int odd = 0; odd < 2; odd++) {
-            const int64_t h = 2 * e + odd, f = face[h];
-            const int64_t t = odd ? ehead[e] : etail[e];
-            double tx, ty;
-            if (area[f] <= 0.0) {
-                tx = 0.5 * (odd ? -lx : lx);
-                ty = 0.5 * (odd ? -ly : ly);
-            } else {
-                double x, y;
-                tail_in_face(pos, cen, t, f, h, shifted, n_shifted, next_shifted, h00, h01,
-                             h10, h11, &x, &y);
-                tx = moment[2 * f] - x;
-                ty = moment[2 * f + 1] - y;
+        const FaceSum *s0 = &sums[face[2 * e]], *s1 = &sums[face[2 * e + 1]];
+        double gx, gy;
+        if (s0->a > 0.0 && s1->a > 0.0) {
+            gx = (s1->mx - s0->mx) + hout[2 * e];
+            gy = (s1->my - s0->my) + hout[2 * e + 1];
+        } else {
+            const double lx = vec[2 * e], ly = vec[2 * e + 1];
+            double side[2][2];
+            for (int odd = 0; odd < 2; odd++) {
+                const FaceSum *sf = odd ? s1 : s0;
+                const int64_t t = odd ? ehead[e] : etail[e];
+                if (sf->a <= 0.0) {
+                    side[odd][0] = 0.5 * (odd ? -lx : lx);
+                    side[odd][1] = 0.5 * (odd ? -ly : ly);
+                } else { /* no image shifts (a periodic cell's error is raised later) */
+                    side[odd][0] = sf->mx - (pos[2 * t] - sf->rx);
+                    side[odd][1] = sf->my - (pos[2 * t + 1] - sf->ry);
+                }
             }
-            if (next_shifted < n_shifted && shifted[next_shifted].he == h)
-                next_shifted++;
-            side[odd][0] = tx;
-            side[odd][1] = ty;
+            gx = (side[1][0] + lx) - side[0][0];
+            gy = (side[1][1] + ly) - side[0][1];
         }
-        const double gx = (side[1][0] + lx) - side[0][0];
-        const double gy = (side[1][1] + ly) - side[0][1];
         hout[2 * e] = -gy;
         hout[2 * e + 1] = gx;
     }
     /* centroids: x_root + (centroid - x_root) */
     for (Py_ssize_t f = 0; f < nf; f++) {
-        cen[2 * f] = moment[2 * f] + cen[2 * f];
-        cen[2 * f + 1] = moment[2 * f + 1] + cen[2 * f + 1];
+        cen[2 * f] = sums[f].mx + sums[f].rx;
+        cen[2 * f + 1] = sums[f].my + sums[f].ry;
     }
     free(shifted);
-    free(moment);
+    free(sums);
     *nf_out = nf;
     *wraps_out = wraps;
     return 0;
