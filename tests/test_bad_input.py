@@ -666,3 +666,78 @@ def test_finite_values_whose_sum_overflows_pass_and_a_nan_among_them_does_not():
         f[3, 1] = bad
         with pytest.raises(InputError, match="contact forces contain NaN or infinite"):
             replace(snap, contacts=Contacts(c.id1, c.id2, f, c.branch), _cache={}).validated()
+
+
+# ---------------------------------------------------------------------------------------
+# validated(like=): what depends on the ids alone is taken over from the frame before
+# ---------------------------------------------------------------------------------------
+
+def _shuffled(snap: Snapshot, seed: int) -> Snapshot:
+    """``snap`` with its contact rows in another order and half of them listed id2-id1 (no
+    longer canonical: the duplicate check has to run)."""
+    rng = np.random.default_rng(seed)
+    c = snap.contacts
+    order = rng.permutation(len(c))
+    swap = rng.random(len(c)) < 0.5
+    id1 = np.where(swap, c.id2, c.id1)[order]
+    id2 = np.where(swap, c.id1, c.id2)[order]
+    sign = np.where(swap, -1.0, 1.0)[:, None]
+    return replace(snap, contacts=Contacts(id1, id2, (sign * c.force)[order],
+                                           (sign * c.branch)[order]), _cache={})
+
+
+@pytest.mark.parametrize("use_kernel", [True, False])
+def test_validated_like_the_frame_before_takes_over_only_what_holds(use_kernel):
+    from dem_strain import kernel
+    first = _shuffled(random_periodic_network(80, seed=3), seed=1)
+    later = deformed(first, GRADIENT, 0.01, seed=2, timestep=100)
+    with (kernel.disabled() if not use_kernel else _nothing()):
+        first.validated()
+        fresh = replace(later, _cache={}).validated()
+        taken = replace(later, _cache={}).validated(like=first)
+        # the same ids and pairs: the rows are the frame before's; the same numbers anyway
+        assert taken._cache["contact_indices"] is first._cache["contact_indices"]
+        for a, b in zip(taken.contact_indices(), fresh.contact_indices()):
+            assert np.array_equal(a, b)
+        assert np.array_equal(taken.contact_shifts(), fresh.contact_shifts())
+        assert taken._cache.get("pairs_unique") == fresh._cache.get("pairs_unique") \
+            == (True if use_kernel else None)
+        # other contacts (one dropped): the id table only
+        c = later.contacts
+        fewer = replace(later, contacts=Contacts(c.id1[1:], c.id2[1:], c.force[1:],
+                                                 c.branch[1:]), _cache={}).validated(like=first)
+        assert fewer._cache["contact_indices"] is not first._cache["contact_indices"]
+        assert np.array_equal(fewer.contact_indices()[0], fresh.contact_indices()[0][1:])
+        # other ids (rows in another order): nothing
+        perm = np.random.default_rng(4).permutation(later.n_particles)
+        moved = replace(later, ids=later.ids[perm], positions=later.positions[perm],
+                        image=None if later.image is None else later.image[perm],
+                        radii=None if later.radii is None else later.radii[perm],
+                        _cache={}).validated(like=first)
+        assert moved._cache.get("id_table") is not first._cache.get("id_table") or \
+            first._cache.get("id_table") is None
+        i1, i2 = moved.contact_indices()
+        assert np.array_equal(moved.ids[i1], c.id1) and np.array_equal(moved.ids[i2], c.id2)
+
+
+def test_validated_like_a_frame_with_a_repeated_pair_still_finds_a_duplicate():
+    """A pair joined through two images (a small cell) is no duplicate; when the next frame
+    gives both the same image, it is, whatever the frame before was."""
+    snap = random_periodic_network(30, seed=7)
+    c, H = snap.contacts, snap.cell.matrix
+    twice = Contacts(np.r_[c.id1, c.id1[0]], np.r_[c.id2, c.id2[0]],
+                     np.vstack([c.force, c.force[:1]]),
+                     np.vstack([c.branch, c.branch[:1] - H[:, 0]]))
+    first = replace(snap, contacts=twice, _cache={}).validated()
+    assert not first._cache.get("pairs_unique")
+    dup = Contacts(twice.id1, twice.id2, twice.force, np.vstack([c.branch, c.branch[:1]]))
+    with pytest.raises(InputError, match="duplicate contact"):
+        replace(snap, contacts=dup, _cache={}).validated(like=first)
+
+
+class _nothing:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False

@@ -563,6 +563,31 @@ def test_duplicate_check_keys_and_what_does_not_fit_them():
 
 
 @needs_kernel
+def test_duplicate_check_says_whether_a_pair_repeats_whatever_its_shifts():
+    """The optional output: 1 when two contacts join the same pair (2-0 twice, through two
+    images: no duplicate), 0 when every pair is listed once, 1 for what does not fit."""
+    i1, i2 = np.array([0, 1, 2, 2]), np.array([1, 2, 0, 0])
+    shift = np.array([[0, 0], [0, 0], [1, 0], [0, 1]])
+
+    def repeats(a, b, n):
+        out = np.full(1, 7, np.uint8)
+        dup = compiled.has_duplicate_contacts(a, b, n, 3, out)
+        return dup, int(out[0])
+    assert repeats(i1, i2, shift) == (False, 1)
+    assert repeats(i1[:3], i2[:3], shift[:3]) == (False, 0)
+    assert repeats(np.r_[i1, 0], np.r_[i2, 2], np.vstack([shift, [0, -1]])) == (True, 1)
+    assert repeats(i1[:3], i2[:3], np.vstack([shift[:2], [2 ** 40, 0]])) == (True, 1)
+    # a hub (more than 32 contacts on its lower row: sorted, not compared pairwise)
+    hub1, hub2 = np.zeros(40, np.int64), np.arange(1, 41)
+    hub_shift = np.zeros((40, 2), np.int64)
+    assert compiled.has_duplicate_contacts(hub1, hub2, hub_shift, 41, out := np.ones(1, np.uint8)) \
+        is False and out[0] == 0
+    hub2[7] = 3
+    hub_shift[7] = [1, 0]
+    assert compiled.has_duplicate_contacts(hub1, hub2, hub_shift, 41, out) is False and out[0] == 1
+
+
+@needs_kernel
 def test_network_indices_are_int32_and_shifts_int64_when_one_does_not_fit():
     """The network's vertices, image shifts and contact rows are int32; a contact whose
     branch vector spans more than 2^31 cells (absurd, but valid input) keeps int64 shifts,

@@ -900,7 +900,6 @@ def _per_frame_files(folder, steps=(0, 2, 10, 100)):
 
 
 def test_per_frame_files_are_read_in_timestep_order_not_name_order(tmp_path):
-    from dem_strain.readers import read_snapshots
     from dem_strain.readers.sources import expand_sources, time_ordered
     _per_frame_files(tmp_path)
     names = expand_sources(str(tmp_path / "atoms.*"))
@@ -941,7 +940,6 @@ def test_missing_branch_in_a_deforming_cell_warns_once_and_not_between_walls(tmp
     import warnings
 
     from dem_strain.errors import DemStrainWarning
-    from dem_strain.readers import read_snapshots
     from dem_strain.scenes import deformed, random_periodic_network, walled_lattice
     from dem_strain.writers import write_dump_custom, write_dump_local
     if walls:
@@ -964,3 +962,24 @@ def test_missing_branch_in_a_deforming_cell_warns_once_and_not_between_walls(tmp
         assert ours == []
     else:
         assert len(ours) == 1 and "no dx dy" in str(ours[0].message)
+
+
+def test_read_snapshots_hands_each_frame_the_frame_before(tmp_path):
+    """The reader validates each frame like the one before (``Snapshot.validated(like=)``):
+    the same ids and contact pairs, so the contact rows are taken over; the frames equal
+    those validated alone."""
+    from dem_strain.scenes import random_periodic_network
+    from dem_strain.testing import deformed, write_dumps
+    snaps = [random_periodic_network(50, seed=9)]
+    for k in range(2):
+        snaps.append(deformed(snaps[-1], [[0.003, 0.01], [0.0, -0.004]], 0.01, seed=k,
+                              timestep=10 * (k + 1)))
+    a, c = write_dumps(tmp_path, snaps)
+    got = list(read_snapshots(a, c))
+    assert len(got) == 3
+    for before, s in zip(got, got[1:]):
+        assert s._cache["contact_indices"] is before._cache["contact_indices"]
+        alone = replace(s, _cache={}).validated()
+        for x, y in zip(s.contact_indices(), alone.contact_indices()):
+            assert np.array_equal(x, y)
+        assert np.array_equal(s.contact_shifts(), alone.contact_shifts())

@@ -1039,9 +1039,12 @@ static int cmp_u64(const void *x, const void *y)
     return (p > q) - (p < q);
 }
 
-/* has_duplicate_contacts(i1 int64[m], i2 int64[m], shift int64[2m], n) -> bool: whether
- * two contacts may join the same pair of particles with the same image shift (oriented
- * from the lower row to the higher). Bucketed by the lower row (counting sort), compared
+/* has_duplicate_contacts(i1 int64[m], i2 int64[m], shift int64[2m], n[, repeats out
+ * uint8[1]]) -> bool: whether two contacts may join the same pair of particles with the
+ * same image shift (oriented from the lower row to the higher). repeats[0]: 1 when two
+ * contacts may join the same pair, whatever their shifts (a small periodic cell, or a
+ * duplicate), else 0: then no change of the shifts alone can make a duplicate (the next
+ * frame's check, Snapshot.validated(like=)). Bucketed by the lower row (counting sort), compared
  * inside a bucket: linear for the bounded degrees of a contact network. A key is one
  * uint64 (the higher row, 32 bits, and the two shifts, 16 bits each: 8 bytes a contact);
  * rows beyond int32 or shifts beyond int16 answer True, and the caller's exact check
@@ -1049,18 +1052,21 @@ static int cmp_u64(const void *x, const void *y)
  * filed. */
 static PyObject *has_duplicate_contacts(PyObject *self, PyObject *args)
 {
-    Py_buffer ab, bb, sb;
+    Py_buffer ab, bb, sb, rb = {0};
     Py_ssize_t na;
-    if (!PyArg_ParseTuple(args, "y*y*y*n", &ab, &bb, &sb, &na))
+    if (!PyArg_ParseTuple(args, "y*y*y*n|w*", &ab, &bb, &sb, &na, &rb))
         return NULL;
     Py_ssize_t m = ab.len / 8;
+    int repeats = 0;
     PyObject *ret = NULL;
     int32_t *start = NULL;
     uint64_t *key = NULL;
-    if (check_buffer(&bb, m, 8, "i2") || check_buffer(&sb, 2 * m, 8, "shift") || na < 0)
+    if (check_buffer(&bb, m, 8, "i2") || check_buffer(&sb, 2 * m, 8, "shift") || na < 0 ||
+        (rb.buf && check_buffer(&rb, 1, 1, "repeats")))
         goto done;
     const int64_t *i1 = ab.buf, *i2 = bb.buf, *sh = sb.buf;
     if (na >= INT32_MAX || m >= INT32_MAX) {
+        repeats = 1;
         ret = PyBool_FromLong(1);
         goto done;
     }
@@ -1103,11 +1109,14 @@ static PyObject *has_duplicate_contacts(PyObject *self, PyObject *args)
         int32_t hi = start[v];
         if (hi - lo > 32) { /* a hub: sort its keys so that equal ones are adjacent */
             qsort(key + lo, (size_t)(hi - lo), sizeof(uint64_t), cmp_u64);
-            for (int32_t i = lo + 1; i < hi && !dup; i++)
+            for (int32_t i = lo + 1; i < hi && !dup; i++) {
                 dup = key[i] == key[i - 1];
+                repeats |= key[i] >> 32 == key[i - 1] >> 32; /* the same higher row */
+            }
         } else {
             for (int32_t i = lo + 1; i < hi && !dup; i++) {
                 for (int32_t j = lo; j < i; j++) {
+                    repeats |= key[i] >> 32 == key[j] >> 32;
                     if (key[i] == key[j]) {
                         dup = 1;
                         break;
@@ -1122,8 +1131,13 @@ static PyObject *has_duplicate_contacts(PyObject *self, PyObject *args)
         PyErr_SetString(PyExc_ValueError, "has_duplicate_contacts: row out of range");
         goto done;
     }
+    repeats |= dup || !fits;
     ret = PyBool_FromLong(dup || !fits);
 done:
+    if (ret && rb.buf)
+        *(uint8_t *)rb.buf = (uint8_t)repeats;
+    if (rb.buf)
+        PyBuffer_Release(&rb);
     free(start);
     free(key);
     PyBuffer_Release(&ab);

@@ -592,10 +592,19 @@ class Snapshot:
         return net
 
     # -- validation -------------------------------------------------------------------------
-    def validated(self) -> "Snapshot":
-        """Check the snapshot once; raise :class:`InputError` naming the problem."""
+    def validated(self, like: "Snapshot | None" = None) -> "Snapshot":
+        """Check the snapshot once; raise :class:`InputError` naming the problem.
+
+        ``like``: an earlier validated snapshot (a trajectory's frame before). Where this
+        one has its particle ids (and its contacts' id pairs, row for row), what depends
+        on those alone is taken over instead of computed again: the id table, the
+        contacts' rows and, when no two contacts there joined the same pair of particles,
+        that verdict (then no image shift can make two contacts duplicates). The same
+        checks, the same result."""
         if self.n_particles == 0:
             raise self.error("no particles")
+        if like is not None and like is not self:
+            self._take_over_ids(like)
         # arrays found finite already (a LAMMPS runner frame checks them as it is built)
         finite = self._cache.get("finite", ())
         if "positions" not in finite and not _all_finite(self.positions):
@@ -635,9 +644,28 @@ class Snapshot:
             self.wall_indices()
         return self
 
+    def _take_over_ids(self, like: "Snapshot") -> None:
+        """:meth:`validated`'s ``like``: the id table, contact rows and unique-pairs verdict
+        of ``like`` where they hold here (the same ids; the same id pairs, row for row)."""
+        old, cache = like._cache, self._cache
+        if "id_table" not in old or "id_table" in cache or not kernel.equal_integers(
+                like.ids, self.ids):
+            return
+        cache["id_table"] = old["id_table"]
+        a, b = like.contacts, self.contacts
+        if ("contact_indices" in old and "contact_indices" not in cache
+                and kernel.equal_integers(a.id1, b.id1)
+                and kernel.equal_integers(a.id2, b.id2)):
+            cache["contact_indices"] = old["contact_indices"]
+            if old.get("pairs_unique"):
+                cache["pairs_unique"] = True
+
     def _check_duplicate_contacts(self) -> None:
-        if self.n_contacts < 2 or self._cache.get("canonical_contacts"):
-            return  # (a LAMMPS runner frame says so when its sort found them canonical)
+        if (self.n_contacts < 2 or self._cache.get("canonical_contacts")
+                or self._cache.get("pairs_unique")):
+            # (a LAMMPS runner frame says so when its sort found them canonical; a frame
+            # with the pairs of one in which no pair repeats has none whatever its shifts)
+            return
         # Contacts in canonical order (id1 < id2, rows sorted by (id1, id2) without a
         # repeat, as the LAMMPS runner's frames and our dumps are) name every pair once
         id1, id2 = self.contacts.id1, self.contacts.id2
@@ -647,14 +675,19 @@ class Snapshot:
                 and np.all(id1[1:] >= id1[:-1]) and np.all(id1 < id2)):
             same = id1[1:] == id1[:-1]
             if not np.any(same & (id2[1:] <= id2[:-1])):
+                self._cache["pairs_unique"] = True
                 return
         i1, i2 = self.contact_indices()
         n = self.contact_shifts()
         compiled = kernel.get()
+        repeats = np.ones(1, np.uint8)
         if compiled is not None and not compiled.has_duplicate_contacts(
                 np.ascontiguousarray(i1, np.int64), np.ascontiguousarray(i2, np.int64),
-                np.ascontiguousarray(n, np.int64), self.n_particles):
-            return  # none (the kernel buckets the keys by row); else the error below
+                np.ascontiguousarray(n, np.int64), self.n_particles, repeats):
+            # none (the kernel buckets the keys by row); else the error below
+            if not repeats[0]:
+                self._cache["pairs_unique"] = True
+            return
         lo = np.minimum(i1, i2)
         hi = np.maximum(i1, i2)
         forward = i1 <= i2

@@ -46,8 +46,9 @@ def _frame_work(prev, cur, like=None) -> dict:
     after ``prev`` (the previous frame's network): validate, network, stress and identity,
     increment. Wall and CPU seconds of each part, page faults and system time. ``like``:
     the network handed to ``ContactNetwork.compute`` (``Trajectory.begin`` hands it the
-    previous one); None makes the network from scratch, as for a frame whose contacts
-    changed."""
+    previous one), its snapshot to ``Snapshot.validated`` (the dump reader hands it the
+    previous frame); None validates and makes the network from scratch, as for a frame
+    whose contacts changed."""
     import numpy as np
     from ..network import ContactNetwork
     from ..strain import Increment
@@ -55,7 +56,7 @@ def _frame_work(prev, cur, like=None) -> dict:
     clock = time.perf_counter, time.process_time
     ru0 = resource.getrusage(resource.RUSAGE_SELF)
     stamps = [tuple(c() for c in clock)]
-    cur = cur.validated()
+    cur = cur.validated(like=None if like is None else like.snapshot)
     stamps.append(tuple(c() for c in clock))
     net = ContactNetwork().compute(cur, like=like)
     stamps.append(tuple(c() for c in clock))
@@ -91,11 +92,13 @@ def task_snapshot(a) -> dict:
     (the steady per-frame cost), and ``first_frame`` is the first; the peak memory is the
     process's over all frames.
 
-    The next frame has the scene's contacts, so a trajectory's network reuses the previous
-    one's pruning and rotation system (``ContactNetwork.compute(..., like=)``). The frames
-    alternate: odd ones (the first included) from scratch, as when the contacts changed
-    since the frame before (``cpu_s``, ``parts_cpu_s``...); even ones handed the previous
-    network, as ``Trajectory.begin`` does (``reuse``: the same figures of those)."""
+    The next frame has the scene's contacts, so a trajectory reuses the previous frame's
+    id table and contact rows (``Snapshot.validated(like=)``, as the dump reader calls it)
+    and its network's pruning and rotation system (``ContactNetwork.compute(..., like=)``).
+    The frames alternate: odd ones (the first included) from scratch, as when the contacts
+    changed since the frame before (``cpu_s``, ``parts_cpu_s``...); even ones handed the
+    previous snapshot and network, as the reader and ``Trajectory.begin`` do (``reuse``:
+    the same figures of those)."""
     from ..network import ContactNetwork
     from .scenes import next_frame, scene
     ref = scene(a.kind, a.n, a.seed).validated()

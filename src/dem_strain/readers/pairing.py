@@ -76,14 +76,16 @@ def read_snapshots(atoms_path: Sources, contacts_path: Sources,
         if a is None or c is None or a.timestep != c.timestep:
             _time_order_first(atoms, local)
             raise _mismatch(a, c, a_name, c_name, index)
-        snap = _pair(a, c, cmap, walls, index, non_touching, warned)
+        snap = _pair(a, c, cmap, walls, index, non_touching, warned,
+                     like=None if previous is None else previous[2])
         # only a periodic cell's image shifts use the box: between walls nothing is lost
         if (previous is not None and snap.contacts.branch is None and snap.cell.periodic
                 and "branch" not in warned
                 and not np.array_equal(previous[0], snap.cell.matrix)):
             warned.add("branch")  # once per read: every later frame loses the same way
             warnings.warn(_no_branch_message(c, previous[1]), DemStrainWarning, stacklevel=2)
-        previous = (snap.cell.matrix, snap.timestep)
+        # the frame before: its id table and contact rows, where they hold (validated(like=))
+        previous = (snap.cell.matrix, snap.timestep, snap)
         yield snap
         index += 1
 
@@ -165,7 +167,8 @@ def _walls_for(a: AtomsFrame, walls: Walls) -> tuple[WallBox | None, WallContact
 
 
 def _pair(a: AtomsFrame, c: LocalFrame, cmap: ColumnMap, walls: Walls,
-          index: int, non_touching: str = "drop", warned: set | None = None) -> Snapshot:
+          index: int, non_touching: str = "drop", warned: set | None = None,
+          like: Snapshot | None = None) -> Snapshot:
     diff = np.abs(np.r_[a.cell.origin - c.cell.origin,
                         (a.cell.matrix - c.cell.matrix).ravel()])
     scale = max(a.cell.lx, a.cell.ly)
@@ -184,7 +187,7 @@ def _pair(a: AtomsFrame, c: LocalFrame, cmap: ColumnMap, walls: Walls,
                       f"{non_touching_message(dropped, dropped + snap.n_contacts)}. Dropped "
                       f"here and in every later frame that has them", DemStrainWarning,
                       stacklevel=3)
-    return snap.validated()
+    return snap.validated(like=like)
 
 
 __all__ = ["read_snapshots", "read_snapshot", "unpaired_error"]
