@@ -496,3 +496,19 @@ def test_a_frame_whose_pairs_changed_is_sorted_afresh():
         got = build_frame(raw2, meta2, like=first)
         _frames_equal(got, build_frame(raw2, meta2))
         assert got.snapshot._cache["pair_rows"][1] is not first.snapshot._cache["pair_rows"][1]
+
+
+@needs_kernel
+def test_pairs_compared_whatever_their_layout():
+    """The pairs of the frame before are found in a strided view (LAMMPS's arrays need not
+    be contiguous) as in a contiguous copy (a changed pair: the test above)."""
+    rng = np.random.default_rng(33)
+    raw, meta, _ = _raw_frame(rng)
+    first = build_frame(raw, meta)
+    order = first.snapshot._cache["pair_rows"][1]
+    wide = np.column_stack([raw["pairs"], np.zeros(len(raw["pairs"]))])
+    for pairs, same in ((wide[:, :2], True), (raw["pairs"].copy(), True)):
+        raw2, meta2 = _moved(raw, meta, rng, pairs)
+        got = build_frame(raw2, meta2, like=first)
+        _frames_equal(got, build_frame(raw2, meta2))
+        assert (got.snapshot._cache["pair_rows"][1] is order) == same
