@@ -712,16 +712,18 @@ shifts_round_face(int64_t r, int64_t k, const int32_t *nxt, const int32_t *es32,
 }
 
 /* Pass (1) of walk_impl from known labels: those the walk gave for the same next (a
- * rotation system kept from the frame before, with the same edges): face, size, the root
- * positions per face, then the faces with an edge crossing the cell walked
- * again for their image shifts, in root order, as pass (1) does. The roots are the first
- * half-edges of their labels (faces are numbered in order of their smallest half-edge):
- * labels not numbered so are an error (1), as are labels beyond the faces. */
+ * rotation system kept from the frame before, with the same edges): face, size and the
+ * root positions per face, then the faces with an edge crossing the cell walked again for
+ * their image shifts, in root order, as pass (1) does. The roots are the first half-edges
+ * of their labels (faces are numbered in order of their smallest half-edge), found by
+ * writing each half-edge's number at its label from the last half-edge to the first (no
+ * branch a half-edge): labels not numbered so are an error (1), as are labels beyond the
+ * faces. */
 static int known_labels(const int32_t *etail, const int32_t *ehead, const int32_t *nxt,
                         const int32_t *es32, const int64_t *es64, const int shift32,
                         const double *pos, Py_ssize_t n, Py_ssize_t nv, const int32_t *known,
                         Py_ssize_t nf, const uint64_t *crossing, int32_t *face, int64_t *size,
-                        double *area, double *cen, Shifted **shifted, Py_ssize_t *n_shifted,
+                        double *cen, Shifted **shifted, Py_ssize_t *n_shifted,
                         Py_ssize_t *cap_shifted, Py_ssize_t *wraps)
 {
     int32_t *root = scratch(sizeof(int32_t) * (size_t)(nf + 1), 0);
@@ -732,33 +734,45 @@ static int known_labels(const int32_t *etail, const int32_t *ehead, const int32_
         free(crosses);
         return 4;
     }
-    for (Py_ssize_t f = 0; f < nf; f++)
+    for (Py_ssize_t f = 0; f < nf; f++) {
         size[f] = 0;
-    Py_ssize_t next = 0;
-    for (Py_ssize_t h = 0; h < n; h++) {
+        root[f] = -1;
+    }
+    for (Py_ssize_t h = n - 1; h >= 0; h--) {
         const int32_t f = known[h];
-        if (f < 0 || f > next || f >= nf) {
+        if ((uint32_t)f >= (uint32_t)nf) {
             bad = 1;
             break;
         }
         face[h] = f;
         size[f]++;
-        if (f == next) {
-            const int64_t t = HE_TAIL(h);
-            if ((uint64_t)t >= (uint64_t)nv) {
-                bad = 2;
-                break;
-            }
-            root[f] = (int32_t)h;
-            cen[2 * f] = pos[2 * t];
-            cen[2 * f + 1] = pos[2 * t + 1];
-            next++;
-        }
-        if ((crossing[(h >> 1) >> 6] >> ((h >> 1) & 63)) & 1)
-            crosses[f >> 6] |= UINT64_C(1) << (f & 63);
+        root[f] = (int32_t)h;
     }
-    if (!bad && next != nf)
-        bad = 1;
+    for (Py_ssize_t f = 0; f < nf && !bad; f++) {
+        const int32_t r = root[f];
+        if (r < 0 || (f > 0 && r <= root[f - 1])) { /* unused, or not in root order */
+            bad = 1;
+            break;
+        }
+        const int64_t t = HE_TAIL(r);
+        if ((uint64_t)t >= (uint64_t)nv) {
+            bad = 2;
+            break;
+        }
+        cen[2 * f] = pos[2 * t];
+        cen[2 * f + 1] = pos[2 * t + 1];
+    }
+    /* the faces of the edges crossing the cell (a few per cent: by the set bits) */
+    for (Py_ssize_t w = 0; w < n / 128 + 1 && !bad; w++) {
+        uint64_t bits = crossing[w];
+        while (bits) {
+            const Py_ssize_t e = 64 * w + __builtin_ctzll(bits);
+            bits &= bits - 1;
+            const int32_t f0 = face[2 * e], f1 = face[2 * e + 1];
+            crosses[f0 >> 6] |= UINT64_C(1) << (f0 & 63);
+            crosses[f1 >> 6] |= UINT64_C(1) << (f1 & 63);
+        }
+    }
     for (Py_ssize_t f = 0; f < nf && !bad; f++)
         if ((crosses[f >> 6] >> (f & 63)) & 1)
             bad = shifts_round_face(root[f], size[f], nxt, es32, es64, shift32, shifted,
@@ -803,7 +817,7 @@ walk_impl(const int32_t *etail, const int32_t *ehead, const double *vec, const i
 #define CROSSING(e) ((crossing[(e) >> 6] >> ((e) & 63)) & 1)
     if (known) { /* (1) from the labels of the same rotation system: no chase */
         bad = known_labels(etail, ehead, nxt, es32, es64, shift32, pos, n, nv, known, nf_known,
-                           crossing, face, size, area, cen, &shifted, &n_shifted,
+                           crossing, face, size, cen, &shifted, &n_shifted,
                            &cap_shifted, &wraps);
         nf = nf_known;
     }
