@@ -518,6 +518,26 @@ def test_box_flip_is_handled_by_re_expressing_the_cell(tmp_path, image_flags):
                                atol=1e-12)
 
 
+def test_box_flip_found_whatever_the_row_order():
+    """continue_cell matches the sampled particles by id: the current frame's rows in
+    another order give the same cell (and the same rows give it without id lookups)."""
+    from dem_strain.snapshot import continue_cell
+    _, flipped = _sheared_with_flips(True)
+    rng = np.random.default_rng(8)
+    jumps = 0
+    for a, b in zip(flipped, flipped[1:]):
+        want = continue_cell(a, b)
+        jumps += want is not b
+        perm = rng.permutation(b.n_particles)
+        moved = replace(b, ids=b.ids[perm], positions=b.positions[perm], image=b.image[perm],
+                        radii=None if b.radii is None else b.radii[perm], _cache={})
+        got = continue_cell(a, moved)
+        assert np.array_equal(got.cell.matrix, want.cell.matrix)
+        assert np.array_equal(got.unwrapped[np.argsort(got.ids)],
+                              want.unwrapped[np.argsort(want.ids)])
+    assert jumps > 0  # the flips were re-expressed
+
+
 @pytest.mark.lammps
 def test_lammps_box_flip_keeps_unwrapped_positions_and_is_handled(tmp_path):
     """LAMMPS fact (measured): with ``flip yes`` the tilt jumps by lx and the image flags are

@@ -120,7 +120,8 @@ def _fake_results():
             "api_process": {"process_wall_s": 0.5, "process_cpu_s": 0.45,
                             "process_peak_mb": 300, "wall_s": 0.3, "import_s": 0.15},
             "pandas_fastest_s": 0.4, "pandas_fastest_cpu_s": 0.48, "ratio_pandas": 1.25,
-            "ratio_pandas_cpu": 0.94, "steady": 1.4, "ovito_why": "not installed"}
+            "ratio_pandas_cpu": 0.94, "steady": 1.4, "steady_host": 1.35,
+            "host_at_slowest": 1.3, "ovito_why": "not installed"}
             for kind in ("lattice", "delaunay")}},
         "ovito": {"available": False, "why": "not installed"},
         "reference": [{"n_particles": 100000, "n_contacts": 200000, "fast_s": 0.5,
@@ -143,7 +144,10 @@ def test_report_marks_targets_and_writes_figures(tmp_path):
     reuse = next(t for n, t in targets.items() if n.startswith("the same, the contacts of"))
     assert reuse["met"] is False and reuse["measured"] == 0.55  # each row its own verdict
     assert targets["fast / reference speed-up at 10^5"]["met"] is True
-    assert targets["steady: slowest / median of 10 `analyze` runs, delaunay"]["met"] is False
+    steady = targets["steady: slowest / median of 10 `analyze` runs, delaunay"]
+    assert steady["met"] is False
+    # the host's own speed before each run, to read the spread against
+    assert "slowest / median 1.35x, before the slowest run 1.30x its median" in steady["text"]
     name = ("`analyze` / fastest pandas parse `sep=' '` of both files, whole processes, "
             "200000 disks, lattice")
     assert targets[name]["met"] is True

@@ -1680,6 +1680,15 @@ done:
 
 typedef double v2d __attribute__((vector_size(16))); /* two lanes (GCC/clang vectors) */
 
+/* The square roots of both lanes: one sqrtpd on x86-64 (SSE2), correctly rounded as the
+ * scalar sqrt is (the same bits). */
+#if defined(__SSE2__)
+#include <emmintrin.h>
+static inline v2d sqrt_lanes(v2d x) { return (v2d)_mm_sqrt_pd((__m128d)x); }
+#else
+static inline v2d sqrt_lanes(v2d x) { return (v2d){sqrt(x[0]), sqrt(x[1])}; }
+#endif
+
 /* contact_sums(force float64[2M], l float64[2M], l_sign, shift int64[2M] or empty, H
  * float64[4], out float64[20]): the sums over contacts of the stress (8), sum f_i l_j
  * (out[0:4], l = l_sign * the given l), of the periodic boundary stress (4), sum f_i (H n)_j
@@ -1736,7 +1745,7 @@ static PyObject *contact_sums(PyObject *self, PyObject *args)
                 b[7] += fy * ty;
             }
             const v2d r2 = lx * lx + ly * ly;
-            const v2d inv = 1.0 / (v2d){sqrt(r2[0]), sqrt(r2[1])};
+            const v2d inv = 1.0 / sqrt_lanes(r2);
             const v2d nx = lx * inv, ny = ly * inv;
             const v2d c = nx * nx - ny * ny, sn = 2.0 * nx * ny;
             const v2d fn = -(fx * nx + fy * ny), ft = fy * nx - fx * ny;

@@ -739,10 +739,15 @@ def continue_cell(reference: Snapshot, current: Snapshot) -> Snapshot:
     if reference.image is not None and current.image is not None:
         # k needs xy to within lx/2 only: a strided sample of a few thousand particles will do
         r0 = np.arange(0, reference.n_particles, max(1, reference.n_particles // 4096))
-        try:
-            r1 = current.index_of(np.take(reference.ids, r0))
-        except InputError:
-            return current  # particles missing: Increment.compute names them
+        sample = np.take(reference.ids, r0)
+        if (current.n_particles == reference.n_particles
+                and np.array_equal(np.take(current.ids, r0), sample)):
+            r1 = r0  # the same rows (a trajectory's frames mostly: no id lookups)
+        else:
+            try:
+                r1 = current.index_of(sample)
+            except InputError:
+                return current  # particles missing: Increment.compute names them
         if len(r0) < 3:
             return current
         # the first row of the affine fit b = F a (centred unwrapped positions), from its

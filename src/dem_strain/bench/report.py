@@ -185,6 +185,10 @@ def _steady_note(f: dict) -> str:
                      f"{max(a['all_process_sys_s']):.2f} s")
     if "steady_cpu" in f:
         parts.append(f"CPU time slowest / median {f['steady_cpu']:.2f}x")
+    if "steady_host" in f:
+        parts.append(f"a fixed CPU loop timed before each run (the host's speed): slowest / "
+                     f"median {f['steady_host']:.2f}x, before the slowest run "
+                     f"{f['host_at_slowest']:.2f}x its median")
     steal = a.get("all_process_steal_s")
     walls = a.get("all_process_wall_s")
     if steal and walls and len(steal) == len(walls):

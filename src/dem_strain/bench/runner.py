@@ -94,6 +94,20 @@ def steal_seconds() -> float | None:
         return None
 
 
+# Iterations of host_probe_s's loop: ~0.1 s on this machine at its usual speed.
+PROBE_LOOPS = 2_000_000
+
+
+def host_probe_s() -> float:
+    """Seconds of a fixed pure-Python loop (no memory traffic, no system call): the speed
+    the host gives this VM's CPU at the moment, to read a spread of timed runs against."""
+    t = time.perf_counter()
+    total = 0
+    for i in range(PROBE_LOOPS):
+        total += i
+    return time.perf_counter() - t
+
+
 def task(*args: str, env: dict | None = None) -> dict:
     return child([PY, "-m", "dem_strain.bench.tasks", *args], env=env)
 
@@ -298,8 +312,14 @@ def bench_files(n, repeat, steady_runs=10, cutoff=1.5) -> dict:
         # previous section pays for the page cache and the system's memory bookkeeping it
         # left, which is the machine's state, not the command's steadiness
         warmup = run_analyze()
-        analyze = repeated(run_analyze, steady_runs)
+        probes = []
+
+        def probed_analyze():
+            probes.append(host_probe_s())  # the host's CPU speed just before the run
+            return run_analyze()
+        analyze = repeated(probed_analyze, steady_runs)
         analyze["warmup_wall_s"] = warmup["process_wall_s"]
+        analyze["all_host_probe_s"] = probes
         pandas_ = repeated(lambda: child([PY, "-c", PANDAS_SCRIPT, str(atoms),
                                           str(contacts)]), repeat)
         api = repeated(lambda: child([PY, "-c", API_SCRIPT, str(atoms), str(contacts),
@@ -318,7 +338,12 @@ def bench_files(n, repeat, steady_runs=10, cutoff=1.5) -> dict:
                "steady": max(walls) / median(walls),
                # the same of the process CPU time, which a busy machine inflates less
                "steady_cpu": max(analyze["all_process_cpu_s"])
-               / median(analyze["all_process_cpu_s"])}
+               / median(analyze["all_process_cpu_s"]),
+               # the fixed loop timed before each run: the host's own spread, and its time
+               # before the slowest run against its median
+               "steady_host": max(probes) / median(probes),
+               "host_at_slowest": probes[max(range(len(walls)), key=walls.__getitem__)]
+               / median(probes)}
         if ovito:
             try:
                 ov = repeated(lambda: child([PY, "-c", OVITO_SCRIPT, str(atoms), str(cutoff)]),
