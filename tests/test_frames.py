@@ -512,3 +512,26 @@ def test_pairs_compared_whatever_their_layout():
         got = build_frame(raw2, meta2, like=first)
         _frames_equal(got, build_frame(raw2, meta2))
         assert (got.snapshot._cache["pair_rows"][1] is order) == same
+
+
+def test_in_situ_analysis_takes_a_second_thread_only_where_a_core_is_spare(monkeypatch):
+    import sys
+    import types
+    from dem_strain.protocols import insitu
+    monkeypatch.setattr(insitu.os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    monkeypatch.delitem(sys.modules, "mpi4py.MPI", raising=False)
+    assert insitu.spare_core_threads() == 2
+    monkeypatch.setattr(insitu.os, "sched_getaffinity", lambda pid: {0}, raising=False)
+    assert insitu.spare_core_threads() == 1                     # one core
+    monkeypatch.setattr(insitu.os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    fake = types.SimpleNamespace(Is_initialized=lambda: True,
+                                 COMM_WORLD=types.SimpleNamespace(Get_size=lambda: 2))
+    monkeypatch.setitem(sys.modules, "mpi4py.MPI", fake)
+    assert insitu.spare_core_threads() == 1                     # two MPI ranks
+    fake.COMM_WORLD = types.SimpleNamespace(Get_size=lambda: 1)
+    assert insitu.spare_core_threads() == 2                     # MPI, one rank
+    monkeypatch.setattr(insitu, "IN_ANALYSIS_WORKER", True)
+    assert insitu.spare_core_threads() == 1                     # the worker, beside LAMMPS
+    # the callback decides on its first frame, and an explicit choice stands
+    assert insitu.InSituTrajectory().threads is None
+    assert insitu.InSituTrajectory(threads=1).trajectory.threads == 1

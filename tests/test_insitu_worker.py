@@ -69,6 +69,9 @@ def test_worker_frames_results_and_dumps_equal_the_callback_mode(prepared, tmp_p
         lr.run(20, analyze_every=10, worker=wk)
         there = wk.finish()
     a, b = summary(here), summary(there)
+    # the second analysis thread: where a core is spare, never in the worker (beside LAMMPS)
+    from dem_strain.protocols.insitu import spare_core_threads
+    assert here.threads == spare_core_threads() and there.threads == 1
     assert a.pop("analysis_s") > 0 and b.pop("analysis_s") > 0
     assert a == b and a["frames"] == 5 + 3
     # worker=True: the callback comes back after the run
@@ -253,3 +256,16 @@ def test_the_alternating_bench_also_times_the_frames_alone_between_the_same_bare
                                                    e[1] / (0.5 * (b[3] + b[4]))], rel=1e-12)
     # the frames are made in the callback and go nowhere: the analysis saw only the others
     assert out["extract_callback_s"] > 0.0 and out["frames"] == 6
+
+
+def test_the_alternating_bench_also_times_the_analysis_in_one_thread(prepared):
+    from dem_strain.bench.insitu import alternate
+    from dem_strain.protocols.insitu import spare_core_threads
+    out = alternate(str(prepared), 20, 10, 2, one_thread_too=True)
+    assert out["segment_kinds"] == ["callback", "single"] * 2
+    assert out["threads"] == spare_core_threads()
+    b, s = out["bare_s"], out["single_segment_s"]
+    assert out["single_ratios"] == pytest.approx([s[0] / (0.5 * (b[1] + b[2])),
+                                                  s[1] / (0.5 * (b[3] + b[4]))], rel=1e-12)
+    # one trajectory through every analysed segment, whichever thread built its networks
+    assert out["frames"] == 12 and out["single_callback_s"] > 0.0

@@ -238,3 +238,64 @@ def test_frames_with_the_contacts_of_the_frame_before_give_the_numbers_from_scra
         assert calls == [False, True, True, True]  # the same contacts in every frame
     if scene is _periodic_frames:
         assert not any(calls)  # re-triangulated: other contacts in every frame
+
+
+# threads=2: the network in a helper thread beside the increment and the stresses --------
+@pytest.mark.parametrize("scene", [_periodic_frames, _walled_frames, _same_contact_frames])
+def test_the_network_in_a_second_thread_gives_the_same_numbers(scene):
+    import threading
+    import dem_strain.network as network
+    frames = [_with_forces(s, k) for k, s in enumerate(scene(4))]
+    where = []
+    compute = network.ContactNetwork.compute
+
+    def spy(self, snapshot, like=None):
+        where.append(threading.current_thread() is threading.main_thread())
+        return compute(self, snapshot, like=like)
+    two = Trajectory(threads=2, keep_contacts=True)
+    try:
+        network.ContactNetwork.compute = spy
+        two.compute(frames)
+    finally:
+        network.ContactNetwork.compute = compute
+    one = Trajectory(keep_contacts=True).compute(frames)
+    assert two.as_dict() == one.as_dict()
+    assert all(a.equals(b) for a, b in zip(two.result.contact_tables, one.result.contact_tables))
+    assert where == [True, False, False, False]  # the first frame has no increment to share
+
+
+def test_the_network_in_a_second_thread_raises_what_one_thread_raises():
+    from dem_strain.errors import NetworkError
+    frames = [_with_forces(s, k) for k, s in enumerate(_periodic_frames(2))]
+    s0, s1 = frames
+    # the network fails (every contact gone) and so would the increment (a particle gone):
+    # the network's error, as in one thread
+    gone = replace(s1, ids=s1.ids[1:], positions=s1.positions[1:],
+                   image=None if s1.image is None else s1.image[1:],
+                   radii=None if s1.radii is None else s1.radii[1:],
+                   contacts=Contacts.empty(), _cache={})
+    errors = []
+    for threads in (1, 2):
+        t = Trajectory(threads=threads).compute([s0])
+        with pytest.raises((NetworkError, InputError)) as info:
+            t.add(gone)
+        errors.append((type(info.value), str(info.value)))
+        assert len(t.frames) == 1 and not t.increments  # nothing of the frame kept
+    assert errors[0] == errors[1] and errors[0][0] is NetworkError
+    # only the increment fails (a particle gone, the contacts fine): its error in both
+    c = s1.contacts
+    keep = (c.id1 != s1.ids[0]) & (c.id2 != s1.ids[0])
+    fewer = replace(gone, contacts=Contacts(c.id1[keep], c.id2[keep], c.force[keep],
+                                            c.branch[keep]), _cache={})
+    errors = []
+    for threads in (1, 2):
+        t = Trajectory(threads=threads).compute([s0])
+        with pytest.raises(InputError) as info:
+            t.add(fewer)
+        errors.append(str(info.value))
+    assert errors[0] == errors[1] and "unknown particle id" in errors[0]
+
+
+def test_threads_is_one_or_two():
+    with pytest.raises(ValueError, match="threads must be 1 or 2"):
+        Trajectory(threads=4)

@@ -399,6 +399,18 @@ class BegunFrame:
         return BegunFrame(snapshot, self.network, increment, self.identity_residual)
 
 
+_HELPER = None
+
+
+def _helper():
+    """The one helper thread of :class:`Trajectory` (``threads=2``), started on first use."""
+    global _HELPER
+    if _HELPER is None:
+        from concurrent.futures import ThreadPoolExecutor
+        _HELPER = ThreadPoolExecutor(max_workers=1, thread_name_prefix="dem-strain-network")
+    return _HELPER
+
+
 def _equal(a, b) -> bool:
     if a is None or b is None:
         return a is None and b is None
@@ -422,6 +434,12 @@ class Trajectory:
     each computed :class:`Increment` (its network, Delta l, local fields). ``keep_contacts``
     stores the per-contact table of each increment (``result.contacts_table()``).
     ``progress``: a bar on stderr in :meth:`compute` (None: only when stderr is a terminal).
+    ``threads=2``: :meth:`add` builds each frame's network in a second thread while the
+    calling thread computes the increment and the stresses, which do not need it (the
+    compiled kernels let go of the GIL): the same results to the bit and the same errors in
+    the same order (network, increment, stresses), in about the network's time instead of
+    the sum (a LAMMPS callback, where the second core waits for LAMMPS anyway:
+    :class:`~dem_strain.protocols.insitu.InSituTrajectory`).
 
     A Trajectory pickles (with picklable callbacks, or none): what the next increment needs
     is the previous frame's network, so it can live in a worker process and go on there.
@@ -431,7 +449,10 @@ class Trajectory:
                  on_frame: Callable[[FrameResult, IncrementResult | None], None] | None = None,
                  *, on_increment: Callable[[Increment, IncrementResult], None] | None = None,
                  keep_contacts: bool = False, progress: bool | None = None,
-                 wall_kinematics: str = "box"):
+                 wall_kinematics: str = "box", threads: int = 1):
+        if threads not in (1, 2):
+            raise ValueError(f"threads must be 1 or 2, not {threads!r}")
+        self.threads = threads
         self.method = method
         self.wall_kinematics = wall_kinematics
         self.on_frame = on_frame
@@ -446,7 +467,28 @@ class Trajectory:
         Kruyt & Rothenburg 1996) and the :class:`IncrementResult` from the previous frame
         ((19), (15)), None for the first frame. Both are appended to :attr:`result` only
         once everything of the frame is computed, so an interrupted frame leaves no trace."""
+        if self.threads > 1 and self.previous is not None:
+            return self._add_beside_network(snapshot)
         return self.finish(self.begin(snapshot), snapshot)
+
+    def _add_beside_network(self, snapshot: Snapshot
+                            ) -> tuple[FrameResult, IncrementResult | None]:
+        """:meth:`add` with the network in the helper thread, the increment and
+        :func:`measure_frame` here. Errors as :meth:`add` raises them: the network's first,
+        then the increment's (the stresses are not computed after it), then the stresses'."""
+        previous = self.previous
+        network = _helper().submit(ContactNetwork(self.method).compute, snapshot, previous)
+        increment = measured = failed = None
+        try:
+            increment = Increment(previous, self.wall_kinematics).compute(snapshot)
+            measured = self.measure(snapshot)
+        except BaseException as err:  # raised after the network's own error, if any
+            failed = err
+        net = network.result()
+        if failed is not None:
+            raise failed
+        begun = BegunFrame(snapshot, net, increment, identity_residual(net))
+        return self.finish(begun, snapshot, measured)
 
     def begin(self, snapshot: Snapshot) -> "BegunFrame":
         """The part of :meth:`add` that needs only the frame's geometry: its network (and

@@ -183,7 +183,7 @@ def run(restart: str, steps: int, every: int, gammadot: float = 1e-3,
 
 def alternate(restart: str, steps: int, every: int, segments: int,
               gammadot: float = 1e-3, overlap_too: bool = False,
-              extract_too: bool = False) -> dict:
+              extract_too: bool = False, one_thread_too: bool = False) -> dict:
     """Added wall time of the callback mode measured in one LAMMPS process: segments of
     ``steps`` steps, bare and with the analysis every ``every`` steps in the callback, one
     after the other (bare, callback, bare, ..., bare: ``segments`` callback segments, each
@@ -204,17 +204,23 @@ def alternate(restart: str, steps: int, every: int, segments: int,
     ``extract_too``: likewise one more segment with the frames made and not analysed
     (LAMMPS's computes, the frame, the blow-up check: ``extract_ratios``,
     ``extract_overhead``, ``extract_callback_s``), the part of the added time that is not
-    the analysis."""
+    the analysis. ``one_thread_too``: likewise one more with the analysis in one thread
+    (``InSituTrajectory(threads=1)``; the callback segments take the default, a second
+    thread for the network where a core is spare: ``single_ratios``...)."""
     from ..protocols import deck_path
     from ..protocols.insitu import InSituTrajectory
+    from ..protocols.insitu import spare_core_threads
     analysis = InSituTrajectory()
+    threads = spare_core_threads()  # what the callback segments' default decides
     bare, timed, kinds = [], [], []
     with _bench_run(False)(deck_path("shear"), {"restart": restart, "steps": 0,
                                                  "gammadot": gammadot}) as lr:
-        in_callback = {"callback": 0.0, "overlap": 0.0, "extract": 0.0}
+        in_callback = {"callback": 0.0, "overlap": 0.0, "extract": 0.0, "single": 0.0}
 
         def segment(kind: str | None) -> float:
             lr.overlap = kind == "overlap"
+            # the same analysis (its state goes on), in one thread or the default
+            analysis.threads = analysis.trajectory.threads = 1 if kind == "single" else threads
             before = lr.callback_s
             t0 = time.perf_counter()
             if kind:
@@ -229,7 +235,8 @@ def alternate(restart: str, steps: int, every: int, segments: int,
         lr.run(steps, keep=False)  # warm-up: the first run's setup, not counted
         bare.append(segment(None))
         kinds_each = (("callback",) + (("overlap",) if overlap_too else ())
-                      + (("extract",) if extract_too else ()))
+                      + (("extract",) if extract_too else ())
+                      + (("single",) if one_thread_too else ()))
         for _ in range(segments):
             for kind in kinds_each:
                 timed.append(segment(kind))
@@ -246,8 +253,9 @@ def alternate(restart: str, steps: int, every: int, segments: int,
     out = {"steps": steps, "every": every, "segments": segments, "natoms": natoms,
            "bare_s": bare, "callback_segment_s": walls, "ratios": ratios,
            "overhead": median(ratios) - 1.0, "callback_s": in_callback["callback"],
-           "frames_per_segment": steps // every + 1}
-    for kind, wanted in (("overlap", overlap_too), ("extract", extract_too)):
+           "frames_per_segment": steps // every + 1, "threads": threads}
+    for kind, wanted in (("overlap", overlap_too), ("extract", extract_too),
+                         ("single", one_thread_too)):
         if wanted:
             ratios, walls = of(kind)
             out.update({f"{kind}_segment_s": walls, f"{kind}_ratios": ratios,
@@ -287,6 +295,10 @@ def main(argv=None) -> int:
     p.add_argument("--extract-too", action="store_true",
                    help="with --alternate: each callback segment also once more with the "
                         "frames made and not analysed, compared the same way")
+    p.add_argument("--one-thread-too", action="store_true",
+                   help="with --alternate: each callback segment also once more with the "
+                        "analysis in one thread (InSituTrajectory(threads=1)), compared the "
+                        "same way")
     a = p.parse_args(argv)
     if a.prepare:
         make = lattice_restart if a.packing == "lattice" else prepared_restart
@@ -299,7 +311,7 @@ def main(argv=None) -> int:
         if a.worker or a.extract_only or a.fixes_only or a.dump_every or not a.every:
             p.error("--alternate needs --every k and goes with no other mode")
         out = alternate(a.restart, a.steps, a.every, a.alternate, a.gammadot, a.overlap_too,
-                        a.extract_too)
+                        a.extract_too, a.one_thread_too)
     else:
         out = run(a.restart, a.steps, a.every, a.gammadot, a.dump_every, a.dump_dir,
                   a.worker, a.extract_only, a.fixes_only)

@@ -12,6 +12,8 @@ state.
 
 from __future__ import annotations
 
+import os
+import sys
 import time
 
 from ..trajectory import FrameResult, IncrementResult, Trajectory, TrajectoryResult
@@ -22,12 +24,18 @@ class InSituTrajectory:
     """Callback for :meth:`LammpsRun.run`: ``Trajectory.add(frame.snapshot)`` on every frame.
 
     ``rank``: only rank 0 analyses (every rank gets the callback under MPI; in the worker
-    mode only rank 0's worker sees frames). ``analysis_s`` sums the time spent in the
-    analysis. :meth:`on_frame` is the hook for subclasses.
+    mode only rank 0's worker sees frames). ``threads``: 2 builds each frame's network in a
+    second thread beside the increment and the stresses (``Trajectory(threads=2)``: the
+    same results); None (default) decides on the first frame: 2 in a serial LAMMPS process
+    that may use two cores or more (the second core waits for LAMMPS while the callback
+    runs), else 1 (MPI ranks keep their cores busy, and the analysis worker runs beside
+    LAMMPS). ``analysis_s`` sums the time spent in the analysis. :meth:`on_frame` is the
+    hook for subclasses.
     """
 
-    def __init__(self, method: str = "fast", rank: int = 0):
-        self.trajectory = Trajectory(method, progress=False)
+    def __init__(self, method: str = "fast", rank: int = 0, threads: int | None = None):
+        self.trajectory = Trajectory(method, progress=False, threads=threads or 1)
+        self.threads = threads
         self.rank = rank
         self.analysis_s = 0.0
 
@@ -39,6 +47,8 @@ class InSituTrajectory:
     def __call__(self, frame: Frame) -> None:
         if self.rank != 0:
             return
+        if self.threads is None:  # decided here: in the process that analyses
+            self.threads = self.trajectory.threads = spare_core_threads()
         t0 = time.perf_counter()
         result, increment = self.trajectory.add(frame.snapshot.validated())
         self.on_frame(frame, result, increment)
@@ -100,4 +110,30 @@ class InSituTrajectory:
         """Called after each frame's analysis, with the LAMMPS frame (nothing here)."""
 
 
-__all__ = ["InSituTrajectory"]
+# Set in the analysis worker's process (protocols.worker): LAMMPS runs on the other core.
+IN_ANALYSIS_WORKER = False
+
+
+def spare_core_threads() -> int:
+    """2 when this process may run on two cores or more and nothing of ours keeps the
+    second one busy: not in the analysis worker (beside LAMMPS), not under MPI with more
+    than one rank (each rank a core); else 1."""
+    if IN_ANALYSIS_WORKER:
+        return 1
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        cores = os.cpu_count() or 1
+    if cores < 2:
+        return 1
+    mpi = sys.modules.get("mpi4py.MPI")
+    if mpi is not None:
+        try:
+            if mpi.Is_initialized() and mpi.COMM_WORLD.Get_size() > 1:
+                return 1
+        except Exception:  # noqa: BLE001 - MPI in a state we cannot ask: play safe
+            return 1
+    return 2
+
+
+__all__ = ["InSituTrajectory", "spare_core_threads"]

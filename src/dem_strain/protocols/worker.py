@@ -275,6 +275,8 @@ def _error_payload(exc: BaseException):
 
 def _worker_main(conn, callback) -> None:
     """The worker's loop: frames in, errors and kept frames out (see the module doc)."""
+    from . import insitu
+    insitu.IN_ANALYSIS_WORKER = True  # LAMMPS runs beside us: no second analysis thread
     # the LAMMPS process decides when to stop (a Ctrl-C reaches the whole process group,
     # SLURM's SIGTERM every process of the job): it finishes the frames in flight with us
     signal.signal(signal.SIGINT, signal.SIG_IGN)
