@@ -532,6 +532,7 @@ def test_in_situ_analysis_takes_a_second_thread_only_where_a_core_is_spare(monke
     assert insitu.spare_core_threads() == 2                     # MPI, one rank
     monkeypatch.setattr(insitu, "IN_ANALYSIS_WORKER", True)
     assert insitu.spare_core_threads() == 1                     # the worker, beside LAMMPS
-    # the callback decides on its first frame, and an explicit choice stands
-    assert insitu.InSituTrajectory().threads is None
-    assert insitu.InSituTrajectory(threads=1).trajectory.threads == 1
+    # one thread unless asked; None decides on the first frame
+    assert insitu.InSituTrajectory().threads == 1
+    assert insitu.InSituTrajectory(threads=None).threads is None
+    assert insitu.InSituTrajectory(threads=2).trajectory.threads == 2

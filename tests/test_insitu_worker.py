@@ -69,9 +69,7 @@ def test_worker_frames_results_and_dumps_equal_the_callback_mode(prepared, tmp_p
         lr.run(20, analyze_every=10, worker=wk)
         there = wk.finish()
     a, b = summary(here), summary(there)
-    # the second analysis thread: where a core is spare, never in the worker (beside LAMMPS)
-    from dem_strain.protocols.insitu import spare_core_threads
-    assert here.threads == spare_core_threads() and there.threads == 1
+    assert here.threads == there.threads == 1  # the default: the analysis in one thread
     assert a.pop("analysis_s") > 0 and b.pop("analysis_s") > 0
     assert a == b and a["frames"] == 5 + 3
     # worker=True: the callback comes back after the run
@@ -258,14 +256,24 @@ def test_the_alternating_bench_also_times_the_frames_alone_between_the_same_bare
     assert out["extract_callback_s"] > 0.0 and out["frames"] == 6
 
 
-def test_the_alternating_bench_also_times_the_analysis_in_one_thread(prepared):
+def test_the_alternating_bench_also_times_the_network_in_a_second_thread(prepared):
     from dem_strain.bench.insitu import alternate
-    from dem_strain.protocols.insitu import spare_core_threads
-    out = alternate(str(prepared), 20, 10, 2, one_thread_too=True)
-    assert out["segment_kinds"] == ["callback", "single"] * 2
-    assert out["threads"] == spare_core_threads()
-    b, s = out["bare_s"], out["single_segment_s"]
-    assert out["single_ratios"] == pytest.approx([s[0] / (0.5 * (b[1] + b[2])),
-                                                  s[1] / (0.5 * (b[3] + b[4]))], rel=1e-12)
+    out = alternate(str(prepared), 20, 10, 2, two_threads_too=True)
+    assert out["segment_kinds"] == ["callback", "two"] * 2
+    b, s = out["bare_s"], out["two_segment_s"]
+    assert out["two_ratios"] == pytest.approx([s[0] / (0.5 * (b[1] + b[2])),
+                                               s[1] / (0.5 * (b[3] + b[4]))], rel=1e-12)
     # one trajectory through every analysed segment, whichever thread built its networks
-    assert out["frames"] == 12 and out["single_callback_s"] > 0.0
+    assert out["frames"] == 12 and out["two_callback_s"] > 0.0
+
+
+def test_the_in_situ_analysis_with_the_network_in_a_second_thread_is_the_same(prepared):
+    """InSituTrajectory(threads=2), and None where a core is spare, in a LAMMPS run: the
+    results of the one-thread analysis, to the bit."""
+    one, two, auto = InSituTrajectory(), InSituTrajectory(threads=2), InSituTrajectory(threads=None)
+    for analysis in (one, two, auto):
+        with _shear(prepared) as lr:
+            lr.run(40, analyze_every=10, callback=analysis)
+    from dem_strain.protocols.insitu import spare_core_threads
+    assert auto.threads == spare_core_threads() and two.threads == 2
+    assert one.result.as_dict() == two.result.as_dict() == auto.result.as_dict()

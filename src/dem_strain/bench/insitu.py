@@ -183,7 +183,7 @@ def run(restart: str, steps: int, every: int, gammadot: float = 1e-3,
 
 def alternate(restart: str, steps: int, every: int, segments: int,
               gammadot: float = 1e-3, overlap_too: bool = False,
-              extract_too: bool = False, one_thread_too: bool = False) -> dict:
+              extract_too: bool = False, two_threads_too: bool = False) -> dict:
     """Added wall time of the callback mode measured in one LAMMPS process: segments of
     ``steps`` steps, bare and with the analysis every ``every`` steps in the callback, one
     after the other (bare, callback, bare, ..., bare: ``segments`` callback segments, each
@@ -204,23 +204,21 @@ def alternate(restart: str, steps: int, every: int, segments: int,
     ``extract_too``: likewise one more segment with the frames made and not analysed
     (LAMMPS's computes, the frame, the blow-up check: ``extract_ratios``,
     ``extract_overhead``, ``extract_callback_s``), the part of the added time that is not
-    the analysis. ``one_thread_too``: likewise one more with the analysis in one thread
-    (``InSituTrajectory(threads=1)``; the callback segments take the default, a second
-    thread for the network where a core is spare: ``single_ratios``...)."""
+    the analysis. ``two_threads_too``: likewise one more with the network in a second
+    thread (``InSituTrajectory(threads=2)``; the callback segments: the default, one
+    thread): ``two_ratios``, ``two_overhead``, ``two_callback_s``."""
     from ..protocols import deck_path
     from ..protocols.insitu import InSituTrajectory
-    from ..protocols.insitu import spare_core_threads
     analysis = InSituTrajectory()
-    threads = spare_core_threads()  # what the callback segments' default decides
     bare, timed, kinds = [], [], []
     with _bench_run(False)(deck_path("shear"), {"restart": restart, "steps": 0,
                                                  "gammadot": gammadot}) as lr:
-        in_callback = {"callback": 0.0, "overlap": 0.0, "extract": 0.0, "single": 0.0}
+        in_callback = {"callback": 0.0, "overlap": 0.0, "extract": 0.0, "two": 0.0}
 
         def segment(kind: str | None) -> float:
             lr.overlap = kind == "overlap"
-            # the same analysis (its state goes on), in one thread or the default
-            analysis.threads = analysis.trajectory.threads = 1 if kind == "single" else threads
+            # the same analysis (its state goes on), in one thread or two
+            analysis.threads = analysis.trajectory.threads = 2 if kind == "two" else 1
             before = lr.callback_s
             t0 = time.perf_counter()
             if kind:
@@ -236,7 +234,7 @@ def alternate(restart: str, steps: int, every: int, segments: int,
         bare.append(segment(None))
         kinds_each = (("callback",) + (("overlap",) if overlap_too else ())
                       + (("extract",) if extract_too else ())
-                      + (("single",) if one_thread_too else ()))
+                      + (("two",) if two_threads_too else ()))
         for _ in range(segments):
             for kind in kinds_each:
                 timed.append(segment(kind))
@@ -253,9 +251,9 @@ def alternate(restart: str, steps: int, every: int, segments: int,
     out = {"steps": steps, "every": every, "segments": segments, "natoms": natoms,
            "bare_s": bare, "callback_segment_s": walls, "ratios": ratios,
            "overhead": median(ratios) - 1.0, "callback_s": in_callback["callback"],
-           "frames_per_segment": steps // every + 1, "threads": threads}
+           "frames_per_segment": steps // every + 1}
     for kind, wanted in (("overlap", overlap_too), ("extract", extract_too),
-                         ("single", one_thread_too)):
+                         ("two", two_threads_too)):
         if wanted:
             ratios, walls = of(kind)
             out.update({f"{kind}_segment_s": walls, f"{kind}_ratios": ratios,
@@ -295,10 +293,10 @@ def main(argv=None) -> int:
     p.add_argument("--extract-too", action="store_true",
                    help="with --alternate: each callback segment also once more with the "
                         "frames made and not analysed, compared the same way")
-    p.add_argument("--one-thread-too", action="store_true",
+    p.add_argument("--two-threads-too", action="store_true",
                    help="with --alternate: each callback segment also once more with the "
-                        "analysis in one thread (InSituTrajectory(threads=1)), compared the "
-                        "same way")
+                        "network in a second thread (InSituTrajectory(threads=2)), compared "
+                        "the same way")
     a = p.parse_args(argv)
     if a.prepare:
         make = lattice_restart if a.packing == "lattice" else prepared_restart
@@ -311,7 +309,7 @@ def main(argv=None) -> int:
         if a.worker or a.extract_only or a.fixes_only or a.dump_every or not a.every:
             p.error("--alternate needs --every k and goes with no other mode")
         out = alternate(a.restart, a.steps, a.every, a.alternate, a.gammadot, a.overlap_too,
-                        a.extract_too, a.one_thread_too)
+                        a.extract_too, a.two_threads_too)
     else:
         out = run(a.restart, a.steps, a.every, a.gammadot, a.dump_every, a.dump_dir,
                   a.worker, a.extract_only, a.fixes_only)

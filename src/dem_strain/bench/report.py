@@ -96,16 +96,13 @@ def _targets(r: dict) -> list[dict]:
     ins = lam.get("insitu", {})
     alt = lam.get("insitu_alternating", {})
     if "overhead" in alt:
-        threads = (" (the network in a second thread: InSituTrajectory's default where a "
-                   "core is spare)" if alt.get("threads") == 2 else "")
-        add("in-situ analysis every 10 steps, 10^4 disks: added wall time (in the callback"
-            f"{threads}), one process, {alt['segments']} segments of {alt['steps']} steps "
-            "each between two bare ones", 100 * alt["overhead"], 30.0, "<=", " %",
-            _alternating_note(alt))
-    if "single_overhead" in alt:
-        add("the same, the analysis in one thread (InSituTrajectory(threads=1)), its "
-            "segments between the others", 100 * alt["single_overhead"], 30.0, "<=", " %",
-            _alternating_note(alt, "single_"))
+        add("in-situ analysis every 10 steps, 10^4 disks: added wall time (in the callback), "
+            f"one process, {alt['segments']} segments of {alt['steps']} steps each between "
+            "two bare ones", 100 * alt["overhead"], 30.0, "<=", " %", _alternating_note(alt))
+    if "two_overhead" in alt:
+        add("the same, the network in a second thread beside the increment and the stresses "
+            "(InSituTrajectory(threads=2)), its segments between the others",
+            100 * alt["two_overhead"], 30.0, "<=", " %", _alternating_note(alt, "two_"))
     if "overlap_overhead" in alt:
         add("the same, pair/local in a second thread while the network is built "
             "(LammpsRun(overlap=True)), its segments between the others",
@@ -148,7 +145,7 @@ def _alternating_note(alt: dict, kind: str = "") -> str:
             + ", ".join(f"{100 * (x - 1):+.0f} %" for x in alt[f"{kind}ratios"])
             + f"; the callback {1e3 * alt[f'{kind}callback_s'] / frames:.1f} ms per frame "
             f"({alt['frames_per_segment']} frames a segment)")
-    if not kind and "overlap_ratios" not in alt and "single_ratios" not in alt:
+    if not kind and "overlap_ratios" not in alt and "two_ratios" not in alt:
         # (the analysis time is of every segment)
         note += f", analysis {1e3 * alt['analysis_s'] / alt['frames']:.1f} ms of it"
     if not kind and "extract_overhead" in alt:

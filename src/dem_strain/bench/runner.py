@@ -432,8 +432,8 @@ def _insitu(restart, steps, every, ranks=1, dump_every=None, dump_dir=None,
 INSITU_EXTRA_ROUNDS = 2
 # The in-situ target in one process: this many callback segments of this many steps, each
 # between two bare ones (bench.insitu.alternate), and as many with pair/local in a second
-# thread (LammpsRun(overlap=True)), with the frames alone and with the analysis in one
-# thread between them.
+# thread (LammpsRun(overlap=True)), with the frames alone and with the network in a second
+# thread (InSituTrajectory(threads=2)) between them.
 INSITU_SEGMENTS, INSITU_SEGMENT_STEPS = 5, 500
 
 
@@ -483,7 +483,7 @@ def bench_lammps(n, steps, everies, repeat, mpi_every, strain_steps, strain_dump
     res["insitu_alternating"] = child(
         [PY, "-m", "dem_strain.bench.insitu", "--restart", str(restart), "--steps",
          str(INSITU_SEGMENT_STEPS), "--every", str(e), "--alternate", str(INSITU_SEGMENTS),
-         "--overlap-too", "--extract-too", "--one-thread-too"])
+         "--overlap-too", "--extract-too", "--two-threads-too"])
     # MPI
     mpi = {"available": shutil.which("mpiexec", path=str(BIN)) is not None}
     try:

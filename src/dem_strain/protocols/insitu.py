@@ -26,14 +26,16 @@ class InSituTrajectory:
     ``rank``: only rank 0 analyses (every rank gets the callback under MPI; in the worker
     mode only rank 0's worker sees frames). ``threads``: 2 builds each frame's network in a
     second thread beside the increment and the stresses (``Trajectory(threads=2)``: the
-    same results); None (default) decides on the first frame: 2 in a serial LAMMPS process
-    that may use two cores or more (the second core waits for LAMMPS while the callback
-    runs), else 1 (MPI ranks keep their cores busy, and the analysis worker runs beside
-    LAMMPS). ``analysis_s`` sums the time spent in the analysis. :meth:`on_frame` is the
-    hook for subclasses.
+    same results); None decides on the first frame: 2 in a serial LAMMPS process that may
+    use two cores or more (the second core waits for LAMMPS while the callback runs), else
+    1 (MPI ranks keep their cores busy, and the analysis worker runs beside LAMMPS). The
+    default is 1: on the 2-core VM this was measured on, the callback with the second
+    thread took a little less time but the run as a whole was no faster (docs/benchmarks.md).
+    ``analysis_s`` sums the time spent in the analysis. :meth:`on_frame` is the hook for
+    subclasses.
     """
 
-    def __init__(self, method: str = "fast", rank: int = 0, threads: int | None = None):
+    def __init__(self, method: str = "fast", rank: int = 0, threads: int | None = 1):
         self.trajectory = Trajectory(method, progress=False, threads=threads or 1)
         self.threads = threads
         self.rank = rank
