@@ -438,8 +438,9 @@ class Trajectory:
     calling thread computes the increment and the stresses, which do not need it (the
     compiled kernels let go of the GIL): the same results to the bit and the same errors in
     the same order (network, increment, stresses), in about the network's time instead of
-    the sum (a LAMMPS callback, where the second core waits for LAMMPS anyway:
-    :class:`~dem_strain.protocols.insitu.InSituTrajectory`).
+    the sum. Measured on a 2-core VM: shorter on LAMMPS frames replayed outside LAMMPS, no
+    faster inside a LAMMPS callback (:class:`~dem_strain.protocols.insitu.InSituTrajectory`
+    keeps one thread by default).
 
     A Trajectory pickles (with picklable callbacks, or none): what the next increment needs
     is the previous frame's network, so it can live in a worker process and go on there.
@@ -479,10 +480,12 @@ class Trajectory:
         previous = self.previous
         network = _helper().submit(ContactNetwork(self.method).compute, snapshot, previous)
         increment = measured = failed = None
+        # an error here is raised after the network's own, if any; an interrupt at once
+        # (the network the helper thread then finishes is dropped)
         try:
             increment = Increment(previous, self.wall_kinematics).compute(snapshot)
             measured = self.measure(snapshot)
-        except BaseException as err:  # raised after the network's own error, if any
+        except Exception as err:
             failed = err
         net = network.result()
         if failed is not None:
