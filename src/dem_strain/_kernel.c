@@ -711,6 +711,11 @@ shifts_round_face(int64_t r, int64_t k, const int32_t *nxt, const int32_t *es32,
 #undef ES
 }
 
+/* Faces beyond which the walk's passes (2) and (3) (and the walk from known labels) prefetch the face sums they read (40
+ * bytes a face: about 1.3 MB, an L2 cache), and how many half-edges ahead. */
+#define FACES_IN_CACHE 32768
+#define FACES_AHEAD 64
+
 /* Pass (1) of walk_impl from known labels: those the walk gave for the same next (a
  * rotation system kept from the frame before, with the same edges): face, size and the
  * root positions per face, then the faces with an edge crossing the cell walked again for
@@ -738,8 +743,16 @@ static int known_labels(const int32_t *etail, const int32_t *ehead, const int32_
         size[f] = 0;
         root[f] = -1;
     }
+    const int far = nf > FACES_IN_CACHE;
     for (Py_ssize_t h = n - 1; h >= 0; h--) {
         const int32_t f = known[h];
+        if (far && h >= FACES_AHEAD) { /* the faces' counts and roots, as (2) does its sums */
+            const uint32_t ahead = (uint32_t)known[h - FACES_AHEAD];
+            if (ahead < (uint32_t)nf) {
+                __builtin_prefetch(&size[ahead], 1);
+                __builtin_prefetch(&root[ahead], 1);
+            }
+        }
         if ((uint32_t)f >= (uint32_t)nf) {
             bad = 1;
             break;
@@ -788,6 +801,97 @@ typedef struct {
     double rx, ry, a, mx, my;
 } FaceSum;
 
+/* Pass (2) of walk_impl: each face's twice area and first moment, by half-edge, relative to
+ * its root (shifted: the half-edges in another image than their root, in half-edge order),
+ * and per edge x_2e - x_2e+1 + l in hout for pass (3). 0, or 2 (a vertex out of range). */
+static inline __attribute__((always_inline)) int
+face_sums(const int32_t *etail, const int32_t *ehead, const double *vec, const double *pos,
+          const double *H, Py_ssize_t n, Py_ssize_t nv, const int32_t *face, FaceSum *sums,
+          const Shifted *shifted, Py_ssize_t n_shifted, double *hout, const int far)
+{
+    const double h00 = H[0], h01 = H[1], h10 = H[2], h11 = H[3];
+    Py_ssize_t next_shifted = 0;
+    for (Py_ssize_t h = 0; h < n; h++) {
+        const int64_t e = h >> 1, odd = h & 1, f = face[h];
+        if (far && h + FACES_AHEAD < n)
+            __builtin_prefetch(&sums[face[h + FACES_AHEAD]], 1);
+        const int64_t t = odd ? ehead[e] : etail[e];
+        if ((uint64_t)t >= (uint64_t)nv)
+            return 2;
+        FaceSum *s = &sums[f];
+        double x = pos[2 * t] - s->rx, y = pos[2 * t + 1] - s->ry;
+        if (next_shifted < n_shifted && shifted[next_shifted].he == h) {
+            const double mx = (double)shifted[next_shifted].mx;
+            const double my = (double)shifted[next_shifted].my;
+            x += mx * h00 + my * h01;
+            y += mx * h10 + my * h11;
+            next_shifted++;
+        }
+        const double sign = odd ? -1.0 : 1.0;
+        const double lx = sign * vec[2 * e], ly = sign * vec[2 * e + 1];
+        const double cross = x * ly - y * lx;
+        s->a += cross;
+        s->mx += (2 * x + lx) * cross;
+        s->my += (2 * y + ly) * cross;
+        /* for (3): per edge, its tails' places in their faces' frames, x_2e - x_2e+1 + l
+         * (here lx = -l for the odd half-edge), in hout, by edge: (3) then reads no
+         * positions */
+        if (odd) {
+            hout[2 * e] = (hout[2 * e] - x) - lx;
+            hout[2 * e + 1] = (hout[2 * e + 1] - y) - ly;
+        } else {
+            hout[2 * e] = x;
+            hout[2 * e + 1] = y;
+        }
+    }
+    return 0;
+}
+
+/* Pass (3) of walk_impl: the polygon vectors h = -e g (20), by edge, into hout. */
+static inline __attribute__((always_inline)) void
+polygon_vectors(const int32_t *etail, const int32_t *ehead, const double *vec,
+                const double *pos, Py_ssize_t ne, const int32_t *face, const FaceSum *sums,
+                double *hout, const int far)
+{
+    /* (3) the polygon vectors, by edge: each side's vector from its tail to its face's
+     * centroid (the outer face's: to the edge's midpoint), the right one + l; g = right -
+     * left, h = -e g (20). With x_s the tail of side s in its face's frame and c_s that
+     * face's centroid there, g = (c_1 - x_1 + l) - (c_0 - x_0) = (c_1 - c_0) + (x_0 - x_1
+     * + l), the last term from (2): only the two faces are read. An edge of the outer face
+     * (only in a bounded network, which has no image shifts) takes its tails again, as (2)
+     * did. */
+    for (Py_ssize_t e = 0; e < ne; e++) {
+        if (far && e + FACES_AHEAD / 2 < ne) {
+            __builtin_prefetch(&sums[face[2 * e + FACES_AHEAD]]);
+            __builtin_prefetch(&sums[face[2 * e + FACES_AHEAD + 1]]);
+        }
+        const FaceSum *s0 = &sums[face[2 * e]], *s1 = &sums[face[2 * e + 1]];
+        double gx, gy;
+        if (s0->a > 0.0 && s1->a > 0.0) {
+            gx = (s1->mx - s0->mx) + hout[2 * e];
+            gy = (s1->my - s0->my) + hout[2 * e + 1];
+        } else {
+            const double lx = vec[2 * e], ly = vec[2 * e + 1];
+            double side[2][2];
+            for (int odd = 0; odd < 2; odd++) {
+                const FaceSum *sf = odd ? s1 : s0;
+                const int64_t t = odd ? ehead[e] : etail[e];
+                if (sf->a <= 0.0) {
+                    side[odd][0] = 0.5 * (odd ? -lx : lx);
+                    side[odd][1] = 0.5 * (odd ? -ly : ly);
+                } else { /* no image shifts (a periodic cell's error is raised later) */
+                    side[odd][0] = sf->mx - (pos[2 * t] - sf->rx);
+                    side[odd][1] = sf->my - (pos[2 * t + 1] - sf->ry);
+                }
+            }
+            gx = (side[1][0] + lx) - side[0][0];
+            gy = (side[1][1] + ly) - side[0][1];
+        }
+        hout[2 * e] = -gy;
+        hout[2 * e + 1] = gx;
+    }
+}
+
 /* The walk of walk_faces (below), for int32 (shift32) or int64 image shifts: 0, or what
  * went wrong (1 next is not a permutation, 2 a vertex out of range, 3 next out of range, 4
  * out of memory). */
@@ -802,7 +906,6 @@ walk_impl(const int32_t *etail, const int32_t *ehead, const double *vec, const i
     const Py_ssize_t ne = n / 2;
     Py_ssize_t nf = 0, wraps = 0;
     int bad = 0;
-    const double h00 = H[0], h01 = H[1], h10 = H[2], h11 = H[3];
     uint64_t *crossing = NULL;   /* bit e: edge e has a non-zero image shift */
     Shifted *shifted = NULL;     /* half-edges with m != 0 */
     Py_ssize_t n_shifted = 0, cap_shifted = 0;
@@ -877,41 +980,13 @@ walk_impl(const int32_t *etail, const int32_t *ehead, const double *vec, const i
     }
     for (Py_ssize_t f = 0; f < nf; f++)
         sums[f] = (FaceSum){cen[2 * f], cen[2 * f + 1], 0.0, 0.0, 0.0};
-    /* (2) the sums, by half-edge */
-    Py_ssize_t next_shifted = 0;
-    for (Py_ssize_t h = 0; h < n; h++) {
-        const int64_t e = h >> 1, odd = h & 1, f = face[h];
-        const int64_t t = odd ? ehead[e] : etail[e];
-        if ((uint64_t)t >= (uint64_t)nv) {
-            bad = 2;
-            break;
-        }
-        FaceSum *s = &sums[f];
-        double x = pos[2 * t] - s->rx, y = pos[2 * t + 1] - s->ry;
-        if (next_shifted < n_shifted && shifted[next_shifted].he == h) {
-            const double mx = (double)shifted[next_shifted].mx;
-            const double my = (double)shifted[next_shifted].my;
-            x += mx * h00 + my * h01;
-            y += mx * h10 + my * h11;
-            next_shifted++;
-        }
-        const double sign = odd ? -1.0 : 1.0;
-        const double lx = sign * vec[2 * e], ly = sign * vec[2 * e + 1];
-        const double cross = x * ly - y * lx;
-        s->a += cross;
-        s->mx += (2 * x + lx) * cross;
-        s->my += (2 * y + ly) * cross;
-        /* for (3): per edge, its tails' places in their faces' frames, x_2e - x_2e+1 + l
-         * (here lx = -l for the odd half-edge), in hout, by edge: (3) then reads no
-         * positions */
-        if (odd) {
-            hout[2 * e] = (hout[2 * e] - x) - lx;
-            hout[2 * e + 1] = (hout[2 * e + 1] - y) - ly;
-        } else {
-            hout[2 * e] = x;
-            hout[2 * e + 1] = y;
-        }
-    }
+    /* (2) the sums, by half-edge; (3) the polygon vectors, by edge. Their reads of the
+     * face sums are the walk's random accesses: prefetched ahead where the sums do not fit
+     * a cache (each pass compiled twice, with and without, for small networks). */
+    if (nf > FACES_IN_CACHE)
+        bad = face_sums(etail, ehead, vec, pos, H, n, nv, face, sums, shifted, n_shifted, hout, 1);
+    else
+        bad = face_sums(etail, ehead, vec, pos, H, n, nv, face, sums, shifted, n_shifted, hout, 0);
     if (bad) {
         free(shifted);
         free(sums);
@@ -926,39 +1001,10 @@ walk_impl(const int32_t *etail, const int32_t *ehead, const double *vec, const i
         sums[f].mx = sums[f].mx / denom;
         sums[f].my = sums[f].my / denom;
     }
-    /* (3) the polygon vectors, by edge: each side's vector from its tail to its face's
-     * centroid (the outer face's: to the edge's midpoint), the right one + l; g = right -
-     * left, h = -e g (20). With x_s the tail of side s in its face's frame and c_s that
-     * face's centroid there, g = (c_1 - x_1 + l) - (c_0 - x_0) = (c_1 - c_0) + (x_0 - x_1
-     * + l), the last term from (2): only the two faces are read. An edge of the outer face
-     * (only in a bounded network, which has no image shifts) takes its tails again, as (2)
-     * did. */
-    for (Py_ssize_t e = 0; e < ne; e++) {
-        const FaceSum *s0 = &sums[face[2 * e]], *s1 = &sums[face[2 * e + 1]];
-        double gx, gy;
-        if (s0->a > 0.0 && s1->a > 0.0) {
-            gx = (s1->mx - s0->mx) + hout[2 * e];
-            gy = (s1->my - s0->my) + hout[2 * e + 1];
-        } else {
-            const double lx = vec[2 * e], ly = vec[2 * e + 1];
-            double side[2][2];
-            for (int odd = 0; odd < 2; odd++) {
-                const FaceSum *sf = odd ? s1 : s0;
-                const int64_t t = odd ? ehead[e] : etail[e];
-                if (sf->a <= 0.0) {
-                    side[odd][0] = 0.5 * (odd ? -lx : lx);
-                    side[odd][1] = 0.5 * (odd ? -ly : ly);
-                } else { /* no image shifts (a periodic cell's error is raised later) */
-                    side[odd][0] = sf->mx - (pos[2 * t] - sf->rx);
-                    side[odd][1] = sf->my - (pos[2 * t + 1] - sf->ry);
-                }
-            }
-            gx = (side[1][0] + lx) - side[0][0];
-            gy = (side[1][1] + ly) - side[0][1];
-        }
-        hout[2 * e] = -gy;
-        hout[2 * e + 1] = gx;
-    }
+    if (nf > FACES_IN_CACHE)
+        polygon_vectors(etail, ehead, vec, pos, ne, face, sums, hout, 1);
+    else
+        polygon_vectors(etail, ehead, vec, pos, ne, face, sums, hout, 0);
     /* centroids: x_root + (centroid - x_root) */
     for (Py_ssize_t f = 0; f < nf; f++) {
         cen[2 * f] = sums[f].mx + sums[f].rx;
