@@ -158,6 +158,12 @@ def test_report_marks_targets_and_writes_figures(tmp_path):
     assert f"| {BIG} | 0.45 s" in text
     assert "analyze / pandas **1.25x**" in text and "files.png" in figs
     assert "not installed" in text and "Growth law" in text
+    # the frames each median is of, as many as the task ran
+    big = next(row for row in r["scale"]["lattice"] if row["n_particles"] == 1000000)
+    big["frames"] = 9
+    names = [t["target"] for t in report._targets(r)]
+    assert BIG.replace("2 and 4 of 5", "2, 4, 6 and 8 of 9") in names
+    assert any(n.endswith("median of frames 3, 5, 7 and 9)") for n in names)
 
 
 def test_bench_cli_report_only(tmp_path, capsys):

@@ -69,8 +69,13 @@ def _targets(r: dict) -> list[dict]:
                       f"{first['cpu_s']:.2f} s, {first['frame_sys_s']:.2f} s of it system "
                       f"({first['frame_minor_faults']:.0f} page faults)" if first else "")
         reuse = big.get("reuse")
-        scratch_frames = (" (median of frames 2 and 4 of 5)" if reuse else
-                          f" (median of frames 2-{big['frames']})" if first else "")
+        nfr = int(big.get("frames", 5))
+        def listed(ks):  # 2 and 4; 2, 4, 6 and 8
+            ks = [str(k + 1) for k in ks]
+            return " and ".join(ks) if len(ks) < 3 else ", ".join(ks[:-1]) + " and " + ks[-1]
+        scratch_list, reuse_list = listed(range(1, nfr, 2)), listed(range(2, nfr, 2))
+        scratch_frames = (f" (median of frames {scratch_list} of {nfr})" if reuse else
+                          f" (median of frames 2-{nfr})" if first else "")
         add("10^6 disks from memory, one core: CPU time per frame of a trajectory whose "
             "contacts changed since the frame before (the network from scratch)"
             + scratch_frames, big["cpu_s"], 0.5,
@@ -81,7 +86,7 @@ def _targets(r: dict) -> list[dict]:
             rp = reuse["parts_cpu_s"]
             add("the same, the contacts of the frame before (a slow deformation, frames a "
                 "few steps apart: its pruning and rotation system reused, "
-                "`ContactNetwork.compute(like=)`; median of frames 3 and 5)",
+                f"`ContactNetwork.compute(like=)`; median of frames {reuse_list})",
                 reuse["cpu_s"], 0.5, "<=", " s",
                 f"wall {reuse['wall_s']:.2f} s; "
                 + ", ".join(f"{k} {v:.2f} s" for k, v in rp.items()))

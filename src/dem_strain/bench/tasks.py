@@ -322,7 +322,9 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=int, default=0)
     p.add_argument("--cutoff", type=float, default=1.5)
     p.add_argument("--sample", type=int, default=8)
-    p.add_argument("--frames", type=int, default=5,
+    # 9: four frames from scratch and four reusing the frame before after the first, so
+    # that each median is of four (the host's slow moments last a frame or two)
+    p.add_argument("--frames", type=int, default=9,
                    help="snapshot: frames analysed (the first, then the steady ones)")
     a = p.parse_args(argv)
     print(strict_json(TASKS[a.task](a), indent=None), end="")
