@@ -711,8 +711,10 @@ shifts_round_face(int64_t r, int64_t k, const int32_t *nxt, const int32_t *es32,
 #undef ES
 }
 
-/* Faces beyond which the walk's passes (2) and (3) (and the walk from known labels) prefetch the face sums they read (40
- * bytes a face: about 1.3 MB, an L2 cache), and how many half-edges ahead. */
+/* Faces beyond which the walk's passes (2) and (3) prefetch the face sums they read (40
+ * bytes a face: 1.3 MB, more than a core's L2 cache here), and the walk from known labels
+ * the faces' counts and roots; and how many half-edges ahead. Below it the passes run
+ * without (each is compiled both ways): the prefetches cost more than they save there. */
 #define FACES_IN_CACHE 32768
 #define FACES_AHEAD 64
 
