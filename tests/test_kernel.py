@@ -315,20 +315,72 @@ def test_the_extension_was_built():
     assert kernel.available()
 
 
+class _Rows:
+    """What graph.prune reads of a snapshot: rows of contacts and wall contacts."""
+
+    def __init__(self, n, i1, i2, walls):
+        self.n_particles, self._rows, self._walls = n, (i1, i2), walls
+
+    def contact_indices(self):
+        return self._rows
+
+    def wall_indices(self):
+        return self._walls
+
+
+def _ring(first, k):
+    return np.arange(first, first + k), np.roll(np.arange(first, first + k), -1)
+
+
 @needs_kernel
-def test_union_find_labels_components_like_scipy():
-    from dem_strain.network.graph import _components
-    rng = np.random.default_rng(7)
-    n = 300
-    i1, i2 = rng.integers(0, n, 250), rng.integers(0, n, 250)  # many small components
-    alive = rng.random(250) < 0.8
-    walls = rng.integers(0, n, 6)
-    wall_alive = np.array([True, True, False, True, False, True])
-    got = _components(i1, i2, alive, walls, wall_alive, n)
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("with_walls", [True, False])
+def test_floating_clusters_of_all_contacts_are_those_of_the_two_core(seed, with_walls):
+    """prune_contacts joins the ends of every contact (and every wall contact to the walls'
+    node) as it counts them, before the peeling: on sparse random multigraphs (many small
+    components, trees and chains to peel, a chain that joins two rings) and rings of equal
+    size, the same particles float as when numpy's passes peel first and scipy labels the
+    2-core's components."""
+    from dem_strain.network.graph import prune
+    rng = np.random.default_rng(seed)
+    n = 400
+    rings = [_ring(5 * j, 5) for j in range(4)] + [_ring(30, 9)]      # ties of size
+    path = np.arange(40, 60)                                          # ring 0 .. ring 4
+    i1 = np.concatenate([r[0] for r in rings] + [path, rng.integers(100, n, 200)])
+    i2 = np.concatenate([r[1] for r in rings] + [np.r_[0, path[:-1]],
+                                                 rng.integers(100, n, 200)])
+    i1, i2 = np.r_[i1, 30], np.r_[i2, 59]
+    walls = rng.integers(100, n, 6) if with_walls else np.zeros(0, np.int64)
+    snap = _Rows(n, i1.astype(np.int64), i2.astype(np.int64), walls.astype(np.int64))
+    for floating in (True, False):
+        got = prune(snap, floating)
+        with kernel.disabled():
+            want = prune(snap, floating)
+        assert np.array_equal(got.kept, want.kept)
+        assert (got.n_rattlers, got.n_dangling, got.n_floating) == (
+            want.n_rattlers, want.n_dangling, want.n_floating)
+        if floating:
+            assert want.n_floating >= 15 and want.n_dangling > 20
+
+
+@needs_kernel
+def test_the_main_cluster_of_a_tie_is_the_one_with_the_smallest_alive_particle():
+    """Two rings of 5 (particles 5-9 and 10-14), a tree of particles 0-4 hanging off the
+    second: union-find over all the contacts roots the second ring's component at the dead
+    particle 0, but the main one of a tie is the first in order of its smallest alive
+    particle (graph.prune's numpy path: the 2-core's components numbered by smallest
+    node), so the first ring stays and the second floats."""
+    from dem_strain.network.graph import prune
+    a, b = _ring(5, 5), _ring(10, 5)
+    i1 = np.r_[a[0], b[0], 0, 1, 2, 3, 4].astype(np.int64)
+    i2 = np.r_[a[1], b[1], 1, 2, 3, 4, 10].astype(np.int64)
+    snap = _Rows(15, i1, i2, np.zeros(0, np.int64))
+    got = prune(snap)
     with kernel.disabled():
-        want = _components(i1, i2, alive, walls, wall_alive, n)
-    assert len(np.unique(want)) > 50
-    assert np.array_equal(got, want)
+        want = prune(snap)
+    assert np.array_equal(got.kept, want.kept)
+    assert np.flatnonzero(got.kept).tolist() == list(range(5, 10))
+    assert (got.n_rattlers, got.n_dangling, got.n_floating) == (0, 5, 5)
 
 
 @needs_kernel
@@ -446,15 +498,11 @@ def test_image_shifts_round_half_to_even_like_numpy():
 
 
 @needs_kernel
-@pytest.mark.parametrize("fused", [True, False])
-def test_pruning_by_the_kernel_equals_the_numpy_passes(fused, monkeypatch):
+def test_pruning_by_the_kernel_equals_the_numpy_passes():
     """Rattlers and dangling chains (wall contacts count towards the degree): the kernel's
-    queue of leaves (its one call, ``fused``, and two_core, the one above _FUSED_PRUNE_ROWS
-    contacts) against numpy's passes, on a walled assembly made sparse."""
-    from dem_strain.network import graph
+    queue of leaves (prune_contacts) against numpy's passes, on a walled assembly made
+    sparse."""
     from dem_strain.network.graph import prune
-    if not fused:
-        monkeypatch.setattr(graph, "_FUSED_PRUNE_ROWS", 0)
     snap = walled_lattice(9, jitter=0.1, seed=3)
     c, w = snap.contacts, snap.wall_contacts
     rng = np.random.default_rng(11)
@@ -477,10 +525,11 @@ def test_pruning_by_the_kernel_equals_the_numpy_passes(fused, monkeypatch):
 
 @needs_kernel
 @pytest.mark.parametrize("seed", range(4))
-def test_two_core_on_multigraphs_equals_the_numpy_passes(seed):
-    """two_core peels leaves by the XOR of their live contacts: on random sparse multigraphs
-    (repeated contacts, self-contacts, wall contacts, chains and trees to peel) the same
-    particles, contacts and wall contacts survive as under numpy's passes."""
+def test_peeling_on_multigraphs_equals_the_numpy_passes(seed):
+    """prune_contacts peels leaves by the XOR of their live contacts: on random sparse
+    multigraphs (repeated contacts, self-contacts, wall contacts, chains and trees to peel)
+    the same particles and contacts survive as under numpy's passes, and every particle
+    peeled is counted once as dangling."""
     rng = np.random.default_rng(seed)
     n, m = 300, 330
     i1, i2 = rng.integers(0, n, m), rng.integers(0, n, m)
@@ -490,8 +539,8 @@ def test_two_core_on_multigraphs_equals_the_numpy_passes(seed):
     i1, i2 = np.r_[i1, chain], np.r_[i2, chain + 1]
     walls = rng.integers(0, n, 25)
     alive, edge_alive = np.empty(n, bool), np.empty(len(i1), bool)
-    wall_alive = np.empty(len(walls), bool)
-    rattlers = compiled.two_core(i1, i2, walls, alive, edge_alive, wall_alive)
+    rattlers, dangling, floating = compiled.prune_contacts(i1, i2, walls, False, alive,
+                                                           edge_alive)
     degree = np.bincount(i1, minlength=n) + np.bincount(i2, minlength=n) + \
         np.bincount(walls, minlength=n)
     want = degree > 0
@@ -507,22 +556,17 @@ def test_two_core_on_multigraphs_equals_the_numpy_passes(seed):
     assert 0 < np.count_nonzero(want) < n - rattlers
     assert np.array_equal(alive, want)
     assert np.array_equal(edge_alive, want[i1] & want[i2])
-    assert np.array_equal(wall_alive, want[walls])
+    assert dangling == n - rattlers - int(np.count_nonzero(want)) and floating == 0
 
 
 @needs_kernel
-@pytest.mark.parametrize("fused", [True, False])
 @pytest.mark.parametrize("seed", [1, 2, 3])
-def test_pruning_with_floating_clusters_by_the_kernel_equals_numpy_and_scipy(seed, fused,
-                                                                            monkeypatch):
+def test_pruning_with_floating_clusters_by_the_kernel_equals_numpy_and_scipy(seed):
     """Periodic and free assemblies cut into pieces (floating clusters, ties of size among
-    them), with and without the floating search: the kernel's one call (``fused``, below
-    _FUSED_PRUNE_ROWS contacts) and its separate kernels (above) against numpy's passes and
-    scipy's connected components."""
-    from dem_strain.network import graph
+    them), with and without the floating search: the kernel's one call (prune_contacts:
+    union-find over all the contacts, in the pass that counts them) against numpy's passes
+    and scipy's connected components of the 2-core."""
     from dem_strain.network.graph import prune
-    if not fused:
-        monkeypatch.setattr(graph, "_FUSED_PRUNE_ROWS", 0)
     for snap in (disordered_lattice(400, seed=seed, removed=0.1),
                  random_planar_network(300, seed=seed)):
         c = snap.contacts
@@ -646,16 +690,14 @@ def test_kernels_refuse_indices_out_of_range():
                                   np.empty(0), 1e-2, 1e-9)
     with pytest.raises(ValueError, match="id out of range"):
         compiled.id_table(np.array([5, 2, 6]), 3, np.empty(5, np.int64))
-    with pytest.raises(ValueError, match="node out of range"):
-        compiled.union_edges(np.arange(3, dtype=np.int32), i1, i2, b"")
     with pytest.raises(ValueError, match="vertex out of range"):
         compiled.edge_differences(pos, tail, bad_head, np.empty((3, 2)))
     with pytest.raises(ValueError, match="row out of range"):
         compiled.periodic_displacements(pos, i2, np.zeros(2), H, pos, i1, np.zeros(2), H, H,
                                         np.empty((m, 2)))
     with pytest.raises(ValueError, match="row out of range"):
-        compiled.two_core(i1, i2, np.zeros(0, np.int64), np.empty(3, bool), np.empty(m, bool),
-                          np.empty(0, bool))
+        compiled.prune_contacts(i1, i2, np.zeros(0, np.int64), True, np.empty(3, bool),
+                                np.empty(m, bool))
 
 
 @needs_kernel

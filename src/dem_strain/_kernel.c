@@ -16,10 +16,9 @@
  *                  shift (the caller's exact check decides a yes).
  *  same_bytes      whether two buffers hold the same bytes (integer arrays compared).
  *  find            the first occurrence of a marker (the next frame's 'ITEM:').
- *  two_core        the pruning of rattlers and dangling chains (a queue of leaves).
+ *  prune_contacts  graph.prune in one call: rattlers, dangling chains (a queue of
+ *                  leaves) and floating clusters (union-find, in the same pass).
  *  network_edges   the contacts between kept particles as the network's edges, one pass.
- *  union_edges, component_labels  connected components (union-find), labelled like
- *                  scipy's connected_components.
  *  id_table, rows_of_ids, contact_geometry  Snapshot.validated's id lookups and contact
  *                  image shifts in one pass each.
  *  contact_sums, edge_sums  the sums of the stress (8), (4), the orientation statistics,
@@ -664,10 +663,38 @@ typedef struct {
     int64_t he, mx, my;
 } Shifted;
 
-static int shifted_cmp(const void *a, const void *b)
+/* The shifted half-edges (each once), listed face by face, into half-edge order without a
+ * sort: each one's place is the number of them before it, counted on a bitmap of the n
+ * half-edges (a word's popcount, prefixed). 0, or 4 out of memory. */
+static int order_shifted(Shifted *shifted, Py_ssize_t n_shifted, Py_ssize_t n)
 {
-    int64_t x = ((const Shifted *)a)->he, y = ((const Shifted *)b)->he;
-    return (x > y) - (x < y);
+    if (n_shifted < 2)
+        return 0;
+    const Py_ssize_t words = n / 64 + 1;
+    uint64_t *bits = scratch(sizeof(uint64_t) * (size_t)words, 1);
+    Py_ssize_t *before = scratch(sizeof(Py_ssize_t) * (size_t)words, 0);
+    Shifted *ordered = scratch(sizeof(Shifted) * (size_t)n_shifted, 0);
+    int bad = !bits || !before || !ordered ? 4 : 0;
+    for (Py_ssize_t i = 0; i < n_shifted && !bad; i++) {
+        const int64_t h = shifted[i].he;
+        bits[h >> 6] |= UINT64_C(1) << (h & 63);
+    }
+    Py_ssize_t count = 0;
+    for (Py_ssize_t w = 0; w < words && !bad; w++) {
+        before[w] = count;
+        count += __builtin_popcountll(bits[w]);
+    }
+    for (Py_ssize_t i = 0; i < n_shifted && !bad; i++) {
+        const int64_t h = shifted[i].he;
+        const uint64_t below = bits[h >> 6] & ((UINT64_C(1) << (h & 63)) - 1);
+        ordered[before[h >> 6] + __builtin_popcountll(below)] = shifted[i];
+    }
+    if (!bad)
+        memcpy(shifted, ordered, sizeof(Shifted) * (size_t)n_shifted);
+    free(bits);
+    free(before);
+    free(ordered);
+    return bad;
 }
 
 /* Round the face of root r (k half-edges) again: each half-edge whose tail is in another
@@ -970,9 +997,11 @@ walk_impl(const int32_t *etail, const int32_t *ehead, const double *vec, const i
         return bad;
     }
     /* walks in root order list each face's half-edges in walk order: into half-edge order
-     * (few: the faces at the cell boundary) */
-    if (n_shifted > 1)
-        qsort(shifted, (size_t)n_shifted, sizeof(Shifted), shifted_cmp);
+     * (few: the faces at the cell boundary; each half-edge once, in its one face) */
+    if ((bad = order_shifted(shifted, n_shifted, n))) {
+        free(shifted);
+        return bad;
+    }
     /* per face, in one place (one cache line for the sums of (2) and the reads of (3)):
      * the root's position, then twice the area and the first moment */
     sums = scratch(sizeof(FaceSum) * (size_t)(nf + 1), 0);
@@ -1212,53 +1241,77 @@ done:
 /* pruning                                                                                */
 /* ------------------------------------------------------------------------------------ */
 
-/* two_core(i1 int64[m], i2 int64[m], wall_rows int64[w], alive out bool[n], edge_alive out
- * bool[m], wall_alive out bool[w]) -> the number of rattlers (degree 0): the particles left
- * when those of degree < 2 are removed over and over (wall contacts count; the wall is
- * never removed), i.e. the 2-core, which does not depend on the order of removal: the same
- * sets as graph.prune's passes. Rattlers are not alive either. A queue of leaves, peeled by
- * XOR: each particle keeps its number of live contacts and the XOR of their indices, so a
- * leaf's one live contact is that XOR (no incidence lists: one pass over the contacts). */
+/* Peeling by XOR: each particle keeps its number of live contacts and the XOR of their
+ * indices, so a leaf's one live contact is that XOR (no incidence lists). */
 typedef struct {
     int32_t contacts; /* live contacts (a self-contact counts twice, as both its ends) */
     int32_t walls;    /* live wall contacts */
     int64_t xor_of;   /* XOR of the live contacts' indices */
 } Peel;
 
-static PyObject *two_core(PyObject *self, PyObject *args)
+static inline int32_t uf_find(int32_t *parent, int32_t x)
 {
-    Py_buffer ab, bb, wb, lb, eb, fb;
-    if (!PyArg_ParseTuple(args, "y*y*y*w*w*w*", &ab, &bb, &wb, &lb, &eb, &fb))
+    while (parent[x] != x) {
+        parent[x] = parent[parent[x]]; /* path halving */
+        x = parent[x];
+    }
+    return x;
+}
+
+/* prune_contacts(i1 int64[m], i2 int64[m], wall_rows int64[w], floating, alive out
+ *                bool[n], edge_alive out bool[m]) -> (rattlers, dangling, floating)
+ *
+ * graph.prune in one call, the same sets. The 2-core (the particles left when those of
+ * degree < 2 are removed over and over, which does not depend on the order of removal):
+ * a queue of leaves, peeled by XOR (wall contacts count; the wall is never removed). With ``floating``, the connected components by union-find (int32
+ * roots, path halving) in the same pass over the contacts: of all the contacts and every
+ * wall contact joined to one node for the walls. Peeling leaves never cuts the 2-core (what
+ * it removes are trees hanging from one vertex of it, or from the walls), so the
+ * components of all the contacts, restricted to the 2-core, are the 2-core's own. The main
+ * one is the walls' when a wall contact is alive, else the one with the most alive
+ * particles, the first such in order of each component's smallest alive particle (numpy's
+ * argmax over labels numbered by smallest node, as graph.prune's); every other alive
+ * particle floats and is dropped. The edges' flags are those of the 2-core (graph.prune
+ * returns only the particles). */
+static PyObject *prune_contacts(PyObject *self, PyObject *args)
+{
+    Py_buffer ab, bb, wb, lb, eb;
+    int floating;
+    if (!PyArg_ParseTuple(args, "y*y*y*pw*w*", &ab, &bb, &wb, &floating, &lb, &eb))
         return NULL;
-    Py_buffer *all[] = {&ab, &bb, &wb, &lb, &eb, &fb};
+    Py_buffer *all[] = {&ab, &bb, &wb, &lb, &eb};
     PyObject *ret = NULL;
     Py_ssize_t m = ab.len / 8, nw = wb.len / 8, n = lb.len;
     Peel *peel = NULL;
-    int32_t *queue = NULL;
-    if (check_buffer(&bb, m, 8, "i2") || check_buffer(&eb, m, 1, "edge_alive") ||
-        check_buffer(&fb, nw, 1, "wall_alive"))
+    int32_t *queue = NULL, *parent = NULL, *count = NULL;
+    if (check_buffer(&bb, m, 8, "i2") || check_buffer(&eb, m, 1, "edge_alive"))
         goto done;
     if (2 * m + nw >= INT32_MAX || n >= INT32_MAX) {
-        PyErr_SetString(PyExc_OverflowError, "two_core: too many contacts for int32");
+        PyErr_SetString(PyExc_OverflowError, "prune_contacts: too many contacts for int32");
         goto done;
     }
     const int64_t *i1 = ab.buf, *i2 = bb.buf, *wr = wb.buf;
-    unsigned char *alive = lb.buf, *ealive = eb.buf, *walive = fb.buf;
+    unsigned char *alive = lb.buf, *ealive = eb.buf;
     for (Py_ssize_t k = 0; k < nw; k++) {
         if (wr[k] < 0 || wr[k] >= n) {
-            PyErr_SetString(PyExc_ValueError, "two_core: wall row out of range");
+            PyErr_SetString(PyExc_ValueError, "prune_contacts: wall row out of range");
             goto done;
         }
     }
     peel = scratch(sizeof(Peel) * (size_t)(n + 1), 1);
-    queue = scratch(sizeof(int32_t) * (size_t)(n + 1), 0);
-    if (!peel || !queue) {
+    queue = scratch(sizeof(int32_t) * (size_t)(n + 1), 0); /* later: each particle's root */
+    parent = floating ? scratch(sizeof(int32_t) * (size_t)(n + 2), 0) : NULL;
+    if (!peel || !queue || (floating && !parent)) {
         PyErr_NoMemory();
         goto done;
     }
-    Py_ssize_t rattlers = 0;
-    int out_of_range = 0;
+    Py_ssize_t n_rattlers = 0, n_dangling = 0, n_floating = 0;
+    int out_of_range = 0, oom = 0;
+    const int32_t wall_node = (int32_t)n;
     Py_BEGIN_ALLOW_THREADS
+    if (floating)
+        for (Py_ssize_t v = 0; v <= n; v++)
+            parent[v] = (int32_t)v;
     for (Py_ssize_t k = 0; k < m; k++) {
         const int64_t a = i1[k], b = i2[k];
         if ((uint64_t)a >= (uint64_t)n || (uint64_t)b >= (uint64_t)n) {
@@ -1270,14 +1323,29 @@ static PyObject *two_core(PyObject *self, PyObject *args)
         peel[b].contacts++;
         peel[b].xor_of ^= k;
         ealive[k] = 1;
+        if (floating) { /* roots are the smallest nodes */
+            const int32_t x = uf_find(parent, (int32_t)a), y = uf_find(parent, (int32_t)b);
+            if (x < y)
+                parent[y] = x;
+            else if (y < x)
+                parent[x] = y;
+        }
     }
-    for (Py_ssize_t k = 0; k < nw && !out_of_range; k++)
+    for (Py_ssize_t k = 0; k < nw && !out_of_range; k++) {
         peel[wr[k]].walls++;
+        if (floating) {
+            const int32_t x = uf_find(parent, (int32_t)wr[k]), y = uf_find(parent, wall_node);
+            if (x < y)
+                parent[y] = x;
+            else if (y < x)
+                parent[x] = y;
+        }
+    }
     Py_ssize_t head = 0, tail = 0;
     for (Py_ssize_t v = 0; v < n && !out_of_range; v++) {
         const int32_t deg = peel[v].contacts + peel[v].walls;
         alive[v] = deg > 0;
-        rattlers += deg == 0;
+        n_rattlers += deg == 0;
         if (deg == 1)
             queue[tail++] = (int32_t)v; /* removed once, when first a leaf */
     }
@@ -1299,17 +1367,61 @@ static PyObject *two_core(PyObject *self, PyObject *args)
         if (alive[w] && peel[w].contacts + peel[w].walls == 1) /* (from 1 to 0: queued) */
             queue[tail++] = (int32_t)w;
     }
-    for (Py_ssize_t k = 0; k < nw && !out_of_range; k++)
-        walive[k] = alive[wr[k]];
+    n_dangling = tail; /* each leaf queued once; rattlers never */
+    int any_alive = 0;
+    for (Py_ssize_t v = 0; v < n && !any_alive && !out_of_range; v++)
+        any_alive = alive[v];
+    if (floating && any_alive) {
+        int32_t *root = queue, main = -1;
+        int walls_alive = 0;
+        for (Py_ssize_t k = 0; k < nw && !walls_alive; k++)
+            walls_alive = alive[wr[k]];
+        for (Py_ssize_t v = 0; v < n; v++)
+            root[v] = alive[v] ? uf_find(parent, (int32_t)v) : -1;
+        if (walls_alive) {
+            main = uf_find(parent, wall_node);
+        } else if ((count = scratch(sizeof(int32_t) * (size_t)(n + 1), 1))) {
+            for (Py_ssize_t v = 0; v < n; v++)
+                if (root[v] >= 0)
+                    count[root[v]]++;
+            /* components met in order of their smallest alive particle; the first of the
+             * largest wins (each component's count read once, then cleared) */
+            int32_t best = 0;
+            for (Py_ssize_t v = 0; v < n; v++) {
+                const int32_t r = root[v];
+                if (r >= 0 && count[r]) {
+                    if (count[r] > best) {
+                        best = count[r];
+                        main = r;
+                    }
+                    count[r] = 0;
+                }
+            }
+        } else {
+            oom = 1;
+        }
+        for (Py_ssize_t v = 0; v < n && !oom; v++) {
+            if (root[v] >= 0 && root[v] != main) {
+                alive[v] = 0;
+                n_floating++;
+            }
+        }
+    }
     Py_END_ALLOW_THREADS
     if (out_of_range) {
-        PyErr_SetString(PyExc_ValueError, "two_core: row out of range");
+        PyErr_SetString(PyExc_ValueError, "prune_contacts: row out of range");
         goto done;
     }
-    ret = PyLong_FromSsize_t(rattlers);
+    if (oom) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    ret = Py_BuildValue("nnn", n_rattlers, n_dangling, n_floating);
 done:
     free(peel);
     free(queue);
+    free(parent);
+    free(count);
     for (size_t i = 0; i < sizeof all / sizeof all[0]; i++)
         PyBuffer_Release(all[i]);
     return ret;
@@ -1407,107 +1519,6 @@ static PyObject *network_edges(PyObject *self, PyObject *args)
 done:
     for (size_t i = 0; i < sizeof all / sizeof all[0]; i++)
         PyBuffer_Release(all[i]);
-    return ret;
-}
-
-/* ------------------------------------------------------------------------------------ */
-/* connected components                                                                   */
-/* ------------------------------------------------------------------------------------ */
-
-static inline int32_t uf_find(int32_t *parent, int32_t x)
-{
-    while (parent[x] != x) {
-        parent[x] = parent[parent[x]]; /* path halving */
-        x = parent[x];
-    }
-    return x;
-}
-
-/* union_edges(parent int32[n], a int64[m], b int64[m], alive bool[m] or empty): joins the
- * ends of every (alive) edge in the union-find forest ``parent`` (parent[v] = v for a fresh
- * one; int32: half the memory to chase). Each tree's root is its smallest node. */
-static PyObject *union_edges(PyObject *self, PyObject *args)
-{
-    Py_buffer pb, ab, bb, kb;
-    if (!PyArg_ParseTuple(args, "w*y*y*y*", &pb, &ab, &bb, &kb))
-        return NULL;
-    PyObject *ret = NULL;
-    Py_ssize_t n = pb.len / 4, m = ab.len / 8;
-    if (check_buffer(&bb, m, 8, "b") || (kb.len != 0 && check_buffer(&kb, m, 1, "alive")))
-        goto done;
-    if (n >= INT32_MAX) {
-        PyErr_SetString(PyExc_OverflowError, "union_edges: too many nodes for int32");
-        goto done;
-    }
-    int32_t *parent = pb.buf;
-    const int64_t *a = ab.buf, *b = bb.buf;
-    const unsigned char *alive = kb.len ? kb.buf : NULL;
-    for (Py_ssize_t v = 0; v < n; v++) {
-        if (parent[v] < 0 || parent[v] >= n) {
-            PyErr_SetString(PyExc_ValueError, "union_edges: parent out of range");
-            goto done;
-        }
-    }
-    int out_of_range = 0;
-    Py_BEGIN_ALLOW_THREADS
-    for (Py_ssize_t k = 0; k < m; k++) {
-        if ((uint64_t)a[k] >= (uint64_t)n || (uint64_t)b[k] >= (uint64_t)n) {
-            out_of_range = 1; /* checked on the way: no pass of its own */
-            break;
-        }
-        if (alive && !alive[k])
-            continue;
-        int32_t x = uf_find(parent, (int32_t)a[k]), y = uf_find(parent, (int32_t)b[k]);
-        if (x < y)
-            parent[y] = x;
-        else if (y < x)
-            parent[x] = y;
-    }
-    Py_END_ALLOW_THREADS
-    if (out_of_range) {
-        PyErr_SetString(PyExc_ValueError, "union_edges: node out of range");
-        goto done;
-    }
-    ret = Py_None;
-    Py_INCREF(ret);
-done:
-    PyBuffer_Release(&pb);
-    PyBuffer_Release(&ab);
-    PyBuffer_Release(&bb);
-    PyBuffer_Release(&kb);
-    return ret;
-}
-
-/* component_labels(parent int32[n], label out int32[n]) -> number of components: labels
- * numbered in order of each component's smallest node (as scipy's connected_components
- * numbers them). */
-static PyObject *component_labels(PyObject *self, PyObject *args)
-{
-    Py_buffer pb, lb;
-    if (!PyArg_ParseTuple(args, "w*w*", &pb, &lb))
-        return NULL;
-    PyObject *ret = NULL;
-    Py_ssize_t n = pb.len / 4;
-    if (check_buffer(&lb, n, 4, "label"))
-        goto done;
-    int32_t *parent = pb.buf, *label = lb.buf;
-    for (Py_ssize_t v = 0; v < n; v++) {
-        if (parent[v] < 0 || parent[v] > v) { /* roots are the smallest nodes */
-            PyErr_SetString(PyExc_ValueError, "component_labels: not a union_edges forest");
-            goto done;
-        }
-    }
-    int32_t count = 0;
-    Py_BEGIN_ALLOW_THREADS
-    for (Py_ssize_t v = 0; v < n; v++) {
-        int32_t r = uf_find(parent, (int32_t)v);
-        label[v] = r == v ? count++ : label[r]; /* r < v: labelled already */
-    }
-    Py_END_ALLOW_THREADS
-    ret = PyLong_FromLongLong(count);
-done:
-    PyBuffer_Release(&pb);
-    PyBuffer_Release(&lb);
     return ret;
 }
 
@@ -2136,12 +2147,12 @@ static PyMethodDef methods[] = {
     {"find", find, METH_VARARGS, "find(data, offset, marker) -> position or -1"},
     {"line_end", line_end, METH_VARARGS,
      "line_end(data, offset, n) -> (offset past the n-th newline or -1, newlines found)"},
-    {"union_edges", union_edges, METH_VARARGS, "union_edges(parent, a, b, alive)"},
     {"network_edges", network_edges, METH_VARARGS,
      "network_edges(i1, i2, vertex_of_row, pos, periodic, H, shift, tail, head, vec, eshift, "
      "contact) -> E"},
-    {"two_core", two_core, METH_VARARGS,
-     "two_core(i1, i2, wall_rows, alive, edge_alive, wall_alive) -> number of rattlers"},
+    {"prune_contacts", prune_contacts, METH_VARARGS,
+     "prune_contacts(i1, i2, wall_rows, floating, alive, edge_alive) -> (rattlers, "
+     "dangling, floating)"},
     {"id_table", id_table, METH_VARARGS, "id_table(ids, lo, table) -> unique"},
     {"contact_sums", contact_sums, METH_VARARGS,
      "contact_sums(force, l, l_sign, shift, H, out[20])"},
@@ -2155,8 +2166,6 @@ static PyMethodDef methods[] = {
     {"contact_geometry", contact_geometry, METH_VARARGS,
      "contact_geometry(pos, i1, i2, branch, periodic, H, Hinv, shift, l, tolerance, "
      "absolute) -> (number of bad branch vectors, first)"},
-    {"component_labels", component_labels, METH_VARARGS,
-     "component_labels(parent, label) -> number of components"},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_kernel",

@@ -11,7 +11,6 @@
  *  frame_forces    frame_contacts' forces and branch vectors for contacts already in its
  *                  order (the overlapped in-situ frame: pairs sorted before pair/local ran).
  *  max_overlap     the blow-up check's largest overlap / smaller radius.
- *  prune_contacts  graph.prune in one call: degrees, the 2-core, the floating clusters.
  *  frame_geometry  contact_geometry, max_overlap and the finiteness checks of a frame in one
  *                  pass.
  *  frame_contacts_geometry  frame_contacts and frame_geometry in one call, for atoms that
@@ -613,165 +612,6 @@ done:
     return ret;
 }
 
-/* union-find root with path halving (int64 nodes; roots are the smallest nodes) */
-static inline int64_t uf_find64(int64_t *parent, int64_t x)
-{
-    while (parent[x] != x) {
-        parent[x] = parent[parent[x]];
-        x = parent[x];
-    }
-    return x;
-}
-
-/* prune_contacts(i1 int64[m], i2 int64[m], wall_rows int64[w], floating, alive out
- *                bool[n], edge_alive out bool[m]) -> (rattlers, dangling, floating)
- *
- * graph.prune in one call, the same sets: degrees (contacts and wall contacts); the 2-core
- * (a queue of leaves, as two_core); then, with ``floating``, the connected components of
- * the alive contacts plus one node for all the walls (union-find, roots the smallest node,
- * as union_edges), the main one the walls' when a wall contact is alive, else the one with
- * the most alive particles (the first such, as numpy's argmax over labels numbered by
- * smallest node: the smallest root); every other alive particle floats and is dropped. The
- * edges' flags are those of the 2-core (graph.prune returns only the particles). */
-static PyObject *prune_contacts(PyObject *self, PyObject *args)
-{
-    Py_buffer ab, bb, wb, lb, eb;
-    int floating;
-    if (!PyArg_ParseTuple(args, "y*y*y*pw*w*", &ab, &bb, &wb, &floating, &lb, &eb))
-        return NULL;
-    Py_buffer *all[] = {&ab, &bb, &wb, &lb, &eb};
-    PyObject *ret = NULL;
-    Py_ssize_t m = ab.len / 8, nw = wb.len / 8, n = lb.len;
-    int64_t *start = NULL, *deg = NULL, *inc = NULL, *queue = NULL;
-    if (check_buffer(&bb, m, 8, "i2") || check_buffer(&eb, m, 1, "edge_alive"))
-        goto done;
-    const int64_t *i1 = ab.buf, *i2 = bb.buf, *wr = wb.buf;
-    unsigned char *alive = lb.buf, *ealive = eb.buf;
-    for (Py_ssize_t k = 0; k < m; k++) {
-        if (i1[k] < 0 || i1[k] >= n || i2[k] < 0 || i2[k] >= n) {
-            PyErr_SetString(PyExc_ValueError, "prune_contacts: row out of range");
-            goto done;
-        }
-    }
-    for (Py_ssize_t k = 0; k < nw; k++) {
-        if (wr[k] < 0 || wr[k] >= n) {
-            PyErr_SetString(PyExc_ValueError, "prune_contacts: wall row out of range");
-            goto done;
-        }
-    }
-    start = scratch(((size_t)n + 2) * sizeof(int64_t), 1);
-    deg = scratch(((size_t)n + 1) * sizeof(int64_t), 1);
-    inc = scratch(sizeof(int64_t) * (size_t)(2 * m + 1), 0);
-    queue = scratch(sizeof(int64_t) * (size_t)(n + 2), 0); /* later: the union-find forest */
-    if (!start || !deg || !inc || !queue) {
-        PyErr_NoMemory();
-        goto done;
-    }
-    Py_ssize_t n_rattlers = 0, n_dangling = 0, n_floating = 0;
-    Py_BEGIN_ALLOW_THREADS
-    for (Py_ssize_t k = 0; k < m; k++) {
-        start[i1[k] + 1]++;
-        start[i2[k] + 1]++;
-    }
-    for (Py_ssize_t v = 0; v < n; v++) {
-        deg[v] = start[v + 1];
-        start[v + 1] += start[v];
-    }
-    for (Py_ssize_t k = 0; k < nw; k++)
-        deg[wr[k]]++;
-    for (Py_ssize_t k = 0; k < m; k++) { /* incidence lists; start[v] becomes v's end */
-        inc[start[i1[k]]++] = k;
-        inc[start[i2[k]]++] = k;
-    }
-    Py_ssize_t head = 0, tail = 0;
-    for (Py_ssize_t v = 0; v < n; v++) {
-        alive[v] = deg[v] > 0;
-        n_rattlers += deg[v] == 0;
-        if (deg[v] == 1)
-            queue[tail++] = v; /* removed once, when first a leaf */
-    }
-    memset(ealive, 1, (size_t)m);
-    while (head < tail) {
-        int64_t v = queue[head++];
-        alive[v] = 0;
-        for (int64_t j = v ? start[v - 1] : 0; j < start[v]; j++) {
-            int64_t k = inc[j];
-            if (!ealive[k])
-                continue;
-            ealive[k] = 0;
-            int64_t w = i1[k] == v ? i2[k] : i1[k];
-            if (alive[w] && --deg[w] == 1) /* (from 1 to 0: queued already) */
-                queue[tail++] = w;
-        }
-    }
-    n_dangling = tail; /* each leaf queued once; rattlers never */
-    if (floating) {
-        int64_t *parent = queue, *count = deg; /* reused: n + 1 nodes, the walls node n */
-        const int64_t wall_node = n;
-        int walls_alive = 0;
-        for (Py_ssize_t v = 0; v <= n; v++)
-            parent[v] = v;
-        for (Py_ssize_t k = 0; k < m; k++) {
-            if (!ealive[k])
-                continue;
-            int64_t x = uf_find64(parent, i1[k]), y = uf_find64(parent, i2[k]);
-            if (x < y)
-                parent[y] = x;
-            else if (y < x)
-                parent[x] = y;
-        }
-        for (Py_ssize_t k = 0; k < nw; k++) {
-            if (!alive[wr[k]])
-                continue;
-            walls_alive = 1;
-            int64_t x = uf_find64(parent, wr[k]), y = uf_find64(parent, wall_node);
-            if (x < y)
-                parent[y] = x;
-            else if (y < x)
-                parent[x] = y;
-        }
-        int64_t main = -1;
-        int any_alive = 0;
-        for (Py_ssize_t v = 0; v < n && !any_alive; v++)
-            any_alive = alive[v];
-        if (any_alive) {
-            if (walls_alive) {
-                main = uf_find64(parent, wall_node);
-            } else {
-                for (Py_ssize_t v = 0; v <= n; v++)
-                    count[v] = 0;
-                for (Py_ssize_t v = 0; v < n; v++) {
-                    if (alive[v])
-                        count[uf_find64(parent, v)]++;
-                }
-                int64_t best = -1;
-                for (Py_ssize_t v = 0; v < n; v++) { /* roots in increasing order */
-                    if (count[v] > best) {
-                        best = count[v];
-                        main = v;
-                    }
-                }
-            }
-            for (Py_ssize_t v = 0; v < n; v++) {
-                if (alive[v] && uf_find64(parent, v) != main) {
-                    alive[v] = 0;
-                    n_floating++;
-                }
-            }
-        }
-    }
-    Py_END_ALLOW_THREADS
-    ret = Py_BuildValue("nnn", n_rattlers, n_dangling, n_floating);
-done:
-    free(start);
-    free(deg);
-    free(inc);
-    free(queue);
-    for (size_t i = 0; i < sizeof all / sizeof all[0]; i++)
-        PyBuffer_Release(all[i]);
-    return ret;
-}
-
 /* unwrap(x, y, ix, iy, H): x + H (ix, iy), as x += cell.shift(image) computes it
  * (snapshot._times: ix a + b iy; iy d, + c ix when c != 0). */
 static inline void unwrap(const double *H, double x, double y, int64_t ix, int64_t iy,
@@ -1038,9 +878,6 @@ done:
      "ids_out, x_out, radius_out, types_out, image_out) -> lo or None"},                    \
     {"max_overlap", max_overlap, METH_VARARGS,                                             \
      "max_overlap(radii, rows1, rows2, branch) -> largest overlap / smaller radius"},        \
-    {"prune_contacts", prune_contacts, METH_VARARGS,                                       \
-     "prune_contacts(i1, i2, wall_rows, floating, alive, edge_alive) -> (rattlers, "        \
-     "dangling, floating)"},                                                              \
     {"tilt_fit_sums", tilt_fit_sums, METH_VARARGS,                                         \
      "tilt_fit_sums(pos0, img0, H0, rows0, pos1, img1, H1, rows1) -> (sxx, sxy, syy, rx, "  \
      "ry)"},                                                                                \

@@ -14,9 +14,9 @@ compare them). The kernels and what they replace:
 * ``next_half_edges``, ``walk_faces``: the rotation system and the face walk of
   :mod:`dem_strain.network.fast` (one counting sort and one walk instead of an argsort and
   pointer jumping), the walk also giving the centroids and polygon vectors (20);
-* ``two_core``, ``union_edges``, ``component_labels``, ``network_edges``: the pruning of
-  :mod:`dem_strain.network.graph` (rattlers and dangling chains by a queue of leaves,
-  floating clusters by union-find instead of Euler's formula and a second walk) and the
+* ``prune_contacts``, ``network_edges``: the pruning of :mod:`dem_strain.network.graph`
+  in one call (rattlers and dangling chains by a queue of leaves, floating clusters by
+  union-find in the same pass, instead of Euler's formula and a second walk) and the
   network's edges;
 * ``id_table``, ``rows_of_ids``, ``contact_geometry``, ``has_duplicate_contacts``: the
   id lookups, contact image shifts and branch vectors, and the duplicate-contact check of

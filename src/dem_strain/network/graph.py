@@ -85,11 +85,6 @@ class NetworkGraph:
         return len(self.tail)
 
 
-# Below this many contacts prune() takes the kernel's one call (int64 incidence lists);
-# above, the separate kernels with their int32 buffers (memory at 10^6 disks).
-_FUSED_PRUNE_ROWS = 1 << 20
-
-
 def prune(snapshot: Snapshot, floating: bool = True) -> Pruning:
     """Drop rattlers, dangling chains (repeatedly) and floating clusters; count each.
 
@@ -102,9 +97,9 @@ def prune(snapshot: Snapshot, floating: bool = True) -> Pruning:
     i1, i2 = snapshot.contact_indices()
     wall_rows = snapshot.wall_indices()
     compiled = kernel.get()
-    if compiled is not None and len(i1) < _FUSED_PRUNE_ROWS:
-        # all of the below in one call (the same sets; ~20 numpy calls and three kernel
-        # calls less: at ~3x10^4 contacts, in situ, the calls cost more than the work)
+    if compiled is not None and max(n, 2 * len(i1) + len(wall_rows)) < 2 ** 31 - 1:
+        # all of the below in one call (the same sets): the 2-core by a queue of leaves,
+        # the floating clusters by union-find in the same pass over the contacts
         alive = np.empty(n, bool)
         n_rattlers, n_dangling, n_floating = compiled.prune_contacts(
             np.ascontiguousarray(i1, np.int64), np.ascontiguousarray(i2, np.int64),
@@ -112,28 +107,16 @@ def prune(snapshot: Snapshot, floating: bool = True) -> Pruning:
             np.empty(len(i1), bool))
         return Pruning(kept=alive, n_rattlers=n_rattlers, n_dangling=n_dangling,
                        n_floating=n_floating)
-    compiled = kernel.get()
-    if compiled is not None and 2 * len(i1) + len(wall_rows) < 2 ** 31 - 1:
-        # the 2-core does not depend on the order of removal: a queue of leaves instead
-        alive = np.empty(n, bool)
-        edge_alive = np.empty(len(i1), bool)
-        wall_alive = np.empty(len(wall_rows), bool)
-        n_rattlers = compiled.two_core(
-            np.ascontiguousarray(i1, np.int64), np.ascontiguousarray(i2, np.int64),
-            np.ascontiguousarray(wall_rows, np.int64), alive, edge_alive, wall_alive)
-        n_dangling = n - n_rattlers - int(np.count_nonzero(alive))
-    else:
-        compiled = None
-        degree = (np.bincount(i1, minlength=n) + np.bincount(i2, minlength=n)
-                  + np.bincount(wall_rows, minlength=n))
-        rattler = degree == 0
-        n_rattlers = int(rattler.sum())
-        alive = ~rattler
-        edge_alive = np.ones(len(i1), bool)
-        wall_alive = np.ones(len(wall_rows), bool)
+    degree = (np.bincount(i1, minlength=n) + np.bincount(i2, minlength=n)
+              + np.bincount(wall_rows, minlength=n))
+    rattler = degree == 0
+    n_rattlers = int(rattler.sum())
+    alive = ~rattler
+    edge_alive = np.ones(len(i1), bool)
+    wall_alive = np.ones(len(wall_rows), bool)
     # Each pass removes the current leaves; a chain of length L needs L passes. Degrees are
     # updated from the edges that die (few), not recounted.
-    while compiled is None:
+    while True:
         leaves = np.flatnonzero(alive & (degree < 2))
         if not len(leaves):
             break
@@ -146,8 +129,7 @@ def prune(snapshot: Snapshot, floating: bool = True) -> Pruning:
             dead_w = np.flatnonzero(wall_alive & ~alive[wall_rows])
             wall_alive[dead_w] = False
             np.subtract.at(degree, wall_rows[dead_w], 1)
-    if compiled is None:
-        n_dangling = int(np.count_nonzero(~rattler & ~alive))
+    n_dangling = int(np.count_nonzero(~rattler & ~alive))
 
     # Floating clusters: connected components other than the main one.
     in_floating = np.zeros(n, bool)
@@ -167,22 +149,9 @@ def prune(snapshot: Snapshot, floating: bool = True) -> Pruning:
 
 def _components(i1, i2, edge_alive, wall_rows, wall_alive, wall_node) -> np.ndarray:
     """Connected-component label of every row and of the wall node (``wall_node`` + 1
-    nodes), numbered in order of each component's smallest node: union-find in the kernel,
-    else scipy's connected components."""
+    nodes), numbered in order of each component's smallest node (scipy's connected
+    components; the kernel's prune_contacts finds them itself)."""
     n = wall_node + 1
-    compiled = kernel.get()
-    if compiled is not None and n < 2 ** 31 - 1:
-        parent = np.arange(n, dtype=np.int32)  # int32: half the memory to chase
-        compiled.union_edges(parent, np.ascontiguousarray(i1, np.int64),
-                             np.ascontiguousarray(i2, np.int64),
-                             np.ascontiguousarray(edge_alive, bool))
-        if len(wall_rows):
-            compiled.union_edges(parent, np.ascontiguousarray(wall_rows, np.int64),
-                                 np.full(len(wall_rows), wall_node, np.int64),
-                                 np.ascontiguousarray(wall_alive, bool))
-        label = np.empty(n, np.int32)
-        compiled.component_labels(parent, label)
-        return label
     from scipy.sparse.csgraph import connected_components  # ~0.2 s to import: on demand
     all_edges = edge_alive.all()
     rows = np.concatenate([i1 if all_edges else i1[edge_alive], wall_rows[wall_alive]])
