@@ -423,6 +423,29 @@ def test_bad_snapshots_get_the_same_error_with_and_without_the_kernel(snap):
 
 
 @needs_kernel
+@pytest.mark.parametrize("m", [1, 3, 257, 1031])
+def test_contact_sums_four_lanes_equal_two_lanes(m):
+    """contact_sums takes four contacts at a time where the machine has AVX2 (asked at run
+    time), else two: the same terms, summed in another order (to round-off), for any count
+    of contacts left over by the lanes and the blocks; the first eight sums (8), (4) and the
+    count are exact for integer-valued data."""
+    rng = np.random.default_rng(m)
+    f, l = rng.normal(size=(m, 2)), rng.normal(size=(m, 2))
+    shift = rng.integers(-2, 3, size=(m, 2)).astype(np.int64)
+    H = np.array([7.0, 0.5, 0.0, 6.0])
+    four, two = np.empty(20), np.empty(20)
+    compiled.contact_sums(f, l, -1.0, shift, H, four)
+    compiled.contact_sums(f, l, -1.0, shift, H, two, 2)
+    assert np.abs(four - two).max() <= 1e-13 * np.abs(two).max()
+    assert four[8] == two[8] == m
+    fi, li = np.rint(4 * f), np.rint(4 * l)  # small integers: every sum exact either way
+    compiled.contact_sums(fi, li, 1.0, shift, H, four)
+    compiled.contact_sums(fi, li, 1.0, shift, H, two, 2)
+    assert np.array_equal(four[:9], two[:9])
+    assert np.array_equal(four[:4], (fi[:, :, None] * li[:, None, :]).sum(axis=0).ravel())
+
+
+@needs_kernel
 @pytest.mark.parametrize("name,snap", list(_scenes()), ids=[n for n, _ in _scenes()])
 def test_frame_sums_by_the_kernel_equal_the_numpy_path(name, snap):
     """Stress (8), (4), identity (25), fabric and anisotropy: the kernel's one pass over the
@@ -441,9 +464,17 @@ def test_frame_sums_by_the_kernel_equal_the_numpy_path(name, snap):
     for key, value in want["anisotropy"].items():
         if value is None or not np.isfinite(value):
             assert got["anisotropy"][key] == value
-        elif key in amplitude and (want["anisotropy"][amplitude[key]] is None
-                                   or abs(want["anisotropy"][amplitude[key]]) < 1e-12):
-            continue  # a harmonic of zero amplitude (round-off; no forces) has no direction
+        elif key in amplitude:
+            # a direction: compared as the harmonic a exp(2i theta) it belongs to, whose
+            # round-off is that of the sums (the angle alone is ill-conditioned as a -> 0:
+            # a fabric isotropic to 1e-6 turns a round-off of 1e-18 into 1e-12 radians)
+            a_got, a_want = got["anisotropy"][amplitude[key]], want["anisotropy"][amplitude[key]]
+            if a_want is None:  # no amplitude (no forces to normalise by): no direction
+                assert a_got is None
+                continue
+            h_got = a_got * np.exp(2j * got["anisotropy"][key])
+            h_want = a_want * np.exp(2j * value)
+            assert abs(h_got - h_want) <= 1e-12 * max(abs(a_want), 1.0), key
         else:
             assert abs(got["anisotropy"][key] - value) <= 1e-12 * max(abs(value), 1.0), key
     assert got["identity_residual"] < 1e-12 and want["identity_residual"] < 1e-12

@@ -1748,6 +1748,91 @@ static inline v2d sqrt_lanes(v2d x) { return (v2d)_mm_sqrt_pd((__m128d)x); }
 static inline v2d sqrt_lanes(v2d x) { return (v2d){sqrt(x[0]), sqrt(x[1])}; }
 #endif
 
+/* contact_sums' block of contacts lo .. hi, W at a time (one in each lane of vector type
+ * VT, W = 2 or 4), into t[0 .. N_CONTACT_SUMS) (t[8], the count, is the caller's): each
+ * lane's terms are the scalar ones, the lanes added in pairs. Returns where the contacts
+ * left over (fewer than W) begin. */
+#define DEFINE_CONTACT_BLOCK(NAME, VT, W, SQRT, ATTR)                                      \
+    ATTR static inline Py_ssize_t NAME(const double *f, const double *lv, double sign,     \
+                                const int64_t *sh, int has_shift, const double *H,         \
+                                Py_ssize_t lo, Py_ssize_t hi, double *t)                   \
+    {                                                                                      \
+        const double ha = H[0], hb = H[1], hc = H[2], hd = H[3];                           \
+        VT b[N_CONTACT_SUMS];                                                              \
+        for (int i = 0; i < N_CONTACT_SUMS; i++)                                           \
+            b[i] = (VT){0.0};                                                              \
+        Py_ssize_t k = lo;                                                                 \
+        for (; k + (W) - 1 < hi; k += (W)) {                                               \
+            VT fx, fy, lx, ly;                                                             \
+            for (int j = 0; j < (W); j++) {                                                \
+                fx[j] = f[2 * (k + j)];                                                    \
+                fy[j] = f[2 * (k + j) + 1];                                                \
+                lx[j] = lv[2 * (k + j)];                                                   \
+                ly[j] = lv[2 * (k + j) + 1];                                               \
+            }                                                                              \
+            lx = sign * lx;                                                                \
+            ly = sign * ly;                                                                \
+            b[0] += fx * lx;                                                               \
+            b[1] += fx * ly;                                                               \
+            b[2] += fy * lx;                                                               \
+            b[3] += fy * ly;                                                               \
+            if (has_shift) {                                                               \
+                VT nxs, nys;                                                               \
+                for (int j = 0; j < (W); j++) {                                            \
+                    nxs[j] = (double)sh[2 * (k + j)];                                      \
+                    nys[j] = (double)sh[2 * (k + j) + 1];                                  \
+                }                                                                          \
+                const VT tx = nxs * ha + hb * nys;                                         \
+                VT ty = nys * hd;                                                          \
+                if (hc != 0.0)                                                             \
+                    ty += hc * nxs;                                                        \
+                b[4] += fx * tx;                                                           \
+                b[5] += fx * ty;                                                           \
+                b[6] += fy * tx;                                                           \
+                b[7] += fy * ty;                                                           \
+            }                                                                              \
+            const VT r2 = lx * lx + ly * ly;                                               \
+            const VT inv = 1.0 / SQRT(r2);                                                 \
+            const VT nx = lx * inv, ny = ly * inv;                                         \
+            const VT c = nx * nx - ny * ny, sn = 2.0 * nx * ny;                            \
+            const VT fn = -(fx * nx + fy * ny), ft = fy * nx - fx * ny;                    \
+            b[9] += c;                                                                     \
+            b[10] += sn;                                                                   \
+            b[11] += c * c;                                                                \
+            b[12] += c * sn;                                                               \
+            b[13] += sn * sn;                                                              \
+            b[14] += fn;                                                                   \
+            b[15] += c * fn;                                                               \
+            b[16] += sn * fn;                                                              \
+            b[17] += ft;                                                                   \
+            b[18] += c * ft;                                                               \
+            b[19] += sn * ft;                                                              \
+        }                                                                                  \
+        for (int i = 0; i < N_CONTACT_SUMS; i++) {                                         \
+            double sum = b[i][0] + b[i][1];                                                \
+            if ((W) == 4)                                                                  \
+                sum += b[i][(W) - 2] + b[i][(W) - 1];                                      \
+            t[i] = sum;                                                                    \
+        }                                                                                  \
+        return k;                                                                          \
+    }
+
+DEFINE_CONTACT_BLOCK(contact_block_2, v2d, 2, sqrt_lanes, )
+
+/* Four lanes where the machine has AVX2 (asked once, at run time; the build stays for any
+ * x86-64): the same terms, a quarter of the divisions and square roots. No FMA: the
+ * products are rounded as the scalar ones are. */
+#if defined(__x86_64__) && defined(__GNUC__)
+#include <immintrin.h>
+#define HAVE_CONTACT_BLOCK_4 1
+typedef double v4d __attribute__((vector_size(32)));
+__attribute__((target("avx2"))) static inline v4d sqrt_lanes_4(v4d x)
+{
+    return (v4d)_mm256_sqrt_pd((__m256d)x);
+}
+DEFINE_CONTACT_BLOCK(contact_block_4, v4d, 4, sqrt_lanes_4, __attribute__((target("avx2"))))
+#endif
+
 /* contact_sums(force float64[2M], l float64[2M], l_sign, shift int64[2M] or empty, H
  * float64[4], out float64[20]): the sums over contacts of the stress (8), sum f_i l_j
  * (out[0:4], l = l_sign * the given l), of the periodic boundary stress (4), sum f_i (H n)_j
@@ -1755,12 +1840,14 @@ static inline v2d sqrt_lanes(v2d x) { return (v2d){sqrt(x[0]), sqrt(x[1])}; }
  * c = nx^2 - ny^2, s = 2 nx ny, fn = -f.n, ft = fy nx - fx ny: out[8:14] = M, sum c,
  * sum s, sum c c, sum c s, sum s s; out[14:20] = sum fn, sum c fn, sum s fn, sum ft,
  * sum c ft, sum s ft. The terms from n = l / |l| (the numpy path rounds them its own way),
- * summed by blocks, two contacts at a time: the two paths agree to round-off. */
+ * summed by blocks, four contacts at a time (AVX2) or two: the paths agree to round-off.
+ * lanes (optional): 2 keeps to two lanes. */
 static PyObject *contact_sums(PyObject *self, PyObject *args)
 {
     Py_buffer fb, lb, sb, Hb, ob;
     double sign;
-    if (!PyArg_ParseTuple(args, "y*y*dy*y*w*", &fb, &lb, &sign, &sb, &Hb, &ob))
+    int lanes = 0; /* 0: four where the machine can, else two (2: two, for the tests) */
+    if (!PyArg_ParseTuple(args, "y*y*dy*y*w*|i", &fb, &lb, &sign, &sb, &Hb, &ob, &lanes))
         return NULL;
     Py_buffer *all[] = {&fb, &lb, &sb, &Hb, &ob};
     PyObject *ret = NULL;
@@ -1772,57 +1859,24 @@ static PyObject *contact_sums(PyObject *self, PyObject *args)
     const double *f = fb.buf, *lv = lb.buf, *H = Hb.buf;
     const int64_t *sh = sb.buf;
     double *out = ob.buf;
+#ifdef HAVE_CONTACT_BLOCK_4
+    static int avx2 = -1;
+    if (avx2 < 0) {
+        __builtin_cpu_init();
+        avx2 = __builtin_cpu_supports("avx2") ? 1 : 0;
+    }
+    const int lanes4 = avx2 && lanes != 2;
+#else
+    const int lanes4 = 0;
+#endif
     Py_BEGIN_ALLOW_THREADS
     double total[N_CONTACT_SUMS] = {0};
     const double ha = H[0], hb = H[1], hc = H[2], hd = H[3];
     for (Py_ssize_t lo = 0; lo < m; lo += SUM_BLOCK) {
         Py_ssize_t hi = lo + SUM_BLOCK < m ? lo + SUM_BLOCK : m;
-        /* two contacts at a time, one in each lane (SSE2 on x86-64, scalar code elsewhere):
-         * each lane's terms are the scalar ones; the lanes are added per block */
-        v2d b[N_CONTACT_SUMS];
-        for (int i = 0; i < N_CONTACT_SUMS; i++)
-            b[i] = (v2d){0.0, 0.0};
-        Py_ssize_t k = lo;
-        for (; k + 1 < hi; k += 2) {
-            const v2d fx = {f[2 * k], f[2 * k + 2]}, fy = {f[2 * k + 1], f[2 * k + 3]};
-            const v2d lx = sign * (v2d){lv[2 * k], lv[2 * k + 2]};
-            const v2d ly = sign * (v2d){lv[2 * k + 1], lv[2 * k + 3]};
-            b[0] += fx * lx;
-            b[1] += fx * ly;
-            b[2] += fy * lx;
-            b[3] += fy * ly;
-            if (has_shift) {
-                const v2d nxs = {(double)sh[2 * k], (double)sh[2 * k + 2]};
-                const v2d nys = {(double)sh[2 * k + 1], (double)sh[2 * k + 3]};
-                const v2d tx = nxs * ha + hb * nys;
-                v2d ty = nys * hd;
-                if (hc != 0.0)
-                    ty += hc * nxs;
-                b[4] += fx * tx;
-                b[5] += fx * ty;
-                b[6] += fy * tx;
-                b[7] += fy * ty;
-            }
-            const v2d r2 = lx * lx + ly * ly;
-            const v2d inv = 1.0 / sqrt_lanes(r2);
-            const v2d nx = lx * inv, ny = ly * inv;
-            const v2d c = nx * nx - ny * ny, sn = 2.0 * nx * ny;
-            const v2d fn = -(fx * nx + fy * ny), ft = fy * nx - fx * ny;
-            b[9] += c;
-            b[10] += sn;
-            b[11] += c * c;
-            b[12] += c * sn;
-            b[13] += sn * sn;
-            b[14] += fn;
-            b[15] += c * fn;
-            b[16] += sn * fn;
-            b[17] += ft;
-            b[18] += c * ft;
-            b[19] += sn * ft;
-        }
         double t[N_CONTACT_SUMS];
-        for (int i = 0; i < N_CONTACT_SUMS; i++)
-            t[i] = b[i][0] + b[i][1];
+        Py_ssize_t k = lanes4 ? contact_block_4(f, lv, sign, sh, has_shift, H, lo, hi, t)
+                              : contact_block_2(f, lv, sign, sh, has_shift, H, lo, hi, t);
         for (; k < hi; k++) { /* the odd one out */
             double fx = f[2 * k], fy = f[2 * k + 1];
             double lx = sign * lv[2 * k], ly = sign * lv[2 * k + 1];
@@ -2155,7 +2209,7 @@ static PyMethodDef methods[] = {
      "dangling, floating)"},
     {"id_table", id_table, METH_VARARGS, "id_table(ids, lo, table) -> unique"},
     {"contact_sums", contact_sums, METH_VARARGS,
-     "contact_sums(force, l, l_sign, shift, H, out[20])"},
+     "contact_sums(force, l, l_sign, shift, H, out[20][, lanes])"},
     {"edge_sums", edge_sums, METH_VARARGS, "edge_sums(a, b, out[4])"},
     {"periodic_displacements", periodic_displacements, METH_VARARGS,
      "periodic_displacements(pos0, rows0, o0, Hinv0, pos1, rows1, o1, Hinv1, H1, u)"},
