@@ -8,7 +8,7 @@ STAMP   := $(VENV)/.installed
 
 venv: $(STAMP)
 
-$(STAMP): pyproject.toml setup.py src/dem_strain/_kernel.c src/dem_strain/_pow5.h
+$(STAMP): pyproject.toml setup.py src/dem_strain/_kernel.c src/dem_strain/_pow5.h src/dem_strain/_kernel_frames.h
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e ".[test,mpi,dask]"
