@@ -665,7 +665,8 @@ typedef struct {
 
 /* The shifted half-edges (each once), listed face by face, into half-edge order without a
  * sort: each one's place is the number of them before it, counted on a bitmap of the n
- * half-edges (a word's popcount, prefixed). 0, or 4 out of memory. */
+ * half-edges (a word's popcount, prefixed). 0, 1 when a half-edge is listed twice (next
+ * is not a permutation), or 4 out of memory. */
 static int order_shifted(Shifted *shifted, Py_ssize_t n_shifted, Py_ssize_t n)
 {
     if (n_shifted < 2)
@@ -684,6 +685,8 @@ static int order_shifted(Shifted *shifted, Py_ssize_t n_shifted, Py_ssize_t n)
         before[w] = count;
         count += __builtin_popcountll(bits[w]);
     }
+    if (!bad && count != n_shifted)
+        bad = 1; /* a half-edge in two faces: next is not a permutation */
     for (Py_ssize_t i = 0; i < n_shifted && !bad; i++) {
         const int64_t h = shifted[i].he;
         const uint64_t below = bits[h >> 6] & ((UINT64_C(1) << (h & 63)) - 1);
@@ -1263,11 +1266,12 @@ static inline int32_t uf_find(int32_t *parent, int32_t x)
  *
  * graph.prune in one call, the same sets. The 2-core (the particles left when those of
  * degree < 2 are removed over and over, which does not depend on the order of removal):
- * a queue of leaves, peeled by XOR (wall contacts count; the wall is never removed). With ``floating``, the connected components by union-find (int32
- * roots, path halving) in the same pass over the contacts: of all the contacts and every
- * wall contact joined to one node for the walls. Peeling leaves never cuts the 2-core (what
- * it removes are trees hanging from one vertex of it, or from the walls), so the
- * components of all the contacts, restricted to the 2-core, are the 2-core's own. The main
+ * a queue of leaves, peeled by XOR (wall contacts count; the wall is never removed). With
+ * ``floating``, the connected components by union-find (int32 roots, path halving) in the
+ * same pass over the contacts: of all the contacts and every wall contact joined to one
+ * node for the walls. Peeling leaves never cuts the 2-core (what it removes are trees
+ * hanging from one vertex of it, or from the walls), so the components of all the
+ * contacts, restricted to the 2-core, are the 2-core's own. The main
  * one is the walls' when a wall contact is alive, else the one with the most alive
  * particles, the first such in order of each component's smallest alive particle (numpy's
  * argmax over labels numbered by smallest node, as graph.prune's); every other alive
