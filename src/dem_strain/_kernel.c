@@ -1373,7 +1373,7 @@ static PyObject *prune_contacts(PyObject *self, PyObject *args)
     }
     n_dangling = tail; /* each leaf queued once; rattlers never */
     int any_alive = 0;
-    for (Py_ssize_t v = 0; v < n && !any_alive && !out_of_range; v++)
+    for (Py_ssize_t v = 0; v < n && floating && !any_alive && !out_of_range; v++)
         any_alive = alive[v];
     if (floating && any_alive) {
         int32_t *root = queue, main = -1;
@@ -1881,7 +1881,7 @@ static PyObject *contact_sums(PyObject *self, PyObject *args)
         double t[N_CONTACT_SUMS];
         Py_ssize_t k = lanes4 ? contact_block_4(f, lv, sign, sh, has_shift, H, lo, hi, t)
                               : contact_block_2(f, lv, sign, sh, has_shift, H, lo, hi, t);
-        for (; k < hi; k++) { /* the odd one out */
+        for (; k < hi; k++) { /* those the lanes left over, one at a time */
             double fx = f[2 * k], fy = f[2 * k + 1];
             double lx = sign * lv[2 * k], ly = sign * lv[2 * k + 1];
             t[0] += fx * lx;
