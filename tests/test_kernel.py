@@ -390,10 +390,12 @@ def test_validation_by_the_kernel_equals_the_numpy_path(name, snap):
     with kernel.disabled():
         want = replace(snap, _cache={}).validated()
     for a, b in zip(got.contact_indices(), want.contact_indices()):
-        assert np.array_equal(a, b)
+        assert np.array_equal(a, b) and a.dtype == b.dtype == np.int64
     assert np.array_equal(got.contact_shifts(), want.contact_shifts())
     assert np.array_equal(got.branch_vectors(), want.branch_vectors())  # to the bit
+    # the same rows; the kernel's table holds them as int32 (half the bytes it looks up)
     assert np.array_equal(got._id_table()[1], want._id_table()[1])
+    assert got._id_table()[1] is None or got._id_table()[1].dtype == np.int32
 
 
 def _bad_validations():
@@ -720,7 +722,7 @@ def test_kernels_refuse_indices_out_of_range():
         compiled.contact_geometry(pos, i1, i2, b"", False, H, H, np.empty((m, 2), np.int64),
                                   np.empty(0), 1e-2, 1e-9)
     with pytest.raises(ValueError, match="id out of range"):
-        compiled.id_table(np.array([5, 2, 6]), 3, np.empty(5, np.int64))
+        compiled.id_table(np.array([5, 2, 6]), 3, np.empty(5, np.int32))
     with pytest.raises(ValueError, match="vertex out of range"):
         compiled.edge_differences(pos, tail, bad_head, np.empty((3, 2)))
     with pytest.raises(ValueError, match="row out of range"):

@@ -1533,8 +1533,9 @@ done:
 /* How far ahead the id lookups prefetch (ids in no order: random access to the table). */
 #define ROWS_AHEAD 32
 
-/* id_table(ids int64[n], lo, table out int64[range]) -> whether the ids are unique:
- * table[id - lo] = row, -1 where no id (the caller checked lo <= ids < lo + range). */
+/* id_table(ids int64[n], lo, table out int32[range]) -> whether the ids are unique:
+ * table[id - lo] = row, -1 where no id (the caller checked lo <= ids < lo + range). The
+ * rows are int32 (n < 2^31): half the bytes of int64 for the lookups' random reads. */
 static PyObject *id_table(PyObject *self, PyObject *args)
 {
     Py_buffer ib, tb;
@@ -1542,9 +1543,13 @@ static PyObject *id_table(PyObject *self, PyObject *args)
     if (!PyArg_ParseTuple(args, "y*Lw*", &ib, &lo, &tb))
         return NULL;
     PyObject *ret = NULL;
-    Py_ssize_t n = ib.len / 8, range = tb.len / 8;
+    Py_ssize_t n = ib.len / 8, range = tb.len / 4;
+    if (n >= INT32_MAX) {
+        PyErr_SetString(PyExc_OverflowError, "id_table: too many ids for int32 rows");
+        goto done;
+    }
     const int64_t *ids = ib.buf;
-    int64_t *tab = tb.buf;
+    int32_t *tab = tb.buf;
     int unique = 1, out_of_range = 0;
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t k = 0; k < range; k++)
@@ -1557,10 +1562,10 @@ static PyObject *id_table(PyObject *self, PyObject *args)
             out_of_range = 1; /* checked on the way: no pass of its own */
             break;
         }
-        int64_t *slot = &tab[j];
+        int32_t *slot = &tab[j];
         if (*slot >= 0)
             unique = 0;
-        *slot = i;
+        *slot = (int32_t)i;
     }
     Py_END_ALLOW_THREADS
     if (out_of_range) {
@@ -1574,7 +1579,7 @@ done:
     return ret;
 }
 
-/* rows_of_ids(ids int64[m], lo, table int64[range], rows out int64[m]) -> (number of ids
+/* rows_of_ids(ids int64[m], lo, table int32[range], rows out int64[m]) -> (number of ids
  * not in the table, index of the first): rows[k] = table[ids[k] - lo] (-1 if unknown). */
 static PyObject *rows_of_ids(PyObject *self, PyObject *args)
 {
@@ -1583,10 +1588,11 @@ static PyObject *rows_of_ids(PyObject *self, PyObject *args)
     if (!PyArg_ParseTuple(args, "y*Ly*w*", &ib, &lo, &tb, &rb))
         return NULL;
     PyObject *ret = NULL;
-    Py_ssize_t m = ib.len / 8, range = tb.len / 8;
+    Py_ssize_t m = ib.len / 8, range = tb.len / 4;
     if (check_buffer(&rb, m, 8, "rows"))
         goto done;
-    const int64_t *ids = ib.buf, *tab = tb.buf;
+    const int64_t *ids = ib.buf;
+    const int32_t *tab = tb.buf;
     int64_t *rows = rb.buf;
     Py_ssize_t bad = 0, first = -1;
     Py_BEGIN_ALLOW_THREADS

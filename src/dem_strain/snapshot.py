@@ -393,7 +393,7 @@ class Snapshot:
             # ids are lo, lo + 1, ... in row order (tab None)
             lo, tab = table
             compiled = kernel.get()
-            if compiled is not None and tab is not None:
+            if compiled is not None and tab is not None and tab.dtype == np.int32:
                 ids = np.ascontiguousarray(ids)
                 rows = np.empty(len(ids), np.int64)
                 n_bad, first = compiled.rows_of_ids(ids, lo, tab, rows)
@@ -410,7 +410,7 @@ class Snapshot:
                 rows = k
             else:
                 inside = (k >= 0) & (k < len(tab))
-                rows = tab[np.where(inside, k, 0)]
+                rows = tab[np.where(inside, k, 0)].astype(np.int64, copy=False)
                 bad = ~inside | (rows < 0)
             if np.any(bad):
                 first = int(ids[np.flatnonzero(bad)[0]])
@@ -433,9 +433,10 @@ class Snapshot:
         return order[pos]
 
     def _id_table(self):
-        """(min id, row of each id - min id or -1) when the ids are unique and dense (range
-        at most 4N + 1024), (min id, None) when they are min id, min id + 1, ... in row order
-        (row = id - min id); None otherwise (index_of then searches the sorted ids)."""
+        """(min id, row of each id - min id or -1: int32 for the kernel, else int64) when the
+        ids are unique and dense (range at most 4N + 1024), (min id, None) when they are
+        min id, min id + 1, ... in row order (row = id - min id); None otherwise (index_of
+        then searches the sorted ids)."""
         if "id_table" in self._cache:
             return self._cache["id_table"]
         table = None
@@ -447,8 +448,9 @@ class Snapshot:
                 return self._cache["id_table"]
             lo, hi = int(self.ids.min()), int(self.ids.max())
             compiled = kernel.get()
-            if hi - lo < 4 * n + 1024 and compiled is not None:
-                tab = np.empty(hi - lo + 1, np.int64)
+            if hi - lo < 4 * n + 1024 and compiled is not None and n < 2 ** 31 - 1:
+                # int32 rows: the kernel's lookups read half the bytes at random
+                tab = np.empty(hi - lo + 1, np.int32)
                 if compiled.id_table(np.ascontiguousarray(self.ids), lo, tab):
                     table = (lo, tab)
             elif hi - lo < 4 * n + 1024:
