@@ -1249,7 +1249,7 @@ done:
 typedef struct {
     int32_t contacts; /* live contacts (a self-contact counts twice, as both its ends) */
     int32_t walls;    /* live wall contacts */
-    int64_t xor_of;   /* XOR of the live contacts' indices */
+    int32_t xor_of;   /* XOR of the live contacts' indices (int32: 12 bytes a particle) */
 } Peel;
 
 static inline int32_t uf_find(int32_t *parent, int32_t x)
@@ -1323,9 +1323,9 @@ static PyObject *prune_contacts(PyObject *self, PyObject *args)
             break;
         }
         peel[a].contacts++;
-        peel[a].xor_of ^= k;
+        peel[a].xor_of ^= (int32_t)k;
         peel[b].contacts++;
-        peel[b].xor_of ^= k;
+        peel[b].xor_of ^= (int32_t)k;
         ealive[k] = 1;
         if (floating) { /* roots are the smallest nodes */
             const int32_t x = uf_find(parent, (int32_t)a), y = uf_find(parent, (int32_t)b);
@@ -1361,7 +1361,7 @@ static PyObject *prune_contacts(PyObject *self, PyObject *args)
             continue;
         }
         /* a leaf has one live contact (a self-contact counts twice: never a leaf's) */
-        const int64_t k = peel[v].xor_of;
+        const int32_t k = peel[v].xor_of;
         ealive[k] = 0;
         peel[v].contacts = 0;
         peel[v].xor_of = 0;
