@@ -715,8 +715,9 @@ def test_kernels_refuse_indices_out_of_range():
     i1, i2 = np.array([0, 1, 2]), np.array([1, 2, 5])
     m = len(i1)
     with pytest.raises(ValueError, match="row out of range"):
-        compiled.network_edges(i1, i2, np.arange(3), pos, False, H, np.zeros((m, 2), np.int64),
-                               np.empty(m, np.int32), np.empty(m, np.int32), np.empty((m, 2)),
+        compiled.network_edges(i1, i2, np.arange(3, dtype=np.int32), pos, False, H,
+                               np.zeros((m, 2), np.int64), np.empty(m, np.int32),
+                               np.empty(m, np.int32), np.empty((m, 2)),
                                np.empty((m, 2), np.int32), np.empty(m, np.int32))
     with pytest.raises(ValueError, match="row out of range"):
         compiled.contact_geometry(pos, i1, i2, b"", False, H, H, np.empty((m, 2), np.int64),

@@ -1431,16 +1431,16 @@ done:
     return ret;
 }
 
-/* network_edges(i1 int64[m], i2 int64[m], vertex_of_row int64[n], pos float64[2n],
+/* network_edges(i1 int64[m], i2 int64[m], vertex_of_row int32[n], pos float64[2n],
  *               periodic, H float64[4], shift int64[2m], tail out int32[m], head out
  *               int32[m], vec out float64[2m], eshift out int32 or int64[2m], contact out
  *               int32 or int64[m])
  *   -> E, or -1 when a shift does not fit int32 eshift (the caller asks again with int64):
  * the contacts between two kept particles (vertex_of_row >= 0), in order, as edges of the
  * network: their vertices, contact vectors, shifts and contact rows in the first E rows of
- * the outputs (int32 shifts and rows: half the memory of the network's copies). The contact vector l = x2 - x1 + H n with the operations of
- * contact_geometry (the same numbers), so the snapshot needs to keep no (M, 2) array of
- * them for the network. */
+ * the outputs (int32 shifts and rows: half the memory of the network's copies). The
+ * contact vector l = x2 - x1 + H n with the operations of contact_geometry (the same
+ * numbers), so the snapshot needs to keep no (M, 2) array of them for the network. */
 static PyObject *network_edges(PyObject *self, PyObject *args)
 {
     Py_buffer ab, bb, vb, pb, Hb, sb, tb, hb, ob, eb, cb;
@@ -1450,7 +1450,7 @@ static PyObject *network_edges(PyObject *self, PyObject *args)
         return NULL;
     Py_buffer *all[] = {&ab, &bb, &vb, &pb, &Hb, &sb, &tb, &hb, &ob, &eb, &cb};
     PyObject *ret = NULL;
-    Py_ssize_t m = ab.len / 8, n = vb.len / 8;
+    Py_ssize_t m = ab.len / 8, n = vb.len / 4;
     if (check_buffer(&bb, m, 8, "i2") || check_buffer(&pb, 2 * n, 8, "pos") ||
         check_buffer(&Hb, 4, 8, "H") || check_buffer(&sb, 2 * m, 8, "shift") ||
         check_buffer(&tb, m, 4, "tail") || check_buffer(&hb, m, 4, "head") ||
@@ -1464,7 +1464,8 @@ static PyObject *network_edges(PyObject *self, PyObject *args)
         PyErr_SetString(PyExc_OverflowError, "network_edges: too many contacts for int32");
         goto done;
     }
-    const int64_t *i1 = ab.buf, *i2 = bb.buf, *vr = vb.buf, *sh = sb.buf;
+    const int64_t *i1 = ab.buf, *i2 = bb.buf, *sh = sb.buf;
+    const int32_t *vr = vb.buf;
     const double *pos = pb.buf, *H = Hb.buf;
     int32_t *tail = tb.buf, *head = hb.buf;
     int64_t *es = eb.buf, *contact = cb.buf;
@@ -1479,7 +1480,7 @@ static PyObject *network_edges(PyObject *self, PyObject *args)
             out_of_range = 1; /* checked on the way: no pass of its own */
             break;
         }
-        int64_t a = vr[i1[k]], b = vr[i2[k]];
+        const int32_t a = vr[i1[k]], b = vr[i2[k]];
         if (a < 0 || b < 0)
             continue;
         double lx = pos[2 * i2[k]] - pos[2 * i1[k]];
@@ -1493,8 +1494,8 @@ static PyObject *network_edges(PyObject *self, PyObject *args)
             lx += tx;
             ly += ty;
         }
-        tail[e] = (int32_t)a;
-        head[e] = (int32_t)b;
+        tail[e] = a;
+        head[e] = b;
         vec[2 * e] = lx;
         vec[2 * e + 1] = ly;
         if (es32) {

@@ -239,10 +239,6 @@ def build_graph(snapshot: Snapshot, floating: bool = True,
                            f"({pruning.n_rattlers} rattlers, {pruning.n_dangling} in dangling "
                            "chains)", file=snapshot.source, frame=snapshot.frame,
                            timestep=snapshot.timestep)
-    vertex_of_row = np.full(snapshot.n_particles, -1, np.int64)
-    rows = np.flatnonzero(kept)
-    vertex_of_row[rows] = np.arange(len(rows))
-
     i1, i2 = snapshot.contact_indices()
     compiled = kernel.get()
     # The network's vertex numbers, image shifts and contact rows are int32 (half the memory
@@ -251,7 +247,14 @@ def build_graph(snapshot: Snapshot, floating: bool = True,
     index_type = np.int32 if m < 2 ** 31 - 1 else np.int64
     n_wall = 0 if snapshot.wall_contacts is None else len(snapshot.wall_contacts)
     vertex_type = np.int32 if snapshot.n_particles + n_wall + 4 < 2 ** 31 - 1 else np.int64
-    if compiled is not None and vertex_type is np.int32:
+    in_kernel = compiled is not None and vertex_type is np.int32
+    # int32 for the kernel: its two lookups a contact read half the bytes at random
+    row_type = np.int32 if in_kernel else np.int64
+    vertex_of_row = np.full(snapshot.n_particles, -1, row_type)
+    rows = np.flatnonzero(kept)
+    vertex_of_row[rows] = np.arange(len(rows), dtype=row_type)
+
+    if in_kernel:
         # one pass; the rows past the edges are never touched
         tail, head = np.empty(m, np.int32), np.empty(m, np.int32)
         vec = np.empty((m, 2))
