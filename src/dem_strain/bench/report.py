@@ -320,12 +320,17 @@ def markdown(r: dict, figs: list[str], json_name: str) -> str:
              f"{v['pandas']}, lammps {v['lammps']}, mpi4py {v['mpi4py']}, OVITO {v['ovito']}, "
              f"networkx {v['networkx']}, shapely {v['shapely']}")
     la, lb = m.get("load_at_start"), m.get("load_at_end")
-    L.append(f"- Run {m['date_utc']}, {r.get('bench_wall_s', 0) / 60:.1f} min. The machine "
-             f"was shared (load average {_fmt(la[0] if la else None, 2)} at the start, "
-             f"{_fmt(lb[0] if lb else None, 2)} at the end on {m['cores']} cores), so wall "
-             "times are inflated and noisy; each figure is the **median of "
-             f"{r['params']['repeat']} runs** unless it says otherwise, and process CPU "
-             "time is given beside wall time.")
+    probes = [f["steady_host"] for f in r.get("files", {}).get("scenes", {}).values()
+              if isinstance(f, dict) and "steady_host" in f]
+    drift = (f"; in this run a fixed CPU loop, timed before each of the steady target's "
+             f"`analyze` runs, took up to {max(probes):.2f}x its median time" if probes else "")
+    L.append(f"- Run {m['date_utc']}, {r.get('bench_wall_s', 0) / 60:.1f} min; load average "
+             f"{_fmt(la[0] if la else None, 2)} at the start, {_fmt(lb[0] if lb else None, 2)} "
+             f"at the end on {m['cores']} cores (the bench's own two-process sections "
+             "included). The machine is a virtual machine whose speed moves between minutes "
+             f"with no load or steal to show for it{drift}. So each figure is the **median "
+             f"of {r['params']['repeat']} runs** unless it says otherwise, comparisons are "
+             "interleaved, and process CPU time is given beside wall time.")
     L.append("- Each measurement runs in a fresh child process; peak memory is that "
              "process's peak RSS (`os.wait4`, the number `/usr/bin/time -v` prints as "
              "\"Maximum resident set size\"). Children run with `OMP_NUM_THREADS=1 "
