@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
@@ -396,6 +397,30 @@ def test_validation_by_the_kernel_equals_the_numpy_path(name, snap):
     # the same rows; the kernel's table holds them as int32 (half the bytes it looks up)
     assert np.array_equal(got._id_table()[1], want._id_table()[1])
     assert got._id_table()[1] is None or got._id_table()[1].dtype == np.int32
+
+
+@needs_kernel
+def test_a_frame_takes_over_the_other_paths_id_table():
+    """A frame validated after one whose id table the other path made (the kernel's holds
+    int32 rows, numpy's int64) finds the same rows, as int64, either way round."""
+    snap = disordered_lattice(300, seed=5)  # ids in no order: a table of rows
+    c = snap.contacts
+    fewer = replace(snap, _cache={}, contacts=Contacts(  # other contacts: rows looked up
+        c.id1[1:], c.id2[1:], c.force[1:], c.branch[1:]))
+    want = [np.searchsorted(np.sort(snap.ids), ids) for ids in (c.id1[1:], c.id2[1:])]
+    want = [np.argsort(snap.ids)[w] for w in want]
+    for first_kernel in (True, False):
+        with contextlib.ExitStack() as stack:
+            if not first_kernel:
+                stack.enter_context(kernel.disabled())
+            first = replace(snap, _cache={}).validated()
+        with contextlib.ExitStack() as stack:
+            if first_kernel:
+                stack.enter_context(kernel.disabled())
+            second = replace(fewer, _cache={}).validated(like=first)
+        assert second._id_table() is first._id_table()  # taken over
+        for got, rows in zip(second.contact_indices(), want):
+            assert got.dtype == np.int64 and np.array_equal(got, rows)
 
 
 def _bad_validations():
