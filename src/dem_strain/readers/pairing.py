@@ -130,7 +130,7 @@ def _time_order_first(*sides: Iterator) -> None:
         except TimeOrderError:
             raise
         except InputError:
-            pass  # another problem further on: the mismatch is reported first
+            continue  # another problem further on: the mismatch is reported first
 
 
 def _mismatch(a: AtomsFrame | None, c: LocalFrame | None, a_name: str, c_name: str,
