@@ -299,3 +299,43 @@ def test_the_network_in_a_second_thread_raises_what_one_thread_raises():
 def test_threads_is_one_or_two():
     with pytest.raises(ValueError, match="threads must be 1 or 2"):
         Trajectory(threads=4)
+
+
+# a free assembly: S is its network's area, not the dump box's ---------------------------
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_free_assemblys_stress_is_over_its_networks_area_whatever_the_dump_box(threads):
+    from dem_strain.network import ContactNetwork
+    from dem_strain.scenes import random_planar_network
+    from dem_strain.snapshot import Cell
+    from dem_strain.tensor2 import outer_sum
+    s0 = _with_forces(random_planar_network(80, seed=4), 3)
+    rng = np.random.default_rng(2)
+    pos1 = s0.positions @ np.array([[1.002, 1e-3], [0.0, 0.998]]).T
+    pos1 += 1e-3 * rng.standard_normal(pos1.shape)
+    row = {int(i): k for k, i in enumerate(s0.ids)}
+    c = s0.contacts
+    p, q = (np.array([row[int(i)] for i in ids]) for ids in (c.id1, c.id2))
+    s1 = replace(s0, positions=pos1, timestep=100, _cache={},
+                 contacts=Contacts(c.id1, c.id2, c.force, pos1[p] - pos1[q])).validated()
+    frames = [s0, s1]
+    # the same data in a dump box three times as wide and tall (the empty space LAMMPS's
+    # box may leave round a free cluster)
+    def in_big_box(s):
+        m = s.cell.matrix
+        return replace(s, cell=Cell(origin=s.cell.origin - m.sum(axis=1), matrix=3.0 * m,
+                                    periodic=False), _cache={}).validated()
+    big = [in_big_box(s) for s in frames]
+    assert big[0].area == pytest.approx(9.0 * s0.area)
+    small_run = Trajectory(threads=threads).compute(frames)
+    big_run = Trajectory(threads=threads).compute(big)
+    for snap, f_small, f_big in zip(frames, small_run.result.frames, big_run.result.frames):
+        net = ContactNetwork().compute(snap)
+        assert net.area < 0.95 * snap.area  # the hull of the points is not the dump box
+        assert f_small.area == f_big.area == net.area
+        c = snap.contacts
+        expected = -outer_sum(c.force, c.branch) / net.area  # (8), l = -branch
+        np.testing.assert_allclose(np.asarray(f_small.stress), expected, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(np.asarray(f_small.stress), np.asarray(f_big.stress))
+        assert not np.asarray(f_small.stress_boundary).any()  # no boundary forces
+    np.testing.assert_array_equal(np.asarray(small_run.result.increments[0].displacement_gradient),
+                                  np.asarray(big_run.result.increments[0].displacement_gradient))

@@ -72,16 +72,18 @@ def _group_sum(classes: OrientationClasses, products: np.ndarray, density: float
     return Tensor2(density * total.reshape(2, 2))
 
 
-def group_average_stress(snapshot: Snapshot, n_classes: int = 36) -> Tensor2:
+def group_average_stress(snapshot: Snapshot, n_classes: int = 36,
+                         area: float | None = None) -> Tensor2:
     """Stress from orientation-class averages, Kruyt & Rothenburg (1996), eq. (9).
 
     sigma_ij = (M_S / S) sum_g <f_i l_j>(phi_g) E(phi_g) dphi over the particle contacts;
-    identical to eq. (8) for any number of classes (wall contacts are not included).
+    identical to eq. (8) for any number of classes (wall contacts are not included). S:
+    ``area``, else :attr:`Snapshot.area`, as :func:`dem_strain.stress.stress_internal`.
     """
     l = snapshot.contact_vectors()
     classes = orientation_classes(l, n_classes)
     products = np.einsum("ci,cj->cij", snapshot.contacts.force, l)
-    return _group_sum(classes, products, len(l) / snapshot.area)
+    return _group_sum(classes, products, len(l) / (snapshot.area if area is None else area))
 
 
 def group_average_gradient(network: ContactNetwork, relative_displacements: np.ndarray,

@@ -367,7 +367,9 @@ class Snapshot:
 
     @property
     def area(self) -> float:
-        """Area S of the assembly: the cell (periodic) or the wall box (walls)."""
+        """Area S of the assembly: the cell (periodic) or the wall box (walls). A free
+        assembly (neither) has only the dump's box, which may be any size: its S is its
+        network's area (``ContactNetwork.area``), which the frame results use."""
         if self.walls is not None:
             return self.walls.area
         return self.cell.area

@@ -44,13 +44,17 @@ def contact_sums(snapshot: Snapshot) -> np.ndarray | None:
     return cached
 
 
-def stress_internal(snapshot: Snapshot) -> Tensor2:
+def stress_internal(snapshot: Snapshot, area: float | None = None) -> Tensor2:
     """Average stress from contact forces, Kruyt & Rothenburg (1996), eq. (8).
 
     sigma_ij = (1/S) sum_c f_i^c l_j^c over all particle contacts, plus the wall contacts
     with l from the particle centre to the contact point (eq. (7)). Holds in any state and
     equals the LAMMPS pair virial (sign flipped). Uses the contacts' own branch vectors when
-    given (see :meth:`Snapshot.contact_vectors`).
+    given (see :meth:`Snapshot.contact_vectors`). S: ``area``, else :attr:`Snapshot.area`
+    (the cell or the wall box). A free assembly (neither periodic nor walled) has no box of
+    its own, the dump's box being any size: pass its network's area
+    (:attr:`~dem_strain.network.ContactNetwork.area`, inside the boundary polygon, the S of
+    the strain (19)), as :func:`dem_strain.trajectory.analyze_frame` does.
     """
     sums = contact_sums(snapshot)
     c = snapshot.contacts
@@ -63,17 +67,17 @@ def stress_internal(snapshot: Snapshot) -> Tensor2:
     w = snapshot.wall_contacts
     if w is not None and len(w):
         total += outer_sum(w.force, w.point - snapshot.positions[snapshot.wall_indices()])
-    return Tensor2(total / snapshot.area)
+    return Tensor2(total / (snapshot.area if area is None else area))
 
 
-def stress_boundary(snapshot: Snapshot) -> Tensor2:
+def stress_boundary(snapshot: Snapshot, area: float | None = None) -> Tensor2:
     """Average stress from boundary forces, Kruyt & Rothenburg (1996), eq. (4).
 
     Walls: sigma_ij = (1/S) sum_beta f_i^beta x_j^beta over wall contacts. Periodic cell: the
     boundary is the cell, crossed by the contacts whose image shift n is non-zero, so
     sigma_ij = (1/S) sum_c f_i^c (H n^c)_j. Equals eq. (8) only in static equilibrium; see
     :func:`stress_equilibrium_gap`. A free assembly (no walls, not periodic) has no boundary
-    forces: zero.
+    forces: zero. S: ``area``, else :attr:`Snapshot.area`, as :func:`stress_internal`.
     """
     if snapshot.cell.periodic:
         sums = contact_sums(snapshot)
@@ -87,17 +91,18 @@ def stress_boundary(snapshot: Snapshot) -> Tensor2:
         total = outer_sum(snapshot.wall_contacts.force, snapshot.wall_contacts.point)
     else:
         total = np.zeros((2, 2))
-    return Tensor2(total / snapshot.area)
+    return Tensor2(total / (snapshot.area if area is None else area))
 
 
-def stress_equilibrium_gap(snapshot: Snapshot) -> Tensor2:
+def stress_equilibrium_gap(snapshot: Snapshot, area: float | None = None) -> Tensor2:
     """Eq. (8) minus eq. (4): -(1/S) sum_p F^p_i X^p_j, zero in static equilibrium.
 
     F^p is the net contact force on particle p, X^p its position (as given; origin-free since
-    the internal forces sum to zero). From eq. (6) without assuming eq. (5).
+    the internal forces sum to zero). From eq. (6) without assuming eq. (5). S: ``area``,
+    else :attr:`Snapshot.area`, as :func:`stress_internal`.
     """
     net = snapshot.net_forces()
-    return Tensor2(-outer_sum(net, snapshot.positions) / snapshot.area)
+    return Tensor2(-outer_sum(net, snapshot.positions) / (snapshot.area if area is None else area))
 
 
 def uniform_stress_forces(network: ContactNetwork, stress) -> np.ndarray:

@@ -208,15 +208,28 @@ def analyze_frame(snapshot: Snapshot, network: ContactNetwork, index: int, *,
 
     Forces so large that a stress sum overflows float64 are an input error (InputError),
     never an infinite number in the results."""
-    if measured is None or measured.snapshot is not snapshot:
-        measured = measure_frame(snapshot, index)
-    return FrameResult(frame=index, timestep=int(snapshot.timestep), area=snapshot.area,
+    area = assembly_area(snapshot, network)
+    if measured is None or measured.snapshot is not snapshot or measured.area != area:
+        measured = measure_frame(snapshot, index, area)
+    return FrameResult(frame=index, timestep=int(snapshot.timestep), area=area,
                        n_particles=snapshot.n_particles, n_contacts=snapshot.n_contacts,
                        n_rattlers=network.n_rattlers, coordination=network.coordination,
                        stress=measured.stress, stress_boundary=measured.stress_boundary,
                        identity_residual=(identity_residual(network) if identity is None
                                           else identity),
                        cell=snapshot.cell.matrix.copy(), **measured.orientation)
+
+
+def is_free_assembly(snapshot: Snapshot) -> bool:
+    """Whether the snapshot is a free assembly: neither a periodic cell nor walled."""
+    return not snapshot.cell.periodic and snapshot.walls is None
+
+
+def assembly_area(snapshot: Snapshot, network: ContactNetwork) -> float:
+    """The area S of the frame's stresses (8), (4): the cell or the wall box
+    (:attr:`Snapshot.area`); for a free assembly, whose dump box may be any size, its
+    network's area (inside the boundary polygon: the S of the strain (19) and of (25))."""
+    return network.area if is_free_assembly(snapshot) else snapshot.area
 
 
 @dataclass(frozen=True)
@@ -228,16 +241,21 @@ class MeasuredFrame:
     stress: Tensor2
     stress_boundary: Tensor2
     orientation: dict
+    area: float
 
 
-def measure_frame(snapshot: Snapshot, index: int) -> MeasuredFrame:
+def measure_frame(snapshot: Snapshot, index: int, area: float | None = None) -> MeasuredFrame:
     """The part of a frame's analysis that needs its forces and no network: the stress (8)
     (Kruyt & Rothenburg 1996) from the contacts, (4) from the boundary, the fabric and the
     anisotropy. Reads the snapshot only, so it may run in another thread (the LAMMPS runner's
     overlapped frames do). ``index``: the frame's number, for the error of forces so large
-    that a stress sum overflows float64 (an InputError, never an infinite number)."""
+    that a stress sum overflows float64 (an InputError, never an infinite number). ``area``:
+    the S of the stresses, default :attr:`Snapshot.area` (a free assembly's is its network's:
+    :func:`analyze_frame` measures such a frame again with it)."""
+    if area is None:
+        area = snapshot.area
     with np.errstate(over="ignore", invalid="ignore"):
-        stress, boundary = stress_internal(snapshot), stress_boundary(snapshot)
+        stress, boundary = stress_internal(snapshot, area), stress_boundary(snapshot, area)
         orientation = _orientation_statistics(snapshot)
     if not (np.all(np.isfinite(stress)) and np.all(np.isfinite(boundary))):
         f = snapshot.contacts.force
@@ -245,7 +263,7 @@ def measure_frame(snapshot: Snapshot, index: int) -> MeasuredFrame:
         raise InputError(f"the stress (8) overflows the float range (contact forces up to "
                          f"{biggest:.3g}): forces this large are not a granular state",
                          frame=index, timestep=int(snapshot.timestep))
-    return MeasuredFrame(snapshot, stress, boundary, orientation)
+    return MeasuredFrame(snapshot, stress, boundary, orientation, area)
 
 
 def _orientation_statistics(snapshot: Snapshot) -> dict:
