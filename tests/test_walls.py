@@ -151,6 +151,30 @@ def test_walls_on_dumps_without_wall_columns_is_an_error(tmp_path):
         list(read_snapshots(a, c, walls="box"))
 
 
+def test_a_walled_dump_read_without_walls_warns_that_the_wall_forces_are_left_out(tmp_path):
+    import warnings
+    from dem_strain.errors import DemStrainWarning
+    frames = _scene(3)
+    a, c = _write(tmp_path, frames)
+    n_touching = len(frames[0].wall_contacts)
+    with pytest.warns(DemStrainWarning, match=rf"atoms.dump, frame 0, timestep 0: the dump "
+                      rf"holds the wall contacts of fix wxlo, wxhi, wylo, wyhi "
+                      rf"\({n_touching} touching\), but no walls were given") as record:
+        free = analyze(a, c)
+    assert len([w for w in record if issubclass(w.category, DemStrainWarning)]) == 1  # once
+    assert free.frames[0].n_particles == frames[0].n_particles
+    # with the walls: no such warning; the columns but no atom touching: none either
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DemStrainWarning)
+        analyze(a, c, walls=SPEC)
+        apart = [replace(f, wall_contacts=WallContacts(f.wall_contacts.particle[:0],
+                                                       f.wall_contacts.point[:0],
+                                                       f.wall_contacts.force[:0],
+                                                       f.wall_contacts.wall[:0]), _cache={})
+                 for f in frames]
+        analyze(*_write(tmp_path / "apart", apart, fixes=FIXES))
+
+
 def test_walls_box_refuses_walls_inside_the_box(tmp_path, capsys):
     a, c = _write(tmp_path, _scene(2))
     rc = main(["analyze", "--atoms", str(a), "--contacts", str(c), "--walls", "box",

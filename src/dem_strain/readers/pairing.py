@@ -20,7 +20,7 @@ from .columns import ColumnMap
 from .dump import AtomsFrame, LocalFrame, TimeOrderError, read_dump_custom, read_dump_local
 from .sources import Sources, chained_frames, describe, time_ordered
 from .touching import drop_non_touching, message as non_touching_message
-from .walls import WallFixes, box_walls
+from .walls import FLAG, WallFixes, box_walls, column, wall_fix_columns
 
 # The two dumps print the same box; beyond this relative difference they are not one run.
 _CELL_RTOL = 1e-9
@@ -176,6 +176,8 @@ def _pair(a: AtomsFrame, c: LocalFrame, cmap: ColumnMap, walls: Walls,
         raise InputError(f"the box differs between {a.source} and {c.source} at this "
                          f"timestep (not the same run?)", frame=index, timestep=a.timestep)
     contacts = cmap.apply(c)
+    if walls is None and not a.cell.periodic and warned is not None and "walls" not in warned:
+        _warn_unused_walls(a, index, warned)
     wall_box, wall_contacts = _walls_for(a, walls)
     snap = Snapshot(cell=a.cell, ids=a.ids, positions=a.positions, contacts=contacts,
                     radii=a.radii, image=a.image, walls=wall_box, wall_contacts=wall_contacts,
@@ -188,6 +190,22 @@ def _pair(a: AtomsFrame, c: LocalFrame, cmap: ColumnMap, walls: Walls,
                       f"here and in every later frame that has them", DemStrainWarning,
                       stacklevel=3)
     return snap.validated(like=like)
+
+
+def _warn_unused_walls(a: AtomsFrame, index: int, warned: set) -> None:
+    """Warn, once a read, when a bounded frame read without walls has atoms touching wall
+    fixes (their contacts arrays f_ID[1..8] in the atoms dump): it is then analysed as a free
+    assembly, whose stress leaves the wall forces out."""
+    fixes = wall_fix_columns(a.columns)
+    touching = sum(int(np.count_nonzero(a.columns[column(f, FLAG)])) for f in fixes)
+    if not touching:
+        return
+    warned.add("walls")
+    warnings.warn(f"{a.source}, frame {index}, timestep {a.timestep}: the dump holds the wall "
+                  f"contacts of fix {', '.join(fixes)} ({touching} touching), but no walls "
+                  f"were given: analysed as a free assembly, without the wall forces. Give "
+                  f"the walls (--walls xlo=ID,xhi=ID,ylo=ID,yhi=ID, or --walls box) to "
+                  f"include them", DemStrainWarning, stacklevel=4)
 
 
 __all__ = ["read_snapshots", "read_snapshot", "unpaired_error"]
