@@ -482,9 +482,9 @@ def _flip(snap: Snapshot, k: int) -> Snapshot:
                                      snap.contacts.force, branch), _cache={}).validated()
 
 
-def _sheared_with_flips(image_flags: bool):
+def _sheared_with_flips(image_flags: bool, rate: float = 0.3):
     s = random_periodic_network(60, seed=5)
-    grad = [[0.0, 0.3], [0.0, 0.0]]        # 0.3 ly of tilt per frame: flips every 2nd
+    grad = [[0.0, rate], [0.0, 0.0]]       # 0.3 ly of tilt per frame: flips every 2nd
     snaps = [s]
     for k in range(4):
         snaps.append(deformed(snaps[-1], grad, 0.01, seed=k, timestep=100 * (k + 1)))
@@ -516,6 +516,34 @@ def test_box_flip_is_handled_by_re_expressing_the_cell(tmp_path, image_flags):
     F = result.deformation_gradient
     np.testing.assert_allclose(F, snaps[-1].cell.matrix @ np.linalg.inv(snaps[0].cell.matrix),
                                atol=1e-12)
+
+
+@pytest.mark.parametrize("rate, image_flags, warned", [(0.3, False, False), (0.4, False, True),
+                                                       (0.4, True, False)])
+def test_a_tilt_change_too_large_to_tell_from_a_flip_without_image_flags_warns(
+        rate, image_flags, warned):
+    import warnings
+    from dem_strain.errors import DemStrainWarning
+    from dem_strain.trajectory import Trajectory
+    snaps, flipped = _sheared_with_flips(image_flags, rate)
+    assert abs(snaps[1].cell.ly - snaps[0].cell.lx) < 1e-12  # the tilt per frame: rate lx
+    if image_flags:  # the first frame's too (its particles in the cell: zero)
+        flipped = [f if f.image is not None
+                   else replace(f, image=np.zeros((f.n_particles, 2), np.int64), _cache={})
+                   for f in flipped]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = Trajectory().compute(flipped).result
+    ours = [str(w.message) for w in caught if issubclass(w.category, DemStrainWarning)]
+    if warned:  # every increment: 0.4 lx is less than twice as far from -0.6 lx
+        assert len(ours) == len(result.increments)
+        assert all("tilt xy changed by +0.400 of its length lx" in m
+                   and "flip cannot be told from a tilt change of -0.600" in m for m in ours)
+        assert ours[0].startswith("timestep 100: ")  # where: the first increment
+    else:
+        assert not ours
+    for inc in result.increments:  # below half a cell the nearer choice is still right
+        np.testing.assert_allclose(inc.displacement_gradient, [[0, rate], [0, 0]], atol=1e-12)
 
 
 def test_box_flip_found_whatever_the_row_order():

@@ -20,7 +20,7 @@ from functools import cached_property
 import numpy as np
 
 from . import kernel
-from .errors import InputError
+from .errors import DemStrainWarning, InputError
 
 # A branch vector that misses the positions by more than this fraction of its own length
 # belongs to another pair or another frame. (A dump of a deforming run prints the box after
@@ -724,6 +724,27 @@ class Snapshot:
 # LAMMPS cell conventions between two snapshots
 # ---------------------------------------------------------------------------------------------
 
+# Without image flags, a tilt change of more than this fraction of the cell between two
+# frames is less than twice as far from a box flip the other way (1 - it): ambiguous.
+FLIP_AMBIGUOUS = 1.0 / 3.0
+
+
+def _warn_if_flip_ambiguous(reference: Snapshot, current: Snapshot, change: float) -> None:
+    """Warn when the tilt change ``change`` (in cell lengths, after any flip continue_cell
+    took) is too large to tell from a flip without image flags."""
+    if abs(change) <= FLIP_AMBIGUOUS:
+        return
+    import warnings
+    where = ", ".join(str(x) for x in (current.source,
+                                       None if current.frame is None else f"frame {current.frame}",
+                                       f"timestep {current.timestep}") if x is not None)
+    warnings.warn(f"{where}: the cell's tilt xy changed by {change:+.3f} of its length lx "
+                  f"since timestep {reference.timestep}; without image flags a LAMMPS box "
+                  f"flip cannot be told from a tilt change of {change - np.sign(change):+.3f}, "
+                  f"so this increment may be wrong. Dump image flags (ix iy) or frames closer "
+                  f"together", DemStrainWarning, stacklevel=3)
+
+
 def continue_cell(reference: Snapshot, current: Snapshot) -> Snapshot:
     """``current`` with its cell re-expressed to continue the reference cell across box flips.
 
@@ -734,7 +755,9 @@ def continue_cell(reference: Snapshot, current: Snapshot) -> Snapshot:
     re-expressed (ix -> ix - k iy), leaving every unwrapped position as it was. k comes from
     the affine fit of the unwrapped positions when both snapshots have image flags (right for
     any number of flips, and 0 with ``flip no``); without them, a jump of xy by more than lx/2
-    between two tilts that are both within half a cell is taken as one flip.
+    between two tilts that are both within half a cell is taken as one flip, and a tilt
+    change (after it) of more than lx/3, less than twice as far from the other choice, is
+    warned about (:class:`~dem_strain.errors.DemStrainWarning`).
     """
     c0, c1 = reference.cell, current.cell
     if not (c0.periodic and c1.periodic) or (c0.xy == 0.0 and c1.xy == 0.0):
@@ -785,10 +808,12 @@ def continue_cell(reference: Snapshot, current: Snapshot) -> Snapshot:
         xy_expected = f00 * c0.matrix[0, 1] + f01 * c0.matrix[1, 1]
     else:
         half = 0.5 * lx * (1 + 1e-9)
-        if abs(c1.xy - c0.xy) <= 0.5 * lx or abs(c0.xy) > half or abs(c1.xy) > half:
-            return current
+        if abs(c0.xy) > half or abs(c1.xy) > half:
+            return current  # a tilt past half a cell: a box LAMMPS does not flip
         xy_expected = c0.xy
     k = int(np.rint((xy_expected - c1.xy) / lx))
+    if reference.image is None or current.image is None:
+        _warn_if_flip_ambiguous(reference, current, (c1.xy + k * lx - c0.xy) / lx)
     if k == 0:
         return current
     matrix = c1.matrix.copy()
