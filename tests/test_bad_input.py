@@ -516,6 +516,9 @@ def test_box_flip_is_handled_by_re_expressing_the_cell(tmp_path, image_flags):
     F = result.deformation_gradient
     np.testing.assert_allclose(F, snaps[-1].cell.matrix @ np.linalg.inv(snaps[0].cell.matrix),
                                atol=1e-12)
+    # the summary's box test: (19) against the cell's own H1 H0^-1 - I, across the flips
+    assert result.largest_micro_minus_box() < 1e-12
+    assert result.largest_micro_minus_box(relative=True) < 1e-12 / 0.3
 
 
 @pytest.mark.parametrize("rate, image_flags, warned", [(0.3, False, False), (0.4, False, True),

@@ -339,3 +339,4 @@ def test_a_free_assemblys_stress_is_over_its_networks_area_whatever_the_dump_box
         assert not np.asarray(f_small.stress_boundary).any()  # no boundary forces
     np.testing.assert_array_equal(np.asarray(small_run.result.increments[0].displacement_gradient),
                                   np.asarray(big_run.result.increments[0].displacement_gradient))
+    assert small_run.result.largest_micro_minus_box() is None  # no box to test against

@@ -110,6 +110,34 @@ def test_walls_mapping_from_the_api_and_the_cli_agree(tmp_path):
     assert record["total"]["box_deformation_gradient"]
 
 
+def test_the_walled_increments_table_and_summary_carry_the_box_and_the_slip(tmp_path, capsys):
+    import json
+    import pandas as pd
+    a, c = _write(tmp_path, _scene(4))
+    out, csv = tmp_path / "out.json", tmp_path / "csv"
+    assert main(["analyze", "--atoms", str(a), "--contacts", str(c), "--walls", SPEC,
+                 "--json", str(out), "--csv", str(csv)]) == 0
+    printed = capsys.readouterr().out
+    record = json.loads(out.read_text())
+    table = pd.read_csv(csv / "increments.csv")
+    assert len(table) == len(record["increments"]) == 3
+    for row, inc in zip(table.itertuples(), record["increments"]):
+        for name, key in (("box", "box_displacement_gradient"), ("slip", "wall_slip")):
+            got = [[getattr(row, f"{name}_xx"), getattr(row, f"{name}_xy")],
+                   [getattr(row, f"{name}_yx"), getattr(row, f"{name}_yy")]]
+            assert got == inc[key]  # %.17g: the JSON's numbers to the bit
+    # the summary's box test (29): (19) against the box's own gradient, every increment
+    gap = max(np.abs(np.array(i["displacement_gradient"])
+                     - np.array(i["box_displacement_gradient"])).max()
+              for i in record["increments"])
+    assert gap < ROUND_OFF
+    assert f"micro (19) vs box (29), every increment: largest |difference| {gap:.3g}," in printed
+    # with the particle kinematics the difference is the slip, not the box test: not printed
+    main(["analyze", "--atoms", str(a), "--contacts", str(c), "--walls", SPEC,
+          "--wall-kinematics", "particle", "--json", str(tmp_path / "p.json")])
+    assert "micro (19) vs box" not in capsys.readouterr().out
+
+
 def test_particle_kinematics_is_an_option_and_differs_from_the_box_by_the_slip(tmp_path):
     a, c = _write(tmp_path, _scene(3))
     box = analyze(a, c, walls=SPEC)

@@ -212,6 +212,11 @@ def _cmd_analyze(args) -> int:
         print(format_tensor("stress (8)  ", last.stress))
         if result.increments:
             print(format_tensor("total F     ", result.deformation_gradient))
+            gap = result.largest_micro_minus_box()
+            if gap is not None and args.wall_kinematics == "box":
+                # the physical check (29): (19) against the box's own deformation
+                print(f"micro (19) vs box (29), every increment: largest |difference| "
+                      f"{gap:.3g}, relative {result.largest_micro_minus_box(relative=True):.3g}")
         for out in (args.json, args.csv):
             if out is not None:
                 print(f"wrote {out}")

@@ -23,6 +23,9 @@ from .stress import contact_sums, stress_boundary, stress_internal
 
 INCREMENT_COLUMNS = ["from", "to", "t_xx", "t_xy", "t_yx", "t_yy", "tb_xx", "tb_xy", "tb_yx",
                      "tb_yy", "identity_residual"]
+# with walls, after those: the wall box's own gradient and the wall slip
+WALL_INCREMENT_COLUMNS = [f"{name}_{ij}" for name in ("box", "slip")
+                          for ij in ("xx", "xy", "yx", "yy")]
 
 
 @dataclass(frozen=True)
@@ -73,6 +76,7 @@ class IncrementResult:
     # (see dem_strain.boundary)
     box_displacement_gradient: Tensor2 | None = None
     wall_slip: Tensor2 | None = None
+    periodic: bool = False  # a periodic cell: (15) is the cell's own H1 H0^-1 - I
 
     def as_dict(self) -> dict:
         d = {"from": self.start, "to": self.end,
@@ -186,17 +190,45 @@ class TrajectoryResult:
         return pd.concat(self.contact_tables, ignore_index=True)
 
     def increments_table(self):
-        """Per-increment displacement gradients as a pandas DataFrame."""
+        """Per-increment displacement gradients as a pandas DataFrame: (19) ``t_*``, (15)
+        ``tb_*``; with walls also the wall box's own gradient ``box_*`` and the wall slip
+        ``slip_*`` (as the JSON's ``box_displacement_gradient`` and ``wall_slip``)."""
         import pandas as pd
         rows = []
+        walled = any(i.wall_slip is not None for i in self.increments)
         for i in self.increments:
             t, b = np.asarray(i.displacement_gradient), np.asarray(i.boundary_displacement_gradient)
-            rows.append({"from": i.start, "to": i.end,
-                         "t_xx": t[0, 0], "t_xy": t[0, 1], "t_yx": t[1, 0], "t_yy": t[1, 1],
-                         "tb_xx": b[0, 0], "tb_xy": b[0, 1], "tb_yx": b[1, 0], "tb_yy": b[1, 1],
-                         "identity_residual": i.identity_residual})
+            row = {"from": i.start, "to": i.end,
+                   "t_xx": t[0, 0], "t_xy": t[0, 1], "t_yx": t[1, 0], "t_yy": t[1, 1],
+                   "tb_xx": b[0, 0], "tb_xy": b[0, 1], "tb_yx": b[1, 0], "tb_yy": b[1, 1],
+                   "identity_residual": i.identity_residual}
+            if walled:
+                for name, m in (("box", i.box_displacement_gradient), ("slip", i.wall_slip)):
+                    m = np.asarray(m)
+                    row.update({f"{name}_xx": m[0, 0], f"{name}_xy": m[0, 1],
+                                f"{name}_yx": m[1, 0], f"{name}_yy": m[1, 1]})
+            rows.append(row)
+        columns = INCREMENT_COLUMNS + (WALL_INCREMENT_COLUMNS if walled else [])
         # the columns also without a row (one frame): a CSV with a header, not an empty file
-        return pd.DataFrame(rows, columns=INCREMENT_COLUMNS)
+        return pd.DataFrame(rows, columns=columns)
+
+    def largest_micro_minus_box(self, relative: bool = False) -> float | None:
+        """max |(19) - the box's own gradient| over every increment's entries (``relative``:
+        each increment's divided by its box gradient's largest entry): the paper's box test
+        (29) per increment, round-off in a periodic cell and between walls under the box
+        kinematics; None without increments or for a free assembly (no box)."""
+        worst = None
+        for i in self.increments:
+            box = i.boundary_displacement_gradient if i.periodic else i.box_displacement_gradient
+            if box is None:
+                return None
+            box = np.asarray(box)
+            gap = float(np.abs(np.asarray(i.displacement_gradient) - box).max())
+            if relative:
+                scale = float(np.abs(box).max())
+                gap = gap / scale if scale > 0 else (0.0 if gap == 0 else float("inf"))
+            worst = gap if worst is None else max(worst, gap)
+        return worst
 
 
 def analyze_frame(snapshot: Snapshot, network: ContactNetwork, index: int, *,
@@ -560,7 +592,8 @@ class Trajectory:
                 identity_residual=self.result.frames[-1].identity_residual,
                 box_displacement_gradient=(increment.box_displacement_gradient if walled
                                            else None),
-                wall_slip=increment.wall_slip if walled else None)
+                wall_slip=increment.wall_slip if walled else None,
+                periodic=bool(snapshot.cell.periodic))
             table = None
             if self.keep_contacts:
                 from .local import contacts_table
@@ -602,5 +635,5 @@ class Trajectory:
 
 
 __all__ = ["Trajectory", "TrajectoryResult", "FrameResult", "IncrementResult",
-           "INCREMENT_COLUMNS", "compose", "log_strain", "shear_angle", "analyze_frame",
-           "measure_frame", "MeasuredFrame", "BegunFrame"]
+           "INCREMENT_COLUMNS", "WALL_INCREMENT_COLUMNS", "compose", "log_strain",
+           "shear_angle", "analyze_frame", "measure_frame", "MeasuredFrame", "BegunFrame"]
