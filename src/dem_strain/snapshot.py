@@ -14,6 +14,7 @@ the one convention that spans two snapshots, a box flip, is handled here
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 
@@ -734,7 +735,6 @@ def _warn_if_flip_ambiguous(reference: Snapshot, current: Snapshot, change: floa
     took) is too large to tell from a flip without image flags."""
     if abs(change) <= FLIP_AMBIGUOUS:
         return
-    import warnings
     where = ", ".join(str(x) for x in (current.source,
                                        None if current.frame is None else f"frame {current.frame}",
                                        f"timestep {current.timestep}") if x is not None)
