@@ -100,11 +100,11 @@ def test_any_analysis_error_mid_run_keeps_the_analysed_frames(prepared, tmp_path
     real = trajectory.stress_boundary
     calls = [0]
 
-    def fails_on_the_sixth(snapshot):
+    def fails_on_the_sixth(snapshot, *area):
         calls[0] += 1
         if calls[0] == 6:
             raise InputError("something late went wrong (simulated)")
-        return real(snapshot)
+        return real(snapshot, *area)
     monkeypatch.setattr(trajectory, "stress_boundary", fails_on_the_sixth)
     out = tmp_path / "run"
     assert main(["--quiet", "run", "shear", "--out", str(out), "--restart", str(prepared),
