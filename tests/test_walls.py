@@ -110,6 +110,31 @@ def test_walls_mapping_from_the_api_and_the_cli_agree(tmp_path):
     assert record["total"]["box_deformation_gradient"]
 
 
+def test_compare_takes_the_wall_fixes_as_analyze_does(tmp_path, capsys):
+    import json
+    frames = _scene(3)
+    a, c = _write(tmp_path, frames)
+    out = tmp_path / "compare.json"
+    assert main(["--quiet", "compare", "--atoms", str(a), "--contacts", str(c), "--walls",
+                 SPEC, "--methods", "kruyt-rothenburg", "--json", str(out)]) == 0
+    record = json.loads(out.read_text())
+    assert record["reference"]["kind"] == "walls"
+    micro = record["methods"]["kruyt-rothenburg"]["increments"]
+    assert len(micro) == len(frames) - 1
+    for k, (ref, inc) in enumerate(zip(record["reference"]["increments"], micro)):
+        w0, w1 = frames[k].walls, frames[k + 1].walls
+        box = np.diag([(w1.xhi - w1.xlo) / (w0.xhi - w0.xlo) - 1,
+                       (w1.yhi - w1.ylo) / (w0.yhi - w0.ylo) - 1])
+        # the walls located from their contacts, not the dump's (larger) box
+        np.testing.assert_allclose(ref["displacement_gradient"], box, atol=ROUND_OFF)
+        np.testing.assert_allclose(inc["displacement_gradient"], box, atol=ROUND_OFF)
+    # a wrong mapping is refused as analyze refuses it, before any output
+    bad = tmp_path / "bad.json"
+    assert main(["compare", "--atoms", str(a), "--contacts", str(c), "--walls", "xlo=wxlo",
+                 "--json", str(bad)]) == 2
+    assert "walls" in capsys.readouterr().err and not bad.exists()
+
+
 def test_particle_kinematics_is_an_option_and_differs_from_the_box_by_the_slip(tmp_path):
     a, c = _write(tmp_path, _scene(3))
     box = analyze(a, c, walls=SPEC)

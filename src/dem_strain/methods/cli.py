@@ -22,9 +22,10 @@ def register(sub, studies=None) -> None:
     p.add_argument("--contacts", required=True, help="dump local: id1 id2 fx fy [dx dy]")
     p.add_argument("--columns", default=None, help="map our contact columns to yours "
                    "(as for analyze; default: columns named id1 id2 fx fy [dx dy])")
-    p.add_argument("--walls", default=None, choices=["box"],
-                   help="'box': the assembly is bounded by walls on the dump's box "
-                   "(default: no walls)")
+    p.add_argument("--walls", default=None, metavar="xlo=ID,xhi=ID,ylo=ID,yhi=ID",
+                   help="the assembly is bounded by four walls: the IDs of the fix "
+                   "wall/gran(/region) ... contacts in the atoms dump, or 'box': walls on "
+                   "the faces of the dump's box (as for analyze; default: no walls)")
     p.add_argument("--methods", default=None, metavar="LIST",
                    help="comma-separated method names (default: all)")
     p.add_argument("--every", type=options.integer(*options.EVERY), default=1, metavar="K",
