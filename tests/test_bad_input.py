@@ -273,6 +273,25 @@ def test_contact_naming_unknown_particle(run, valid):
     run.refused(valid[0], edit(valid[1], 1, 2, 1, "999"), "unknown particle id 999", frame=1)
 
 
+def test_load_bearing_particle_missing_from_a_later_frame(run, tmp_path):
+    snaps = [random_periodic_network(40, seed=11)]
+    for k in range(2):
+        snaps.append(deformed(snaps[-1], GRADIENT, 0.01, seed=k, timestep=100 * (k + 1)))
+    last = snaps[-1]
+    gone = int(snaps[1].contacts.id1[0])    # in frame 1's network, the reference of 1 -> 2
+    keep = last.ids != gone
+    c = last.contacts
+    touching = (c.id1 != gone) & (c.id2 != gone)
+    snaps[-1] = replace(last, ids=last.ids[keep], positions=last.positions[keep],
+                        image=last.image[keep],
+                        contacts=Contacts(c.id1[touching], c.id2[touching], c.force[touching],
+                                          c.branch[touching]), _cache={})
+    a, c = write_dumps(tmp_path / "gone", snaps)
+    line = run.refused(a.read_text(), c.read_text(), frame=2, where="timestep 200")
+    assert line.endswith(f"particle id {gone} of the reference frame's network is missing "
+                         "from this frame (1 such particle)"), line
+
+
 def test_non_integer_id(run, valid):
     run.refused(valid[0], edit(valid[1], 0, 2, 0, "3.5"), "contact id1", "not an integer",
                 frame=0)

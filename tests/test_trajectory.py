@@ -105,7 +105,8 @@ def test_missing_particle_in_the_current_frame_is_an_error():
     net = ContactNetwork().compute(s0)
     s1 = Snapshot(cell=s0.cell, ids=s0.ids[1:], positions=s0.positions[1:],
                   contacts=Contacts.empty(), source="b.dump", frame=3)
-    with pytest.raises(InputError, match=r"b.dump, frame 3.*unknown particle id 1"):
+    with pytest.raises(InputError, match=r"b.dump, frame 3.*: particle id 1 of the reference "
+                       r"frame's network is missing from this frame \(1 such particle\)"):
         Increment(net).compute(s1)
 
 
@@ -293,7 +294,7 @@ def test_the_network_in_a_second_thread_raises_what_one_thread_raises():
         with pytest.raises(InputError) as info:
             t.add(fewer)
         errors.append(str(info.value))
-    assert errors[0] == errors[1] and "unknown particle id" in errors[0]
+    assert errors[0] == errors[1] and "is missing from this frame" in errors[0]
 
 
 def test_threads_is_one_or_two():

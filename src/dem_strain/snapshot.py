@@ -384,8 +384,12 @@ class Snapshot:
             return self.positions
         return self.positions + self.cell.shift(self.image)
 
-    def index_of(self, ids: np.ndarray, what: str = "particle") -> np.ndarray:
-        """Row index of each particle id; error naming the first unknown id."""
+    def index_of(self, ids: np.ndarray, what: str = "particle", *,
+                 missing: str | None = None) -> np.ndarray:
+        """Row index of each particle id; error naming the first unknown id: "``what`` names
+        unknown particle id N (k such rows)", or with ``missing`` (ids of particles that
+        should be here, e.g. "of the reference frame is missing from this frame"): "particle
+        id N ``missing`` (k such particles)"."""
         ids = np.asarray(ids, dtype=np.int64)
         table = self._id_table()
         if table is not None:
@@ -398,8 +402,7 @@ class Snapshot:
                 rows = np.empty(len(ids), np.int64)
                 n_bad, first = compiled.rows_of_ids(ids, lo, tab, rows)
                 if n_bad:
-                    raise self.error(f"{what} names unknown particle id {int(ids[first])} "
-                                     f"({n_bad} such rows)")
+                    raise self._unknown_id(what, missing, int(ids[first]), n_bad)
                 return rows
             k = ids - lo
             if tab is None:
@@ -414,8 +417,7 @@ class Snapshot:
                 bad = ~inside | (rows < 0)
             if np.any(bad):
                 first = int(ids[np.flatnonzero(bad)[0]])
-                raise self.error(f"{what} names unknown particle id {first} "
-                                 f"({int(bad.sum())} such rows)")
+                raise self._unknown_id(what, missing, first, int(bad.sum()))
             return rows
         order = self._cache.get("id_order")
         if order is None:
@@ -428,9 +430,14 @@ class Snapshot:
             else np.ones(len(ids), bool)
         if np.any(bad):
             first = int(ids[np.flatnonzero(bad)[0]])
-            raise self.error(f"{what} names unknown particle id {first} "
-                             f"({int(bad.sum())} such rows)")
+            raise self._unknown_id(what, missing, first, int(bad.sum()))
         return order[pos]
+
+    def _unknown_id(self, what: str, missing: str | None, first: int, n: int) -> InputError:
+        if missing is None:
+            return self.error(f"{what} names unknown particle id {first} ({n} such rows)")
+        return self.error(f"particle id {first} {missing} "
+                          f"({n} such particle{'' if n == 1 else 's'})")
 
     def _id_table(self):
         """(min id, row of each id - min id or -1: int32 for the kernel, else int64) when the

@@ -36,7 +36,8 @@ def _rows_now(ref: Snapshot, cur: Snapshot, rows_ref: np.ndarray) -> np.ndarray:
     lookup of each id in no order."""
     if len(ref.ids) == len(cur.ids) and kernel.equal_integers(ref.ids, cur.ids):
         return rows_ref
-    return cur.index_of(np.take(ref.ids, rows_ref), "reference network particle (missing now)")
+    return cur.index_of(np.take(ref.ids, rows_ref),
+                        missing="of the reference frame's network is missing from this frame")
 
 
 def _unwrapped_pair(ref: Snapshot, cur: Snapshot, rows_ref: np.ndarray):

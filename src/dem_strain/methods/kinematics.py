@@ -60,7 +60,8 @@ def particle_motion(reference: Snapshot, current: Snapshot) -> Motion:
             (reference.walls is None) != (current.walls is None):
         raise current.error("reference and current snapshots have different boundaries")
     current = continue_cell(reference, current)
-    rows = current.index_of(reference.ids, "particle of the reference frame (missing now)")
+    rows = current.index_of(reference.ids,
+                            missing="of the reference frame is missing from this frame")
     x0 = reference.positions
     x1 = np.take(current.positions, rows, axis=0)
     if reference.image is not None and current.image is not None:
