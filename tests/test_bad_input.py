@@ -179,6 +179,21 @@ def test_garbage_row(run, valid):
                 where="atoms.dump")
 
 
+@pytest.mark.parametrize("use_kernel", [True, False])
+@pytest.mark.parametrize("which, name", [(0, "atoms.dump"), (1, "contacts.dump")])
+def test_garbage_row_is_named_by_its_own_line_and_quoted(run, valid, which, name, use_kernel):
+    from dem_strain import kernel
+    texts = list(valid)
+    texts[which] = edit(texts[which], 1, 7, 2, "0.3x")   # a row inside the frame, not its first
+    lines = texts[which].splitlines()
+    no = next(i for i, ln in enumerate(lines) if "0.3x" in ln.split()) + 1
+    row = lines[no - 1].strip()
+    with (kernel.disabled() if not use_kernel else _nothing()):
+        line = run.refused(*texts, frame=1, where=name)
+    assert f": line {no}: non-numeric value '0.3x' in '{row[:80]}" in line, line
+    assert ("cut" in line) == (len(row) > 80), line
+
+
 def test_row_with_too_few_values(run, valid):
     frames = _frames(valid[1])
     i = _data_start(frames[0]) + 3

@@ -24,7 +24,7 @@ from typing import BinaryIO
 import numpy as np
 
 from .. import kernel
-from ..errors import InputError
+from ..errors import InputError, quoted
 
 CHUNK = 1 << 22  # 4 MiB reads: large enough to amortise, small enough to stream
 # Longest line accepted. LAMMPS writes a few hundred bytes per line at most; a file with no
@@ -335,6 +335,11 @@ def parse_block(block: bytes | bytearray | FileRows, ncols: int, *, file: str,
     except pd.errors.EmptyDataError:
         return np.zeros((0, ncols))
     except ValueError as exc:
+        bad = _first_non_numeric(block, ncols, comment)
+        if bad is not None:
+            k, line, value = bad
+            raise InputError(f"line {first_line + k}: non-numeric value {quoted(value)} in "
+                             f"{quoted(line.strip())}", **where) from None
         raise InputError(f"non-numeric value in data rows starting at line {first_line} "
                          f"({exc})", **where) from None
     arr = df.to_numpy(dtype=np.float64)
@@ -416,6 +421,34 @@ def _parse_compiled(compiled, block: bytes | bytearray | FileRows,
     arr = np.empty((rows, ncols))
     end = compiled.parse_rows(block, 0, rows, ncols, arr)
     return arr if end == len(block) else None
+
+
+def _first_non_numeric(block: bytes | bytearray, ncols: int,
+                       comment: str | None) -> tuple[int, bytes, bytes] | None:
+    """(line index in ``block``, the line, its value) of the first value ``float`` refuses,
+    or None. Only for an error: the compiled kernel first skips the rows it parses (numbers
+    all), so a bad row near the end of a large frame is not looked for in Python."""
+    k = pos = 0
+    compiled = kernel.get()
+    if compiled is not None:
+        rows = compiled.line_end(block, 0, len(block))[1] + (0 if block.endswith(b"\n") else 1)
+        end = compiled.parse_rows(block, 0, rows, ncols, np.empty((rows, ncols)))
+        if end < 0:
+            k = -1 - end
+            pos = compiled.line_end(block, 0, k)[0] if k else 0
+    mark = comment.encode() if comment else None
+    while pos < len(block):
+        nl = block.find(b"\n", pos)
+        stop = len(block) if nl < 0 else nl
+        line = bytes(block[pos:stop])
+        for value in (line.split(mark, 1)[0] if mark else line).split():
+            try:
+                float(value)
+            except ValueError:
+                return k, line, value
+        k += 1
+        pos = stop + 1
+    return None
 
 
 def _check_all_rows(block: bytes, ncols: int, first_line: int, where: dict,
