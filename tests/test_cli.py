@@ -59,6 +59,25 @@ def test_bad_input_exits_nonzero_with_one_line_and_no_output(tmp_path, capsys):
     assert not out.exists()
 
 
+@pytest.mark.parametrize("command", ["analyze", "compare"])
+@pytest.mark.parametrize("json_name, says", [("same.json", "--json is the --csv folder:"),
+                                             ("same.json/frames.csv",
+                                              "--json is the --csv folder's frames.csv:")])
+def test_json_and_csv_on_the_same_path_are_refused_before_any_output(tmp_path, capsys,
+                                                                     command, json_name, says):
+    _synthetic_dumps(tmp_path, frames=2)
+    out = tmp_path / "out"
+    out.mkdir()
+    rc = main([command, "--atoms", str(tmp_path / "atoms.dump"),
+               "--contacts", str(tmp_path / "contacts.dump.gz"),
+               "--json", str(out / json_name), "--csv", str(out / "same.json")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1, err
+    assert err[0].startswith(f"dem-strain: error: {out / json_name}: {says}"), err
+    assert "name the same path" in err[0]
+    assert list(out.iterdir()) == []
+
+
 def test_unknown_column_in_map_is_refused(tmp_path, capsys):
     _synthetic_dumps(tmp_path, frames=2)
     rc = main(["analyze", "--atoms", str(tmp_path / "atoms.dump"),

@@ -332,8 +332,10 @@ CSV_NAMES = ("frames.csv", "increments.csv", "contacts.csv", "particles.csv")
 def check_files(args) -> None:
     """Before any work: register the inputs, and refuse an output that is an input, a
     folder, a socket or a block device (reports.check_output), naming the option."""
+    import os
     from pathlib import Path
 
+    from .errors import one_line
     from .reports import check_output, protect_inputs
     protect_inputs({f"--{k}": getattr(args, k) for k in INPUT_OPTIONS
                     if getattr(args, k, None) is not None})
@@ -347,6 +349,16 @@ def check_files(args) -> None:
             raise InputError("--csv must name a folder, not a file", file=str(folder))
         for name in CSV_NAMES:
             check_output(folder / name, "--csv")
+        json_out = getattr(args, "json", None)
+        if json_out is not None:
+            # else the first output opened makes the path the other one then cannot be
+            # (a folder for --csv, a file for --json), and the error names only one
+            target = os.path.realpath(json_out)
+            same = [name for name in CSV_NAMES if os.path.realpath(folder / name) == target]
+            if same or target == os.path.realpath(folder):
+                what = f"the --csv folder's {same[0]}" if same else "the --csv folder"
+                raise InputError(f"--json is {what}: the two outputs name the same path; "
+                                 "give each its own", file=one_line(os.fspath(json_out)))
     out = getattr(args, "out", None)
     if isinstance(out, list):  # plot: figure files
         for path in out:
