@@ -308,8 +308,20 @@ def test_load_bearing_particle_missing_from_a_later_frame(run, tmp_path):
 
 
 def test_non_integer_id(run, valid):
-    run.refused(valid[0], edit(valid[1], 0, 2, 0, "3.5"), "contact id1", "not an integer",
-                frame=0)
+    line = run.refused(valid[0], edit(valid[1], 0, 2, 0, "3.5"), "contact id1", frame=0)
+    assert line.endswith("is not an integer (3.5)"), line   # a plain number, no numpy repr
+
+
+@pytest.mark.parametrize("which, what", [(0, "atom id"), (1, "contact id1")])
+def test_id_beyond_2_to_the_53_says_so(run, valid, which, what):
+    texts = list(valid)
+    texts[which] = edit(texts[which], 0, 2, 0, str(2 ** 60 + 1))
+    no = next(i for i, ln in enumerate(texts[which].splitlines())
+              if ln.startswith(f"{2 ** 60 + 1} ")) + 1
+    line = run.refused(*texts, frame=0)
+    assert line.endswith(f"{what} on line {no} is beyond 2^53 ({float(2 ** 60)!r}), which "
+                         "dem-strain cannot read exactly"), line
+    assert "np." not in line
 
 
 @pytest.mark.parametrize("reverse", [False, True])

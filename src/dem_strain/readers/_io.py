@@ -515,7 +515,14 @@ def exact_ints(values: np.ndarray, what: str, *, file: str, first_line: int,
     ok = np.isfinite(v) & (v == np.rint(v)) & (np.abs(v) < 2.0 ** 53)
     i = first_bad_row(ok)
     if i is not None:
-        raise InputError(f"{what} on line {first_line + i} is not an integer ({v[i]!r})",
+        x = float(v[i])  # a plain number in the message, not numpy's repr
+        if np.isfinite(x) and abs(x) >= 2.0 ** 53:
+            # a whole number, but float64 holds integers exactly only up to 2^53
+            problem = (f"is {'beyond 2^53' if x > 0 else 'below -2^53'} ({x!r}), which "
+                       "dem-strain cannot read exactly")
+        else:
+            problem = f"is not an integer ({x!r})"
+        raise InputError(f"{what} on line {first_line + i} {problem}",
                          file=file, frame=frame, timestep=timestep)
     return v.astype(np.int64)
 
