@@ -78,6 +78,47 @@ def test_json_and_csv_on_the_same_path_are_refused_before_any_output(tmp_path, c
     assert list(out.iterdir()) == []
 
 
+def _untimed(record):
+    """``record`` without its timings (they differ from run to run)."""
+    if isinstance(record, dict):
+        return {k: _untimed(v) for k, v in record.items()
+                if "seconds" not in k and k != "wall_time_s"}
+    if isinstance(record, list):
+        return [_untimed(v) for v in record]
+    return record
+
+
+@pytest.mark.parametrize("command", ["analyze", "compare"])
+def test_json_dash_is_standard_output_holding_the_json_alone(tmp_path, capsys, command,
+                                                             monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    _synthetic_dumps(tmp_path, frames=3)
+    inputs = ["--atoms", "atoms.dump", "--contacts", "contacts.dump.gz"]
+    assert main([command, *inputs, "--json", "file.json"]) == 0
+    capsys.readouterr()
+    assert main([command, *inputs, "--json", "-"]) == 0
+    captured = capsys.readouterr()
+    record, on_file = json.loads(captured.out), json.loads((tmp_path / "file.json").read_text())
+    assert _untimed(record) == _untimed(on_file) and len(_untimed(record)) > 2
+    assert "increment(s)" in captured.err          # the summary, out of the JSON's way
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["atoms.dump", "contacts.dump.gz",
+                                                          "file.json"]   # no file named '-'
+    # a refused run writes nothing to standard output
+    assert main([command, "--atoms", "atoms.dump", "--contacts", "missing.dump",
+                 "--json", "-"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and "missing.dump" in captured.err
+
+
+def test_json_dash_is_refused_where_the_json_goes_to_a_file_only(tmp_path, capsys):
+    data = tmp_path / "packing.data"
+    data.write_text("")
+    assert main(["moduli", "--data", str(data), "--kn", "1", "--kt", "1", "--json", "-"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and "--json -: moduli writes its JSON to a file only" in captured.err
+    assert not (tmp_path / "-").exists()
+
+
 def test_unknown_column_in_map_is_refused(tmp_path, capsys):
     _synthetic_dumps(tmp_path, frames=2)
     rc = main(["analyze", "--atoms", str(tmp_path / "atoms.dump"),

@@ -72,8 +72,9 @@ def _add_analyze(sub):
                    "warning, keep them as contacts, or refuse the dump")
     p.add_argument("--method", default="fast", choices=["fast", "reference"],
                    help="tessellation: vectorised 'fast' or the networkx/shapely 'reference'")
-    p.add_argument("--json", default=None, help="output JSON file, written atomically "
-                   "(default: none; give --json and/or --csv)")
+    p.add_argument("--json", default=None, help="output JSON file, written atomically; "
+                   "'-': standard output, once the analysis is complete (the summary then "
+                   "goes to stderr) (default: none; give --json and/or --csv)")
     p.add_argument("--csv", default=None, metavar="DIR",
                    help="also write DIR/frames.csv, DIR/increments.csv, DIR/contacts.csv "
                    "(per contact and increment: ids, l, h, f, dl, non-affine dl) and "
@@ -95,7 +96,7 @@ def _add_analyze(sub):
     g.add_argument("--chunk", type=int, default=None, metavar="K",
                    help="increments per chunk of work (default: about two chunks per "
                    "worker, at most 32)")
-    p.set_defaults(func=_cmd_analyze)
+    p.set_defaults(func=_cmd_analyze, json_stdout=True)
 
 
 def _backend(args) -> str:
@@ -131,7 +132,7 @@ def _cmd_analyze(args) -> int:
     from . import interrupts
     from .api import analyze
     from .interrupts import deferred
-    from .reports import OutputSet, format_tensor, strict_json
+    from .reports import STDOUT, OutputSet, format_tensor, strict_json
     from .trajectory import TrajectoryResult
     if args.json is None and args.csv is None:
         raise InputError("analyze writes its results to --json FILE and/or --csv DIR; "
@@ -195,7 +196,9 @@ def _cmd_analyze(args) -> int:
             data["interrupted"] = True
             data["signal"] = interrupts.signal_name(interrupted)
         if args.json is not None:
-            outputs.open(args.json, what="--json").write(strict_json(data))
+            out = outputs.open_stream(args.stdout) if args.json == STDOUT else \
+                outputs.open(args.json, what="--json")
+            out.write(strict_json(data))
         if args.csv is not None:
             if first[0]:  # no increment: header only, so the file's columns are still known
                 fh.write("from,to,kind,id1,id2,lx,ly,hx,hy,fx,fy,dlx,dly,nax,nay\n")
@@ -336,11 +339,16 @@ def check_files(args) -> None:
     from pathlib import Path
 
     from .errors import one_line
-    from .reports import check_output, protect_inputs
+    from .reports import STDOUT, check_output, protect_inputs
     protect_inputs({f"--{k}": getattr(args, k) for k in INPUT_OPTIONS
                     if getattr(args, k, None) is not None})
-    if getattr(args, "json", None) is not None:
-        check_output(args.json, "--json")
+    json_out = getattr(args, "json", None)
+    if json_out == STDOUT:
+        if not getattr(args, "json_stdout", False):
+            raise InputError(f"--json -: {args.command} writes its JSON to a file only (not "
+                             "to standard output); give a file name")
+    elif json_out is not None:
+        check_output(json_out, "--json")
     if getattr(args, "csv", None) is not None:
         folder = Path(args.csv)
         if str(args.csv) == "":
@@ -349,8 +357,7 @@ def check_files(args) -> None:
             raise InputError("--csv must name a folder, not a file", file=str(folder))
         for name in CSV_NAMES:
             check_output(folder / name, "--csv")
-        json_out = getattr(args, "json", None)
-        if json_out is not None:
+        if json_out is not None and json_out != STDOUT:
             # else the first output opened makes the path the other one then cannot be
             # (a folder for --csv, a file for --json), and the error names only one
             target = os.path.realpath(json_out)
@@ -426,7 +433,7 @@ def main(argv=None) -> int:
 
 def _run(args) -> int:
     from . import interrupts
-    from .reports import clear_inputs
+    from .reports import STDOUT, clear_inputs
     # SIGINT and SIGTERM raise Interrupted (a KeyboardInterrupt): every command keeps what
     # it finished and exits 130 / 143 (dem_strain.interrupts)
     handlers = interrupts.install()
@@ -434,6 +441,10 @@ def _run(args) -> int:
     guard = sys.stdout = _StdoutGuard(real_stdout)
     try:
         check_files(args)
+        if getattr(args, "json", None) == STDOUT:
+            # standard output carries the JSON alone (written once complete): every
+            # other line the command prints goes to stderr
+            args.stdout, sys.stdout = guard, sys.stderr
         return args.func(args)
     except DemStrainError as err:
         if args.debug:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import stat
@@ -40,6 +41,9 @@ def protect_inputs(named: dict) -> None:
 
 def clear_inputs() -> None:
     _INPUTS.clear()
+
+
+STDOUT = "-"  # the output name for standard output (--json -)
 
 
 def check_output(path: str | os.PathLike, what: str = "output") -> str:
@@ -103,6 +107,7 @@ class OutputSet:
         self._files: list[tuple[IO, str | None, Path]] = []  # (handle, temp or None, target)
         self._made: list[Path] = []
         self._files_named: list[str] = []
+        self._streams: list[tuple[io.StringIO, IO]] = []  # (buffer, where it goes)
 
     def __enter__(self) -> "OutputSet":
         return self
@@ -127,6 +132,13 @@ class OutputSet:
         fh = os.fdopen(fd, mode)
         self._files.append((fh, tmp, target))
         return fh
+
+    def open_stream(self, stream: IO) -> IO:
+        """A buffer written to ``stream`` (standard output, for ``--json -``) once every file
+        of the set is in place, and never if the block fails: no half record in a pipe."""
+        buf = io.StringIO()
+        self._streams.append((buf, stream))
+        return buf
 
     def _mkdir(self, folder: Path) -> None:
         missing = []
@@ -161,6 +173,10 @@ class OutputSet:
         for _, tmp, target in self._files:
             if tmp is not None:
                 os.replace(tmp, target)
+        for buf, stream in self._streams:
+            stream.write(buf.getvalue())
+            stream.flush()
+        self._streams = []
 
     def _discard(self) -> None:
         self._files_named = [os.fspath(t) for _, _, t in self._files]
@@ -176,7 +192,7 @@ class OutputSet:
                 folder.rmdir()  # only if empty
             except OSError:
                 pass
-        self._files, self._made = [], []
+        self._files, self._made, self._streams = [], [], []
 
 
 def _flush_or_name(fh: IO, target: Path) -> None:

@@ -34,12 +34,13 @@ def register(sub, studies=None) -> None:
     p.add_argument("--cutoff", type=options.number(*CUTOFF, lo_open=True), default=None,
                    help="falk-langer neighbour cutoff (default 1.5 mean diameters) "
                    + options.span(*CUTOFF, lo_open=True))
-    p.add_argument("--json", default=None, help="output JSON, written atomically "
-                   "(default: none; give --json and/or --csv)")
+    p.add_argument("--json", default=None, help="output JSON, written atomically; '-': "
+                   "standard output, once every increment is done (the summary then goes "
+                   "to stderr) (default: none; give --json and/or --csv)")
     p.add_argument("--csv", default=None, metavar="DIR",
                    help="also write DIR/increments.csv (one row per method and increment) "
                    "and DIR/methods.csv (one row per method) (default: none)")
-    p.set_defaults(func=_cmd_compare)
+    p.set_defaults(func=_cmd_compare, json_stdout=True)
     if studies is not None:
         s = studies.add_parser(
             "strain-methods", help="strain definitions: accuracy against cost, subregions, "
@@ -83,7 +84,7 @@ def _cmd_compare(args) -> int:
     from pathlib import Path
 
     from ..errors import InputError
-    from ..reports import atomic_open, atomic_write_json
+    from ..reports import STDOUT, atomic_open, atomic_write_json, strict_json
     from .compare import compare, parse_methods
     if args.json is None and args.csv is None:
         raise InputError("compare writes its results to --json FILE and/or --csv DIR; "
@@ -92,12 +93,15 @@ def _cmd_compare(args) -> int:
     result = compare(args.atoms, args.contacts, names, args.columns, walls=args.walls,
                      every=args.every, cutoff=args.cutoff)
     data = result.as_dict()
-    if args.json is not None:
+    if args.json is not None and args.json != STDOUT:
         atomic_write_json(args.json, data)
     if args.csv is not None:
         for name, table in (("increments.csv", result.table()), ("methods.csv", result.summary())):
             with atomic_open(Path(args.csv) / name) as out:
                 table.to_csv(out, index=False, float_format="%.17g")
+    if args.json == STDOUT:  # last: written only once every file is
+        args.stdout.write(strict_json(data))
+        args.stdout.flush()
     for name in names:
         refused = result.refusals(name)
         if refused:
