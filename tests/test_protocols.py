@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import shlex
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -219,12 +222,16 @@ def test_walls_protocol_is_the_box_test_in_situ_and_from_its_dumps(restart, tmp_
     command = (out / "analyze.sh").read_text().splitlines()[-1].split("&& ", 1)[1]
     assert "--walls xlo=wall_xlo,xhi=wall_xhi,ylo=wall_ylo,yhi=wall_yhi" in command
     assert "--walls xlo=wall_xlo" in printed and str(out / "atoms.dump") in printed
-    args = command.split()[1:]
-    args[args.index("--json") + 1] = str(tmp_path / "analysis.json")
-    for flag in ("--atoms", "--contacts"):
-        args[args.index(flag) + 1] = str(out / Path(args[args.index(flag) + 1]).name)
-    assert main(["--quiet"] + args) == 0
-    dumped = json.loads((tmp_path / "analysis.json").read_text())
+    # the script runs as written, from any folder and with no dem-strain on PATH (the
+    # interpreter is named by its absolute path); this checkout's package on PYTHONPATH
+    program = shlex.split(command)[0]
+    assert Path(program).is_absolute() and os.access(program, os.X_OK)
+    import dem_strain
+    env = {"PATH": "/usr/bin:/bin", "PYTHONPATH": str(Path(dem_strain.__file__).parents[1])}
+    ran = subprocess.run(["sh", str(out / "analyze.sh")], cwd=tmp_path, env=env,
+                         capture_output=True, text=True)
+    assert ran.returncode == 0, ran.stderr
+    dumped = json.loads((out / "analysis.json").read_text())
     assert [f["timestep"] for f in dumped["frames"]] == [f["timestep"] for f in record["frames"]]
     for mine, theirs in zip(record["frames"], dumped["frames"]):
         assert mine["n_rattlers"] == theirs["n_rattlers"]

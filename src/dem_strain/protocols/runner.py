@@ -41,6 +41,8 @@ from __future__ import annotations
 
 import math
 import os
+import shlex
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -766,11 +768,14 @@ def analyze_command(dump_dir: str | os.PathLike, wall_fixes: Sequence[str] = ())
     (``dump_every``) in ``dump_dir`` back (with the wall fixes' columns when the run has
     walls)."""
     folder = Path(dump_dir)
-    cmd = (f"dem-strain analyze --atoms {folder / 'atoms.dump'} "
-           f"--contacts {folder / 'contacts.dump'}")
+    # this Python's CLI by its absolute path: a bare dem-strain is not found (exit 127)
+    # when the environment that ran LAMMPS is not on PATH
+    words = [os.path.abspath(sys.executable), "-m", "dem_strain.cli", "analyze",
+             "--atoms", folder / "atoms.dump", "--contacts", folder / "contacts.dump"]
     if wall_fixes:
-        cmd += " --walls " + ",".join(f"{n}={f}" for n, f in zip(WALL_NAMES, wall_fixes))
-    return cmd + f" --json {folder / 'analysis.json'}"
+        words += ["--walls", ",".join(f"{n}={f}" for n, f in zip(WALL_NAMES, wall_fixes))]
+    words += ["--json", folder / "analysis.json"]
+    return " ".join(shlex.quote(os.fspath(w)) for w in words)
 
 
 def _join(job):
