@@ -319,7 +319,7 @@ def test_id_beyond_2_to_the_53_says_so(run, valid, which, what):
     no = next(i for i, ln in enumerate(texts[which].splitlines())
               if ln.startswith(f"{2 ** 60 + 1} ")) + 1
     line = run.refused(*texts, frame=0)
-    assert line.endswith(f"{what} on line {no} is beyond 2^53 ({float(2 ** 60)!r}), which "
+    assert line.endswith(f"{what} on line {no} is beyond 2^53 (read as {float(2 ** 60)!r}), which "
                          "dem-strain cannot read exactly"), line
     assert "np." not in line
 

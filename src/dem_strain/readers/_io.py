@@ -518,7 +518,7 @@ def exact_ints(values: np.ndarray, what: str, *, file: str, first_line: int,
         x = float(v[i])  # a plain number in the message, not numpy's repr
         if np.isfinite(x) and abs(x) >= 2.0 ** 53:
             # a whole number, but float64 holds integers exactly only up to 2^53
-            problem = (f"is {'beyond 2^53' if x > 0 else 'below -2^53'} ({x!r}), which "
+            problem = (f"is {'beyond 2^53' if x > 0 else 'below -2^53'} (read as {x!r}), which "
                        "dem-strain cannot read exactly")
         else:
             problem = f"is not an integer ({x!r})"
