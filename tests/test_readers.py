@@ -983,3 +983,16 @@ def test_read_snapshots_hands_each_frame_the_frame_before(tmp_path):
         for x, y in zip(s.contact_indices(), alone.contact_indices()):
             assert np.array_equal(x, y)
         assert np.array_equal(s.contact_shifts(), alone.contact_shifts())
+
+
+@pytest.mark.parametrize("bad_row", [0, 3, 4, 9])
+@pytest.mark.parametrize("spacing", [" ", "  ", "\t"])
+def test_non_numeric_value_names_its_own_line_in_any_chunk(monkeypatch, bad_row, spacing):
+    monkeypatch.setattr(_io, "_SCAN_LINES", 4)   # chunks of 4 lines: 10 rows cross two
+    rows = [spacing.join(f"{r}.{c}5" for c in range(3)) for r in range(10)]
+    rows[bad_row] = rows[bad_row].replace(f"{bad_row}.15", "1.5.5", 1)
+    block = "\n".join(rows).encode()          # the last row without a newline
+    with pytest.raises(InputError) as info:
+        _io.parse_block(block, 3, file="f.dump", first_line=20, frame=2)
+    assert str(info.value) == (f"f.dump, frame 2: line {20 + bad_row}: non-numeric value "
+                               f"'1.5.5' in {rows[bad_row]!r}")

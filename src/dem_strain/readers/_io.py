@@ -335,7 +335,7 @@ def parse_block(block: bytes | bytearray | FileRows, ncols: int, *, file: str,
     except pd.errors.EmptyDataError:
         return np.zeros((0, ncols))
     except ValueError as exc:
-        bad = _first_non_numeric(block, ncols, comment)
+        bad = _first_non_numeric(block, comment)
         if bad is not None:
             k, line, value = bad
             raise InputError(f"line {first_line + k}: non-numeric value {quoted(value)} in "
@@ -423,31 +423,36 @@ def _parse_compiled(compiled, block: bytes | bytearray | FileRows,
     return arr if end == len(block) else None
 
 
-def _first_non_numeric(block: bytes | bytearray, ncols: int,
+_SCAN_LINES = 1 << 14  # lines a chunk: pandas finds the chunk with the bad value, Python
+                      # the line in it
+
+
+def _first_non_numeric(block: bytes | bytearray,
                        comment: str | None) -> tuple[int, bytes, bytes] | None:
     """(line index in ``block``, the line, its value) of the first value ``float`` refuses,
-    or None. Only for an error: the compiled kernel first skips the rows it parses (numbers
-    all), so a bad row near the end of a large frame is not looked for in Python."""
-    k = pos = 0
-    compiled = kernel.get()
-    if compiled is not None:
-        rows = compiled.line_end(block, 0, len(block))[1] + (0 if block.endswith(b"\n") else 1)
-        end = compiled.parse_rows(block, 0, rows, ncols, np.empty((rows, ncols)))
-        if end < 0:
-            k = -1 - end
-            pos = compiled.line_end(block, 0, k)[0] if k else 0
+    or None. Only for an error, yet a chunk at a time: a line-by-line scan in Python took
+    ~20 s on 10^6 rows of 8 values here, this ~3 s."""
+    import pandas as pd
+    newlines = np.flatnonzero(np.frombuffer(block, np.uint8) == 10)
+    starts, ends = np.r_[0, newlines + 1], np.r_[newlines, len(block)]  # of each line
     mark = comment.encode() if comment else None
-    while pos < len(block):
-        nl = block.find(b"\n", pos)
-        stop = len(block) if nl < 0 else nl
-        line = bytes(block[pos:stop])
-        for value in (line.split(mark, 1)[0] if mark else line).split():
-            try:
-                float(value)
-            except ValueError:
-                return k, line, value
-        k += 1
-        pos = stop + 1
+    for s in range(0, len(starts), _SCAN_LINES):
+        e = min(s + _SCAN_LINES, len(starts))
+        try:
+            pd.read_csv(io.BytesIO(block[int(starts[s]):int(ends[e - 1])]), sep=r"\s+",
+                        header=None, dtype=np.float64, comment=comment, engine="c")
+            continue
+        except pd.errors.EmptyDataError:
+            continue
+        except (ValueError, pd.errors.ParserError):
+            pass  # this chunk: line by line (a width error in it is not the value sought)
+        for k in range(s, e):
+            line = bytes(block[int(starts[k]):int(ends[k])])
+            for value in (line.split(mark, 1)[0] if mark else line).split():
+                try:
+                    float(value)
+                except ValueError:
+                    return k, line, value
     return None
 
 
