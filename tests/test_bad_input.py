@@ -179,6 +179,21 @@ def test_garbage_row(run, valid):
                 where="atoms.dump")
 
 
+@pytest.mark.parametrize("use_kernel", [True, False])
+@pytest.mark.parametrize("which, name", [(0, "atoms.dump"), (1, "contacts.dump")])
+def test_garbage_row_is_named_by_its_own_line_and_quoted(run, valid, which, name, use_kernel):
+    from dem_strain import kernel
+    texts = list(valid)
+    texts[which] = edit(texts[which], 1, 7, 2, "0.3x")   # a row inside the frame, not its first
+    lines = texts[which].splitlines()
+    no = next(i for i, ln in enumerate(lines) if "0.3x" in ln.split()) + 1
+    row = lines[no - 1].strip()
+    with (kernel.disabled() if not use_kernel else _nothing()):
+        line = run.refused(*texts, frame=1, where=name)
+    assert f": line {no}: non-numeric value '0.3x' in '{row[:80]}" in line, line
+    assert ("cut" in line) == (len(row) > 80), line
+
+
 def test_row_with_too_few_values(run, valid):
     frames = _frames(valid[1])
     i = _data_start(frames[0]) + 3
@@ -273,9 +288,40 @@ def test_contact_naming_unknown_particle(run, valid):
     run.refused(valid[0], edit(valid[1], 1, 2, 1, "999"), "unknown particle id 999", frame=1)
 
 
+def test_load_bearing_particle_missing_from_a_later_frame(run, tmp_path):
+    snaps = [random_periodic_network(40, seed=11)]
+    for k in range(2):
+        snaps.append(deformed(snaps[-1], GRADIENT, 0.01, seed=k, timestep=100 * (k + 1)))
+    last = snaps[-1]
+    gone = int(snaps[1].contacts.id1[0])    # in frame 1's network, the reference of 1 -> 2
+    keep = last.ids != gone
+    c = last.contacts
+    touching = (c.id1 != gone) & (c.id2 != gone)
+    snaps[-1] = replace(last, ids=last.ids[keep], positions=last.positions[keep],
+                        image=last.image[keep],
+                        contacts=Contacts(c.id1[touching], c.id2[touching], c.force[touching],
+                                          c.branch[touching]), _cache={})
+    a, c = write_dumps(tmp_path / "gone", snaps)
+    line = run.refused(a.read_text(), c.read_text(), frame=2, where="timestep 200")
+    assert line.endswith(f"particle id {gone} of the reference frame's network is missing "
+                         "from this frame (1 such particle)"), line
+
+
 def test_non_integer_id(run, valid):
-    run.refused(valid[0], edit(valid[1], 0, 2, 0, "3.5"), "contact id1", "not an integer",
-                frame=0)
+    line = run.refused(valid[0], edit(valid[1], 0, 2, 0, "3.5"), "contact id1", frame=0)
+    assert line.endswith("is not an integer (3.5)"), line   # a plain number, no numpy repr
+
+
+@pytest.mark.parametrize("which, what", [(0, "atom id"), (1, "contact id1")])
+def test_id_beyond_2_to_the_53_says_so(run, valid, which, what):
+    texts = list(valid)
+    texts[which] = edit(texts[which], 0, 2, 0, str(2 ** 60 + 1))
+    no = next(i for i, ln in enumerate(texts[which].splitlines())
+              if ln.startswith(f"{2 ** 60 + 1} ")) + 1
+    line = run.refused(*texts, frame=0)
+    assert line.endswith(f"{what} on line {no} is beyond 2^53 (read as {float(2 ** 60)!r}), which "
+                         "dem-strain cannot read exactly"), line
+    assert "np." not in line
 
 
 @pytest.mark.parametrize("reverse", [False, True])

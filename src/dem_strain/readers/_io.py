@@ -24,7 +24,7 @@ from typing import BinaryIO
 import numpy as np
 
 from .. import kernel
-from ..errors import InputError
+from ..errors import InputError, quoted
 
 CHUNK = 1 << 22  # 4 MiB reads: large enough to amortise, small enough to stream
 # Longest line accepted. LAMMPS writes a few hundred bytes per line at most; a file with no
@@ -335,6 +335,11 @@ def parse_block(block: bytes | bytearray | FileRows, ncols: int, *, file: str,
     except pd.errors.EmptyDataError:
         return np.zeros((0, ncols))
     except ValueError as exc:
+        bad = _first_non_numeric(block, comment)
+        if bad is not None:
+            k, line, value = bad
+            raise InputError(f"line {first_line + k}: non-numeric value {quoted(value)} in "
+                             f"{quoted(line.strip())}", **where) from None
         raise InputError(f"non-numeric value in data rows starting at line {first_line} "
                          f"({exc})", **where) from None
     arr = df.to_numpy(dtype=np.float64)
@@ -418,6 +423,39 @@ def _parse_compiled(compiled, block: bytes | bytearray | FileRows,
     return arr if end == len(block) else None
 
 
+_SCAN_LINES = 1 << 14  # lines a chunk: pandas finds the chunk with the bad value, Python
+                      # the line in it
+
+
+def _first_non_numeric(block: bytes | bytearray,
+                       comment: str | None) -> tuple[int, bytes, bytes] | None:
+    """(line index in ``block``, the line, its value) of the first value ``float`` refuses,
+    or None. Only for an error, yet a chunk at a time: a line-by-line scan in Python took
+    ~20 s on 10^6 rows of 8 values here, this ~3 s."""
+    import pandas as pd
+    newlines = np.flatnonzero(np.frombuffer(block, np.uint8) == 10)
+    starts, ends = np.r_[0, newlines + 1], np.r_[newlines, len(block)]  # of each line
+    mark = comment.encode() if comment else None
+    for s in range(0, len(starts), _SCAN_LINES):
+        e = min(s + _SCAN_LINES, len(starts))
+        try:
+            pd.read_csv(io.BytesIO(block[int(starts[s]):int(ends[e - 1])]), sep=r"\s+",
+                        header=None, dtype=np.float64, comment=comment, engine="c")
+            continue
+        except pd.errors.EmptyDataError:
+            continue
+        except (ValueError, pd.errors.ParserError):
+            pass  # this chunk: line by line (a width error in it is not the value sought)
+        for k in range(s, e):
+            line = bytes(block[int(starts[k]):int(ends[k])])
+            for value in (line.split(mark, 1)[0] if mark else line).split():
+                try:
+                    float(value)
+                except ValueError:
+                    return k, line, value
+    return None
+
+
 def _check_all_rows(block: bytes, ncols: int, first_line: int, where: dict,
                     comment: str | None) -> None:
     """Count the values on every line (vectorised) and name the first line with the wrong
@@ -482,7 +520,14 @@ def exact_ints(values: np.ndarray, what: str, *, file: str, first_line: int,
     ok = np.isfinite(v) & (v == np.rint(v)) & (np.abs(v) < 2.0 ** 53)
     i = first_bad_row(ok)
     if i is not None:
-        raise InputError(f"{what} on line {first_line + i} is not an integer ({v[i]!r})",
+        x = float(v[i])  # a plain number in the message, not numpy's repr
+        if np.isfinite(x) and abs(x) >= 2.0 ** 53:
+            # a whole number, but float64 holds integers exactly only up to 2^53
+            problem = (f"is {'beyond 2^53' if x > 0 else 'below -2^53'} (read as {x!r}), which "
+                       "dem-strain cannot read exactly")
+        else:
+            problem = f"is not an integer ({x!r})"
+        raise InputError(f"{what} on line {first_line + i} {problem}",
                          file=file, frame=frame, timestep=timestep)
     return v.astype(np.int64)
 
