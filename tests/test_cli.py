@@ -59,12 +59,15 @@ def test_bad_input_exits_nonzero_with_one_line_and_no_output(tmp_path, capsys):
     assert not out.exists()
 
 
-@pytest.mark.parametrize("command", ["analyze", "compare"])
+@pytest.mark.parametrize("command, table", [("analyze", "frames.csv"),
+                                            ("compare", "methods.csv")])
 @pytest.mark.parametrize("json_name, says", [("same.json", "--json is the --csv folder:"),
-                                             ("same.json/frames.csv",
-                                              "--json is the --csv folder's frames.csv:")])
+                                             ("same.json/{table}",
+                                              "--json is the --csv folder's {table}:")])
 def test_json_and_csv_on_the_same_path_are_refused_before_any_output(tmp_path, capsys,
-                                                                     command, json_name, says):
+                                                                     command, table,
+                                                                     json_name, says):
+    json_name, says = json_name.format(table=table), says.format(table=table)
     _synthetic_dumps(tmp_path, frames=2)
     out = tmp_path / "out"
     out.mkdir()
@@ -76,6 +79,22 @@ def test_json_and_csv_on_the_same_path_are_refused_before_any_output(tmp_path, c
     assert err[0].startswith(f"dem-strain: error: {out / json_name}: {says}"), err
     assert "name the same path" in err[0]
     assert list(out.iterdir()) == []
+
+
+@pytest.mark.parametrize("command, csv_name", [("analyze", "frames.csv"),
+                                               ("compare", "methods.csv")])
+def test_a_csv_that_cannot_be_written_is_refused_before_the_json_is(tmp_path, capsys,
+                                                                     command, csv_name):
+    _synthetic_dumps(tmp_path, frames=2)
+    out = tmp_path / "out"
+    (out / "tables" / csv_name).mkdir(parents=True)  # a folder where the command's CSV goes
+    rc = main([command, "--atoms", str(tmp_path / "atoms.dump"),
+               "--contacts", str(tmp_path / "contacts.dump.gz"),
+               "--json", str(out / "o.json"), "--csv", str(out / "tables")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and csv_name in err[0], err
+    assert not (out / "o.json").exists()  # no JSON of a run whose tables failed
+    assert [p.name for p in (out / "tables").iterdir()] == [csv_name]
 
 
 def _untimed(record):

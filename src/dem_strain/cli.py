@@ -355,18 +355,19 @@ def check_files(args) -> None:
     elif json_out is not None:
         check_output(json_out, "--json")
     if getattr(args, "csv", None) is not None:
+        csv_names = getattr(args, "csv_names", CSV_NAMES)  # the files this command writes
         folder = Path(args.csv)
         if str(args.csv) == "":
             raise InputError("--csv: the folder name is empty")
         if folder.exists() and not folder.is_dir():
             raise InputError("--csv must name a folder, not a file", file=str(folder))
-        for name in CSV_NAMES:
+        for name in csv_names:
             check_output(folder / name, "--csv")
         if json_out is not None and json_out != STDOUT:
             # else the first output opened makes the path the other one then cannot be
             # (a folder for --csv, a file for --json), and the error names only one
             target = os.path.realpath(json_out)
-            same = [name for name in CSV_NAMES if os.path.realpath(folder / name) == target]
+            same = [name for name in csv_names if os.path.realpath(folder / name) == target]
             if same or target == os.path.realpath(folder):
                 what = f"the --csv folder's {same[0]}" if same else "the --csv folder"
                 raise InputError(f"--json is {what}: the two outputs name the same path; "

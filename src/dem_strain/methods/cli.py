@@ -40,7 +40,7 @@ def register(sub, studies=None) -> None:
     p.add_argument("--csv", default=None, metavar="DIR",
                    help="also write DIR/increments.csv (one row per method and increment) "
                    "and DIR/methods.csv (one row per method) (default: none)")
-    p.set_defaults(func=_cmd_compare, json_stdout=True)
+    p.set_defaults(func=_cmd_compare, json_stdout=True, csv_names=COMPARE_CSV)
     if studies is not None:
         s = studies.add_parser(
             "strain-methods", help="strain definitions: accuracy against cost, subregions, "
@@ -80,11 +80,15 @@ def _cmd_study(args) -> int:
     return 0
 
 
+# the files compare --csv DIR writes (checked before any work, written as one set)
+COMPARE_CSV = ("increments.csv", "methods.csv")
+
+
 def _cmd_compare(args) -> int:
     from pathlib import Path
 
     from ..errors import InputError
-    from ..reports import STDOUT, atomic_open, atomic_write_json, strict_json
+    from ..reports import STDOUT, OutputSet, strict_json
     from .compare import compare, parse_methods
     if args.json is None and args.csv is None:
         raise InputError("compare writes its results to --json FILE and/or --csv DIR; "
@@ -93,15 +97,16 @@ def _cmd_compare(args) -> int:
     result = compare(args.atoms, args.contacts, names, args.columns, walls=args.walls,
                      every=args.every, cutoff=args.cutoff)
     data = result.as_dict()
-    if args.json is not None and args.json != STDOUT:
-        atomic_write_json(args.json, data)
-    if args.csv is not None:
-        for name, table in (("increments.csv", result.table()), ("methods.csv", result.summary())):
-            with atomic_open(Path(args.csv) / name) as out:
-                table.to_csv(out, index=False, float_format="%.17g")
-    if args.json == STDOUT:  # last: written only once every file is
-        args.stdout.write(strict_json(data))
-        args.stdout.flush()
+    # the JSON and the CSVs appear together or not at all (standard output last)
+    with OutputSet() as outputs:
+        if args.json is not None:
+            out = (outputs.open_stream(args.stdout) if args.json == STDOUT
+                   else outputs.open(args.json, what="--json"))
+            out.write(strict_json(data))
+        if args.csv is not None:
+            for name, table in zip(COMPARE_CSV, (result.table(), result.summary())):
+                table.to_csv(outputs.open(Path(args.csv) / name, what="--csv"), index=False,
+                             float_format="%.17g")
     for name in names:
         refused = result.refusals(name)
         if refused:
