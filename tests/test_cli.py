@@ -120,6 +120,7 @@ def test_json_dash_is_standard_output_holding_the_json_alone(tmp_path, capsys, c
     record, on_file = json.loads(captured.out), json.loads((tmp_path / "file.json").read_text())
     assert _untimed(record) == _untimed(on_file) and len(_untimed(record)) > 2
     assert "increment(s)" in captured.err          # the summary, out of the JSON's way
+    assert "wrote -" not in captured.err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["atoms.dump", "contacts.dump.gz",
                                                           "file.json"]   # no file named '-'
     # a refused run writes nothing to standard output

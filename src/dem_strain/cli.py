@@ -221,7 +221,7 @@ def _cmd_analyze(args) -> int:
                 print(f"micro (19) vs box (29), every increment: largest |difference| "
                       f"{gap:.3g}, relative {result.largest_micro_minus_box(relative=True):.3g}")
         for out in (args.json, args.csv):
-            if out is not None:
+            if out is not None and out != STDOUT:  # the JSON on standard output says itself
                 print(f"wrote {out}")
     if interrupted is not None:
         print(f"dem-strain: interrupted ({interrupts.signal_name(interrupted)}): wrote the "

@@ -123,7 +123,7 @@ def _cmd_compare(args) -> int:
             print(f"{name:18s} {f(m['max_error'])} {f(m['median_error'])} "
                   f"{f(m['total_error'])} {m['seconds_per_increment']:9.4f} {m['refused']}")
         for out in (args.json, args.csv):
-            if out is not None:
+            if out is not None and out != STDOUT:  # the JSON on standard output says itself
                 print(f"wrote {out}")
     return 0
 
