@@ -438,14 +438,9 @@ def _first_non_numeric(block: bytes | bytearray,
     mark = comment.encode() if comment else None
     for s in range(0, len(starts), _SCAN_LINES):
         e = min(s + _SCAN_LINES, len(starts))
-        try:
-            pd.read_csv(io.BytesIO(block[int(starts[s]):int(ends[e - 1])]), sep=r"\s+",
-                        header=None, dtype=np.float64, comment=comment, engine="c")
+        if _all_numeric(pd, block[int(starts[s]):int(ends[e - 1])], comment):
             continue
-        except pd.errors.EmptyDataError:
-            continue
-        except (ValueError, pd.errors.ParserError):
-            pass  # this chunk: line by line (a width error in it is not the value sought)
+        # this chunk: line by line (a width error in it is not the value sought)
         for k in range(s, e):
             line = bytes(block[int(starts[k]):int(ends[k])])
             for value in (line.split(mark, 1)[0] if mark else line).split():
@@ -454,6 +449,18 @@ def _first_non_numeric(block: bytes | bytearray,
                 except ValueError:
                     return k, line, value
     return None
+
+
+def _all_numeric(pd, chunk: bytes | bytearray, comment: str | None) -> bool:
+    """Whether pandas reads every value of ``chunk`` as a float (an empty chunk: yes)."""
+    try:
+        pd.read_csv(io.BytesIO(chunk), sep=r"\s+", header=None, dtype=np.float64,
+                    comment=comment, engine="c")
+    except pd.errors.EmptyDataError:
+        return True
+    except (ValueError, pd.errors.ParserError):
+        return False
+    return True
 
 
 def _check_all_rows(block: bytes, ncols: int, first_line: int, where: dict,
