@@ -367,6 +367,11 @@ class Snapshot:
         return len(self.contacts)
 
     @property
+    def is_free(self) -> bool:
+        """Whether this is a free assembly: neither a periodic cell nor walled."""
+        return not self.cell.periodic and self.walls is None
+
+    @property
     def area(self) -> float:
         """Area S of the assembly: the cell (periodic) or the wall box (walls). A free
         assembly (neither) has only the dump's box, which may be any size: its S is its

@@ -252,16 +252,11 @@ def analyze_frame(snapshot: Snapshot, network: ContactNetwork, index: int, *,
                        cell=snapshot.cell.matrix.copy(), **measured.orientation)
 
 
-def is_free_assembly(snapshot: Snapshot) -> bool:
-    """Whether the snapshot is a free assembly: neither a periodic cell nor walled."""
-    return not snapshot.cell.periodic and snapshot.walls is None
-
-
 def assembly_area(snapshot: Snapshot, network: ContactNetwork) -> float:
     """The area S of the frame's stresses (8), (4): the cell or the wall box
     (:attr:`Snapshot.area`); for a free assembly, whose dump box may be any size, its
     network's area (inside the boundary polygon: the S of the strain (19) and of (25))."""
-    return network.area if is_free_assembly(snapshot) else snapshot.area
+    return network.area if snapshot.is_free else snapshot.area
 
 
 @dataclass(frozen=True)

@@ -132,7 +132,7 @@ def _new_axes(snap: Snapshot, size: float = 7.0, title: str | None = None):
     clip = Polygon(corners, closed=True, fill=False, edgecolor="black", linewidth=1.2,
                    zorder=10)
     ax.add_patch(clip)
-    if not snap.cell.periodic and snap.walls is None:  # free assembly: fit the particles
+    if snap.is_free:  # free assembly: fit the particles
         lo, hi = snap.positions.min(axis=0), snap.positions.max(axis=0)
         r = float(np.nanmax(snap.radii)) if snap.radii is not None and len(snap.radii) else 0
         corners = np.array([lo - r, hi + r])
