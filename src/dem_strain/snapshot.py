@@ -747,14 +747,12 @@ def _warn_if_flip_ambiguous(reference: Snapshot, current: Snapshot, change: floa
     took) is too large to tell from a flip without image flags."""
     if abs(change) <= FLIP_AMBIGUOUS:
         return
-    where = ", ".join(str(x) for x in (current.source,
-                                       None if current.frame is None else f"frame {current.frame}",
-                                       f"timestep {current.timestep}") if x is not None)
-    warnings.warn(f"{where}: the cell's tilt xy changed by {change:+.3f} of its length lx "
-                  f"since timestep {reference.timestep}; without image flags a LAMMPS box "
-                  f"flip cannot be told from a tilt change of {change - np.sign(change):+.3f}, "
-                  f"so this increment may be wrong. Dump image flags (ix iy) or frames closer "
-                  f"together", DemStrainWarning, stacklevel=3)
+    # the located one-line form of the snapshot's errors
+    warnings.warn(str(current.error(
+        f"the cell's tilt xy changed by {change:+.3f} of its length lx since timestep "
+        f"{reference.timestep}; without image flags a LAMMPS box flip cannot be told from a "
+        f"tilt change of {change - np.sign(change):+.3f}, so this increment may be wrong. "
+        f"Dump image flags (ix iy) or frames closer together")), DemStrainWarning, stacklevel=3)
 
 
 def continue_cell(reference: Snapshot, current: Snapshot) -> Snapshot:
