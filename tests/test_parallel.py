@@ -421,3 +421,72 @@ def test_signal_keeps_every_finished_frame(long_scene, tmp_path, how):
     assert seen <= k < n  # the bar counts the frames finished in order
     assert data["frames"] == ref["frames"][:k]
     assert data["increments"] == ref["increments"][:k - 1]
+
+
+# --- common timesteps: dumps written at different intervals, or a run stopped between ------
+def _write_sides(folder: Path, atoms_snaps, contacts_snaps) -> dict:
+    """Atoms of ``atoms_snaps`` and contacts of ``contacts_snaps`` (other timesteps), in the
+    three layouts of :func:`_write`."""
+    folder.mkdir(parents=True, exist_ok=True)
+    a, c = folder / "atoms.dump", folder / "contacts.dump"
+    write_dump_custom(a, atoms_snaps)
+    write_dump_local(c, contacts_snaps)
+    for p in (a, c):
+        with open(p, "rb") as src, gzip.open(f"{p}.gz", "wb") as dst:
+            shutil.copyfileobj(src, dst)
+    per = folder / "per-frame"
+    per.mkdir()
+    for s in atoms_snaps:
+        write_dump_custom(per / f"atoms.{s.timestep}.dump", [s])
+    for s in contacts_snaps:
+        write_dump_local(per / f"contacts.{s.timestep}.dump", [s])
+    return {"plain": (str(a), str(c)), "gzip": (f"{a}.gz", f"{c}.gz"),
+            "per-frame": (str(per / "atoms.*.dump"), str(per / "contacts.*.dump"))}
+
+
+@pytest.fixture(scope="module")
+def uneven(scene, tmp_path_factory):
+    snaps = scene["snaps"]
+    # atoms lack frame 5; contacts lack 2, 7 and the last (a run stopped before writing it)
+    no_atoms, no_contacts = {5}, {2, 7, len(snaps) - 1}
+    atoms = [s for k, s in enumerate(snaps) if k not in no_atoms]
+    contacts = [s for k, s in enumerate(snaps) if k not in no_contacts]
+    common = [s for k, s in enumerate(snaps) if k not in no_atoms | no_contacts]
+    root = tmp_path_factory.mktemp("uneven")
+    inputs = _write_sides(root / "uneven", atoms, contacts)
+    ref = analyze(*_write_sides(root / "common", common, common)["plain"])
+    return {"inputs": inputs, "ref_json": json.dumps(ref.as_dict()), "n": len(common)}
+
+
+@pytest.mark.parametrize("kind", ["plain", "gzip", "per-frame"])
+@pytest.mark.parametrize("backend, chunk", [("serial", None), ("multiprocessing", 1),
+                                            ("multiprocessing", 2)])
+def test_common_timesteps_analyse_the_frames_both_dumps_hold(uneven, kind, backend, chunk):
+    import warnings
+    from dem_strain.errors import DemStrainWarning
+    atoms, contacts = uneven["inputs"][kind]
+    with pytest.raises(InputError, match="timestep 200 is in .*atoms.* but not in .*contacts"):
+        analyze(atoms, contacts, backend=backend, n_workers=2, chunk_size=chunk)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = analyze(atoms, contacts, backend=backend, n_workers=2, chunk_size=chunk,
+                         timesteps="common")
+    assert len(result.frames) == uneven["n"] == 5
+    assert json.dumps(result.as_dict()) == uneven["ref_json"]  # bit for bit
+    said = [str(w.message) for w in caught if issubclass(w.category, DemStrainWarning)]
+    assert len(said) == 1 and "timestep 200: not in" in said[0], said  # once, the first
+
+
+def test_common_timesteps_from_the_cli(uneven, tmp_path, capsys):
+    atoms, contacts = uneven["inputs"]["plain"]
+    out = tmp_path / "o.json"
+    assert main(["--quiet", "analyze", "--atoms", atoms, "--contacts", contacts,
+                 "--json", str(out)]) == 2
+    assert "but not in" in capsys.readouterr().err and not out.exists()
+    assert main(["--quiet", "analyze", "--atoms", atoms, "--contacts", contacts,
+                 "--common-timesteps", "--json", str(out)]) == 0
+    record = json.loads(out.read_text())
+    reference = json.loads(uneven["ref_json"])
+    assert {k: record[k] for k in reference} == reference
+    with pytest.raises(InputError, match="timesteps must be one of paired, common"):
+        analyze(atoms, contacts, timesteps="some")

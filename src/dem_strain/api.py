@@ -20,13 +20,16 @@ def analyze(atoms: Sources, contacts: Sources, columns: str | None = None,
             wall_kinematics: str = "box", non_touching: str = "drop",
             backend: str = "serial", n_workers: int | None = None, client=None,
             chunk_size: int | None = None, increment_hook=None,
-            on_payload=None) -> TrajectoryResult | None:
+            on_payload=None, timesteps: str = "paired") -> TrajectoryResult | None:
     """Read a ``dump custom`` + ``dump local`` pair and analyse every frame (streamed).
 
     ``atoms``, ``contacts``: a file, a glob pattern, a folder or a list of files (one file
     per frame is fine), put in time order by the timesteps inside. ``non_touching``: rows of
     pairs that do not touch (a dump without ``cutoff radius``) are dropped with a warning
     (``"drop"``), kept, or refused (``"error"``); see :func:`dem_strain.readers.read_snapshots`.
+    ``timesteps``: ``"paired"`` (every timestep in both dumps, else an error) or
+    ``"common"`` (only the timesteps both hold: dumps written at different intervals, or a
+    run stopped between writing the two; the others skipped with one warning).
 
     ``columns`` maps our contact column names to theirs, e.g.
     ``"id1=c_pr[1],id2=c_pr[2],fx=fnx+ftx,fy=fny+fty,dx=dx,dy=dy"``.
@@ -51,6 +54,9 @@ def analyze(atoms: Sources, contacts: Sources, columns: str | None = None,
     """
     from .errors import InputError
     from .parallel import BACKENDS, ParallelTrajectory
+    from .readers.pairing import TIMESTEPS
+    if timesteps not in TIMESTEPS:
+        raise InputError(f"timesteps must be one of {', '.join(TIMESTEPS)}, got {timesteps!r}")
     if backend not in BACKENDS:
         raise InputError(f"unknown backend {backend!r}; use one of {', '.join(BACKENDS)}")
     if backend == "serial":
@@ -64,7 +70,7 @@ def analyze(atoms: Sources, contacts: Sources, columns: str | None = None,
                 if on_payload is not None:
                     on_payload(payload)
         snaps = read_snapshots(atoms, contacts, columns=columns, walls=walls,
-                               non_touching=non_touching)
+                               non_touching=non_touching, timesteps=timesteps)
         return Trajectory(method=method, on_frame=on_frame, on_increment=on_increment,
                           keep_contacts=keep_contacts, progress=progress,
                           wall_kinematics=wall_kinematics).compute(snaps).result
@@ -75,7 +81,7 @@ def analyze(atoms: Sources, contacts: Sources, columns: str | None = None,
                            backend=backend, n_workers=n_workers, client=client,
                            chunk_size=chunk_size, increment_hook=increment_hook,
                            on_payload=on_payload, wall_kinematics=wall_kinematics,
-                           non_touching=non_touching
+                           non_touching=non_touching, timesteps=timesteps
                            ).compute(atoms, contacts, columns, walls)
     return t.result if t.root else None
 

@@ -88,6 +88,7 @@ class Settings:
     # runs in the worker on each increment, (Increment, IncrementResult) -> payload that
     # comes back with the chunk (must be picklable, e.g. a module-level function)
     increment_hook: Callable | None = None
+    timesteps: str = "paired"  # or "common": see readers.read_snapshots
 
 
 @dataclass(frozen=True)
@@ -133,7 +134,8 @@ def run_job(job: Job, should_stop: Callable[[], bool] | None = None) -> ChunkRes
         for seg in job.segments:
             frames = read_snapshots(seg.atoms, seg.contacts, columns=s.columns,
                                     walls=s.walls, non_touching=s.non_touching,
-                                    start=seg.start, index=seg.index)
+                                    start=seg.start, index=seg.index,
+                                    timesteps=s.timesteps)
             try:
                 for n in range(seg.n_frames):
                     if should_stop is not None and should_stop():
@@ -205,6 +207,14 @@ class _Plan:
     n_frames: int | None  # None for streams (known at the end)
 
 
+def _timestep_of_entry(entry) -> int:
+    return entry.timestep  # an index entry (readers.iter_frame_index)
+
+
+def _timestep_of_split(item) -> int:
+    return item[0]  # (timestep, FrameStart) of readers.split_frames
+
+
 class _IndexedPlan(_Plan):
     """Uncompressed dumps: frames entered at their byte offsets.
 
@@ -213,11 +223,17 @@ class _IndexedPlan(_Plan):
     size over the first frame's bytes) until the index reaches the end; it only sets the
     chunk size and the bar, never which frames are read."""
 
-    def __init__(self, atoms: str, contacts: str):
-        from .readers import iter_frame_index
+    def __init__(self, atoms: str, contacts: str, common: bool = False):
+        from .readers import iter_frame_index, unpaired_error
+        from .readers.pairing import paired, skip_warner
         self.atoms, self.contacts = atoms, contacts
-        self._a = iter_frame_index(atoms, "ATOMS")
-        self._c = iter_frame_index(contacts, "ENTRIES")
+        self._pairs = paired(
+            iter_frame_index(atoms, "ATOMS"), iter_frame_index(contacts, "ENTRIES"),
+            _timestep_of_entry, common,
+            lambda a, c, k: unpaired_error(None if a is None else a.timestep,
+                                           None if c is None else c.timestep,
+                                           atoms, contacts, k),
+            skip_warner(atoms, contacts, _timestep_of_entry))
         self.ia: list = []
         self.ic: list = []
         self.complete = False
@@ -231,22 +247,16 @@ class _IndexedPlan(_Plan):
 
     def extend_to(self, k: int) -> None:
         """Index through frame ``k`` (or to the end of the files), pairing by timestep."""
-        from .readers import unpaired_error
         t0 = time.perf_counter()
         try:
             while not self.complete and len(self.ia) <= k:
-                n = len(self.ia)
-                ea, ec = next(self._a, None), next(self._c, None)
-                if ea is None and ec is None:
+                pair = next(self._pairs, None)
+                if pair is None:
                     self.complete = True
-                    self.n_frames = n
+                    self.n_frames = len(self.ia)
                     break
-                ta = ea.timestep if ea is not None else None
-                tc = ec.timestep if ec is not None else None
-                if ta != tc:
-                    raise unpaired_error(ta, tc, self.atoms, self.contacts, n)
-                self.ia.append(ea)
-                self.ic.append(ec)
+                self.ia.append(pair[0])
+                self.ic.append(pair[1])
         finally:
             self.index_s += time.perf_counter() - t0
 
@@ -258,10 +268,19 @@ class _IndexedPlan(_Plan):
 class _FilesPlan(_Plan):
     """One frame per file: frame k is the k-th file pair, in timestep order."""
 
-    def __init__(self, atoms: list[str], contacts: list[str]):
-        if len(atoms) != len(contacts):
-            raise InputError(f"{len(atoms)} particle files but {len(contacts)} contact files "
-                             f"(one of each per frame)")
+    def __init__(self, atoms: list[str], contacts: list[str], common: bool = False):
+        # paired by timestep as the serial reader pairs them (one frame a file): the same
+        # refusal, or with ``common`` the same files skipped
+        from .readers import unpaired_error
+        from .readers.pairing import paired, skip_warner
+        from .readers.sources import describe, first_timestep
+        a_name, c_name = describe(atoms), describe(contacts)
+        pairs = list(paired(iter(atoms), iter(contacts), first_timestep, common,
+                            lambda a, c, k: unpaired_error(
+                                None if a is None else first_timestep(a),
+                                None if c is None else first_timestep(c), a_name, c_name, k),
+                            skip_warner(a_name, c_name, first_timestep)))
+        atoms, contacts = [a for a, _ in pairs], [c for _, c in pairs]
         self.atoms, self.contacts = atoms, contacts
         self.n_frames = len(atoms)
 
@@ -275,28 +294,33 @@ class _StreamPlan(_Plan):
 
     n_frames = None
 
-    def __init__(self, atoms: str, contacts: str):
+    def __init__(self, atoms: str, contacts: str, common: bool = False):
         from .readers import split_frames
         self.atoms, self.contacts = atoms, contacts
         self._a = split_frames(atoms, "ATOMS")
         self._c = split_frames(contacts, "ENTRIES")
+        self.common = common
         self.read_s = 0.0
+
+    def _timed(self, frames: Iterator) -> Iterator:
+        while True:
+            t0 = time.perf_counter()
+            item = next(frames, None)
+            self.read_s += time.perf_counter() - t0
+            if item is None:
+                return
+            yield item
 
     def frames(self) -> Iterator[tuple]:
         from .readers import unpaired_error
-        k = 0
-        while True:
-            t0 = time.perf_counter()
-            a = next(self._a, None)
-            c = next(self._c, None)
-            self.read_s += time.perf_counter() - t0
-            if a is None and c is None:
-                return
-            if a is None or c is None or a[0] != c[0]:
-                raise unpaired_error(None if a is None else a[0], None if c is None else c[0],
-                                     self.atoms, self.contacts, k)
+        from .readers.pairing import paired, skip_warner
+        for a, c in paired(self._timed(self._a), self._timed(self._c), _timestep_of_split,
+                           self.common,
+                           lambda a, c, k: unpaired_error(None if a is None else a[0],
+                                                          None if c is None else c[0],
+                                                          self.atoms, self.contacts, k),
+                           skip_warner(self.atoms, self.contacts, _timestep_of_split)):
             yield a[1], c[1]
-            k += 1
 
     @staticmethod
     def segment(atoms: str, contacts: str, frames: list, first: int) -> Segment:
@@ -346,20 +370,22 @@ def chunk_jobs(plan: _Plan, settings: Settings, size: int) -> Iterator[Job]:
         a, number = b, number + 1
 
 
-def make_plan(atoms, contacts) -> _Plan:
-    """Index, list or stream the two dumps (see the module docstring)."""
+def make_plan(atoms, contacts, timesteps: str = "paired") -> _Plan:
+    """Index, list or stream the two dumps (see the module docstring); ``timesteps``: as
+    :func:`dem_strain.readers.read_snapshots` pairs them."""
     from .readers import indexable
     from .readers.sources import time_ordered
     fa, fc = time_ordered(atoms), time_ordered(contacts)
     if (len(fa) > 1) != (len(fc) > 1):
         raise InputError("give per-frame files (a list, a pattern or a folder) for both the "
                          "particles and the contacts, or one dump each")
+    common = timesteps == "common"
     if len(fa) > 1:
-        return _FilesPlan(fa, fc)
+        return _FilesPlan(fa, fc, common)
     a, c = fa[0], fc[0]
     if indexable(a) and indexable(c):
-        return _IndexedPlan(a, c)
-    return _StreamPlan(a, c)
+        return _IndexedPlan(a, c, common)
+    return _StreamPlan(a, c, common)
 
 
 # ---------------------------------------------------------------------------------------
@@ -642,7 +668,7 @@ class ParallelTrajectory:
                  on_payload=None, keep_contacts: bool = False, progress: bool | None = None,
                  backend: str = "multiprocessing", n_workers: int | None = None, client=None,
                  chunk_size: int | None = None, wall_kinematics: str = "box",
-                 non_touching: str = "drop"):
+                 non_touching: str = "drop", timesteps: str = "paired"):
         if backend not in BACKENDS:
             raise InputError(f"unknown backend {backend!r}; use one of {', '.join(BACKENDS)}")
         if n_workers is not None and n_workers < 1:
@@ -661,6 +687,7 @@ class ParallelTrajectory:
         self.chunk_size = chunk_size
         self.wall_kinematics = wall_kinematics
         self.non_touching = non_touching
+        self.timesteps = timesteps
         self.result = TrajectoryResult()
         self.root = True
         self.stats: dict = {}
@@ -673,7 +700,8 @@ class ParallelTrajectory:
             return self
         t0 = time.perf_counter()
         settings = Settings(self.method, ColumnMap.coerce(columns), walls, self.keep_contacts,
-                            self.wall_kinematics, self.non_touching, self.increment_hook)
+                            self.wall_kinematics, self.non_touching, self.increment_hook,
+                            self.timesteps)
         if self.backend != "serial":
             import pickle
             try:
@@ -686,7 +714,7 @@ class ParallelTrajectory:
         try:
             pool = make_pool(self.backend, self.n_workers, self.client)
             t1 = time.perf_counter()
-            plan = make_plan(atoms, contacts)
+            plan = make_plan(atoms, contacts, self.timesteps)
             t2 = time.perf_counter()
             tables = self.keep_contacts or self.increment_hook is not None
             size = self.chunk_size or chunk_size_for(

@@ -28,11 +28,62 @@ _CELL_RTOL = 1e-9
 Walls = WallBox | str | Mapping | WallFixes | Callable[[AtomsFrame], WallBox] | None
 
 
+TIMESTEPS = ("paired", "common")
+
+
+def paired(atoms: Iterator, local: Iterator, timestep: Callable, common: bool,
+           mismatch: Callable, skipped: Callable | None = None) -> Iterator[tuple]:
+    """The frames of two time-ordered streams, paired by timestep: (a, c) in order. Paired
+    (``common`` False): a timestep in one stream only raises ``mismatch(a, c, k)`` (``k``:
+    the number of the pair, None for a stream that has ended). Common: a frame whose timestep
+    the other stream lacks is skipped, ``skipped(side, frame, k)`` told of it (side 0: the
+    first stream), and so is the first frame left when one stream ends before the other
+    (the rest are not read). The one rule of every reader of paired dumps (read_snapshots
+    and the parallel plans), so that they skip the same frames."""
+    k = 0
+    a, c = next(atoms, None), next(local, None)
+    while a is not None or c is not None:
+        if a is not None and c is not None and timestep(a) == timestep(c):
+            yield a, c
+            k += 1
+            a, c = next(atoms, None), next(local, None)
+            continue
+        if not common:
+            raise mismatch(a, c, k)
+        side = 0 if c is None or (a is not None and timestep(a) < timestep(c)) else 1
+        if skipped is not None:
+            skipped(side, a if side == 0 else c, k)
+        if a is None or c is None:
+            return  # one has ended: nothing left to pair
+        if side == 0:
+            a = next(atoms, None)
+        else:
+            c = next(local, None)
+
+
+def skip_warner(a_name: str, c_name: str, timestep: Callable) -> Callable:
+    """The ``skipped`` of :func:`paired` for two dumps (``timestep``: of a frame, as given
+    to paired): one warning, at the first frame skipped (every later one is skipped the same
+    way)."""
+    said = []
+
+    def skipped(side: int, frame, k: int) -> None:
+        if said:
+            return
+        said.append(True)
+        t = timestep(frame)
+        has, lacks = (a_name, c_name) if side == 0 else (c_name, a_name)
+        warnings.warn(f"{has}, timestep {t}: not in {lacks}: skipped, as is every timestep "
+                      f"only one of the dumps holds (common timesteps)", DemStrainWarning,
+                      stacklevel=4)
+    return skipped
+
+
 def read_snapshots(atoms_path: Sources, contacts_path: Sources,
                    columns: ColumnMap | str | Mapping | None = None,
                    walls: Walls = None, non_touching: str = "drop", *,
                    start: tuple[FrameStart, FrameStart] | None = None,
-                   index: int | None = None) -> Iterator[Snapshot]:
+                   index: int | None = None, timesteps: str = "paired") -> Iterator[Snapshot]:
     """Iterate over validated Snapshots, pairing the two dumps' frames by timestep.
 
     ``columns``: a :class:`ColumnMap` (or its spec string / mapping) for the dump local.
@@ -49,12 +100,16 @@ def read_snapshots(atoms_path: Sources, contacts_path: Sources,
     distance > r1 + r2; a dump written without ``cutoff radius``) are dropped with one
     :class:`DemStrainWarning` (``"drop"``), kept (``"keep"``) or refused (``"error"``). A
     timestep in one file but not the other raises InputError naming both files and the
-    timestep; so do frames that do not advance in time.
+    timestep; so do frames that do not advance in time. ``timesteps="common"``: only the
+    timesteps both dumps hold are read (dumps written at different intervals, or a run
+    stopped between writing the two), the others skipped with one warning (:func:`paired`).
     ``start``: where to begin in each file (a worker reading its own frames, see
     :func:`dem_strain.readers.index_frames`; the files are then single paths);
     ``index``: the number of the first snapshot (default: its frame number in the files).
     """
     cmap = ColumnMap.coerce(columns)
+    if timesteps not in TIMESTEPS:
+        raise InputError(f"timesteps must be one of {', '.join(TIMESTEPS)}, got {timesteps!r}")
     if start is None:
         a_files, c_files = time_ordered(atoms_path), time_ordered(contacts_path)
         a_name, c_name = describe(a_files), describe(c_files)
@@ -68,14 +123,15 @@ def read_snapshots(atoms_path: Sources, contacts_path: Sources,
     previous = None
     if index is None:
         index = start[0].frame if start is not None else 0
-    while True:
-        a = next(atoms, None)
-        c = next(local, None)
-        if a is None and c is None:
-            return
-        if a is None or c is None or a.timestep != c.timestep:
-            _time_order_first(atoms, local)
-            raise _mismatch(a, c, a_name, c_name, index)
+    first = index
+
+    def mismatch(a, c, k):
+        _time_order_first(atoms, local)
+        return _mismatch(a, c, a_name, c_name, first + k)
+    def timestep(frame) -> int:
+        return frame.timestep
+    for a, c in paired(atoms, local, timestep, timesteps == "common", mismatch,
+                       skip_warner(a_name, c_name, timestep)):
         snap = _pair(a, c, cmap, walls, index, non_touching, warned,
                      like=None if previous is None else previous[2])
         # only a periodic cell's image shifts use the box: between walls nothing is lost
@@ -148,7 +204,8 @@ def unpaired_error(a_timestep: int | None, c_timestep: int | None, a_name: str, 
     else:
         t, has, lacks = c_timestep, c_name, a_name
     return InputError(f"timestep {t} is in {has} but not in {lacks} (particle and contact "
-                      f"dumps are paired by timestep; write both at the same interval)",
+                      f"dumps are paired by timestep; write both at the same interval, or "
+                      f"analyse only the timesteps both hold: --common-timesteps)",
                       frame=index, timestep=t)
 
 
@@ -208,4 +265,4 @@ def _warn_unused_walls(a: AtomsFrame, index: int, warned: set) -> None:
                   f"include them", DemStrainWarning, stacklevel=4)
 
 
-__all__ = ["read_snapshots", "read_snapshot", "unpaired_error"]
+__all__ = ["read_snapshots", "read_snapshot", "unpaired_error", "paired", "TIMESTEPS"]
