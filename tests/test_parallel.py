@@ -477,6 +477,17 @@ def test_common_timesteps_analyse_the_frames_both_dumps_hold(uneven, kind, backe
     assert len(said) == 1 and "timestep 200: not in" in said[0], said  # once, the first
 
 
+def test_common_timesteps_warn_once_with_workers_too(uneven, tmp_path):
+    atoms, contacts = uneven["inputs"]["plain"]
+    proc = subprocess.run([str(BIN / "dem-strain"), "--quiet", "analyze", "--atoms", atoms,
+                           "--contacts", contacts, "--common-timesteps", "--workers", "2",
+                           "--chunk", "1", "--json", str(tmp_path / "o.json")],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    warned = [ln for ln in proc.stderr.splitlines() if "skipped, as is every timestep" in ln]
+    assert len(warned) == 1 and "timestep 200: not in" in warned[0], proc.stderr
+
+
 def test_common_timesteps_from_the_cli(uneven, tmp_path, capsys):
     atoms, contacts = uneven["inputs"]["plain"]
     out = tmp_path / "o.json"
@@ -490,3 +501,10 @@ def test_common_timesteps_from_the_cli(uneven, tmp_path, capsys):
     assert {k: record[k] for k in reference} == reference
     with pytest.raises(InputError, match="timesteps must be one of paired, common"):
         analyze(atoms, contacts, timesteps="some")
+
+
+def test_common_timesteps_on_dask_skip_the_same_frames(uneven, dask_client):
+    atoms, contacts = uneven["inputs"]["plain"]
+    result = analyze(atoms, contacts, backend="dask", client=dask_client, chunk_size=2,
+                     timesteps="common")
+    assert json.dumps(result.as_dict()) == uneven["ref_json"]

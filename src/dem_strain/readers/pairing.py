@@ -130,8 +130,10 @@ def read_snapshots(atoms_path: Sources, contacts_path: Sources,
         return _mismatch(a, c, a_name, c_name, first + k)
     def timestep(frame) -> int:
         return frame.timestep
+    # a worker reading its own frames (``start``) skips silently: the plan that handed them
+    # out warned once already
     for a, c in paired(atoms, local, timestep, timesteps == "common", mismatch,
-                       skip_warner(a_name, c_name, timestep)):
+                       None if start is not None else skip_warner(a_name, c_name, timestep)):
         snap = _pair(a, c, cmap, walls, index, non_touching, warned,
                      like=None if previous is None else previous[2])
         # only a periodic cell's image shifts use the box: between walls nothing is lost
