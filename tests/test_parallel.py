@@ -508,3 +508,21 @@ def test_common_timesteps_on_dask_skip_the_same_frames(uneven, dask_client):
     result = analyze(atoms, contacts, backend="dask", client=dask_client, chunk_size=2,
                      timesteps="common")
     assert json.dumps(result.as_dict()) == uneven["ref_json"]
+
+
+@pytest.mark.mpi
+def test_common_timesteps_under_mpiexec_skip_the_same_frames(uneven, tmp_path):
+    pytest.importorskip("mpi4py")
+    mpiexec = BIN / "mpiexec"
+    if not mpiexec.exists():
+        pytest.skip("no mpiexec in the environment")
+    atoms, contacts = uneven["inputs"]["plain"]
+    proc = subprocess.run([str(mpiexec), "-n", "2", str(BIN / "dem-strain"), "--quiet",
+                           "analyze", "--atoms", atoms, "--contacts", contacts,
+                           "--common-timesteps", "--backend", "mpi", "--chunk", "1",
+                           "--json", str(tmp_path / "out.json")],
+                          capture_output=True, text=True, env=_env(), timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    record = json.loads((tmp_path / "out.json").read_text())
+    reference = json.loads(uneven["ref_json"])
+    assert {k: record[k] for k in reference} == reference
