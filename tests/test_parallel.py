@@ -52,11 +52,14 @@ def _scene(n_frames: int, n: int = 150, seed: int = 3):
                             timestep=100 * k) for k in range(1, n_frames)]
 
 
-def _write(folder: Path, snaps) -> dict:
+def _write(folder: Path, snaps, contact_snaps=None) -> dict:
+    """The atoms of ``snaps`` and the contacts of ``contact_snaps`` (default: the same
+    frames) as one dump each, gzipped, and one file per frame."""
+    contact_snaps = snaps if contact_snaps is None else contact_snaps
     folder.mkdir(parents=True, exist_ok=True)
     a, c = folder / "atoms.dump", folder / "contacts.dump"
     write_dump_custom(a, snaps)
-    write_dump_local(c, snaps)
+    write_dump_local(c, contact_snaps)
     for p in (a, c):
         with open(p, "rb") as src, gzip.open(f"{p}.gz", "wb") as dst:
             shutil.copyfileobj(src, dst)
@@ -64,6 +67,7 @@ def _write(folder: Path, snaps) -> dict:
     per.mkdir()
     for s in snaps:
         write_dump_custom(per / f"atoms.{s.timestep}.dump", [s])
+    for s in contact_snaps:
         write_dump_local(per / f"contacts.{s.timestep}.dump", [s])
     return {"plain": (str(a), str(c)), "gzip": (f"{a}.gz", f"{c}.gz"),
             "per-frame": (str(per / "atoms.*.dump"), str(per / "contacts.*.dump"))}
@@ -424,26 +428,6 @@ def test_signal_keeps_every_finished_frame(long_scene, tmp_path, how):
 
 
 # --- common timesteps: dumps written at different intervals, or a run stopped between ------
-def _write_sides(folder: Path, atoms_snaps, contacts_snaps) -> dict:
-    """Atoms of ``atoms_snaps`` and contacts of ``contacts_snaps`` (other timesteps), in the
-    three layouts of :func:`_write`."""
-    folder.mkdir(parents=True, exist_ok=True)
-    a, c = folder / "atoms.dump", folder / "contacts.dump"
-    write_dump_custom(a, atoms_snaps)
-    write_dump_local(c, contacts_snaps)
-    for p in (a, c):
-        with open(p, "rb") as src, gzip.open(f"{p}.gz", "wb") as dst:
-            shutil.copyfileobj(src, dst)
-    per = folder / "per-frame"
-    per.mkdir()
-    for s in atoms_snaps:
-        write_dump_custom(per / f"atoms.{s.timestep}.dump", [s])
-    for s in contacts_snaps:
-        write_dump_local(per / f"contacts.{s.timestep}.dump", [s])
-    return {"plain": (str(a), str(c)), "gzip": (f"{a}.gz", f"{c}.gz"),
-            "per-frame": (str(per / "atoms.*.dump"), str(per / "contacts.*.dump"))}
-
-
 @pytest.fixture(scope="module")
 def uneven(scene, tmp_path_factory):
     snaps = scene["snaps"]
@@ -453,8 +437,8 @@ def uneven(scene, tmp_path_factory):
     contacts = [s for k, s in enumerate(snaps) if k not in no_contacts]
     common = [s for k, s in enumerate(snaps) if k not in no_atoms | no_contacts]
     root = tmp_path_factory.mktemp("uneven")
-    inputs = _write_sides(root / "uneven", atoms, contacts)
-    ref = analyze(*_write_sides(root / "common", common, common)["plain"])
+    inputs = _write(root / "uneven", atoms, contacts)
+    ref = analyze(*_write(root / "common", common)["plain"])
     return {"inputs": inputs, "ref_json": json.dumps(ref.as_dict()), "n": len(common)}
 
 
