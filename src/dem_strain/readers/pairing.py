@@ -36,7 +36,7 @@ def paired(atoms: Iterator, local: Iterator, timestep: Callable, common: bool,
     """The frames of two time-ordered streams, paired by timestep: (a, c) in order. Paired
     (``common`` False): a timestep in one stream only raises ``mismatch(a, c, k)`` (``k``:
     the number of the pair, None for a stream that has ended). Common: a frame whose timestep
-    the other stream lacks is skipped, ``skipped(side, frame, k)`` told of it (side 0: the
+    the other stream lacks is skipped, ``skipped(side, frame)`` told of it (side 0: the
     first stream), and so is the first frame left when one stream ends before the other
     (the rest are not read). The one rule of every reader of paired dumps (read_snapshots
     and the parallel plans), so that they skip the same frames."""
@@ -52,7 +52,7 @@ def paired(atoms: Iterator, local: Iterator, timestep: Callable, common: bool,
             raise mismatch(a, c, k)
         side = 0 if c is None or (a is not None and timestep(a) < timestep(c)) else 1
         if skipped is not None:
-            skipped(side, a if side == 0 else c, k)
+            skipped(side, a if side == 0 else c)
         if a is None or c is None:
             return  # one has ended: nothing left to pair
         if side == 0:
@@ -67,7 +67,7 @@ def skip_warner(a_name: str, c_name: str, timestep: Callable) -> Callable:
     way)."""
     said = []
 
-    def skipped(side: int, frame, k: int) -> None:
+    def skipped(side: int, frame) -> None:
         if said:
             return
         said.append(True)
@@ -256,6 +256,9 @@ def _warn_unused_walls(a: AtomsFrame, index: int, warned: set) -> None:
     fixes (their contacts arrays f_ID[1..8] in the atoms dump): it is then analysed as a free
     assembly, whose stress leaves the wall forces out."""
     fixes = wall_fix_columns(a.columns)
+    if not fixes:  # a dump without wall fixes' columns: nothing to look for in later frames
+        warned.add("walls")
+        return
     touching = sum(int(np.count_nonzero(a.columns[column(f, FLAG)])) for f in fixes)
     if not touching:
         return
