@@ -266,6 +266,23 @@ def test_streaming_across_chunk_boundaries(tmp_path, monkeypatch):
         monkeypatch.setattr(_io, "CHUNK", 1 << 22)
 
 
+def test_a_frame_header_is_read_in_a_small_first_read(tmp_path):
+    """A frame that is the rest of its file is mapped, not read: the header's read must not
+    pull (and fault in a buffer for) a whole CHUNK; later reads grow to CHUNK."""
+    n = 200_000  # ~9 MB of rows: the first reads, up to CHUNK, do not reach its end
+    cell = Cell.from_bounds(0, 10, 0, 10)
+    rows = np.column_stack([np.arange(1, n + 1), np.full((n, 2), 1.2345678901234567)])
+    path = write(tmp_path / "big.dump", dump_custom_text([(0, cell, rows)], ["id", "x", "y"]))
+    with _io.ByteReader(path) as reader:
+        for _ in range(9):  # the header
+            reader.readline()
+        assert reader._raw.tell() <= _io.FIRST_CHUNK
+        sizes = [len(reader._read_chunk()) for _ in range(6)]
+    assert sizes == [min(_io.CHUNK, _io.FIRST_CHUNK << k) for k in range(1, 7)]
+    f = next(read_dump_custom(path))
+    np.testing.assert_array_equal(f.ids, rows[:, 0])
+
+
 def test_crlf_line_endings(tmp_path, system_files):
     apath, cpath, _ = system_files
     a = tmp_path / "crlf_a.dump"

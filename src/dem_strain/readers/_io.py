@@ -27,6 +27,10 @@ from .. import kernel
 from ..errors import InputError, quoted
 
 CHUNK = 1 << 22  # 4 MiB reads: large enough to amortise, small enough to stream
+# A reader's first read: a frame's header is a few hundred bytes, and a frame that is the
+# rest of its file is then mapped, not read, so a first read of CHUNK was 4 MiB of fresh
+# buffer (~1000 page faults) per file for nothing. Reads double from here up to CHUNK.
+FIRST_CHUNK = 1 << 16
 # Longest line accepted. LAMMPS writes a few hundred bytes per line at most; a file with no
 # newline for megabytes is not a dump (and would be held whole in memory to find one).
 MAX_LINE = 1 << 20
@@ -138,6 +142,7 @@ class ByteReader:
         self._buf = b""
         self._pos = 0
         self._eof = False
+        self._chunk = min(FIRST_CHUNK, CHUNK)
         # lines consumed so far (1-based number of the last line read)
         self.line = start.line if start is not None else 0
 
@@ -156,7 +161,8 @@ class ByteReader:
 
     def _read_chunk(self) -> bytes:
         try:
-            chunk = self._raw.read1(CHUNK) if self._stream else self._raw.read(CHUNK)
+            size, self._chunk = self._chunk, min(CHUNK, 2 * self._chunk)
+            chunk = self._raw.read1(size) if self._stream else self._raw.read(size)
         except (OSError, EOFError, zlib.error) as exc:
             # gzip raises BadGzipFile (an OSError) or EOFError on a corrupt/truncated stream
             raise InputError(f"cannot read file: {exc} (corrupt or truncated?)",
