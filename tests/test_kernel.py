@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import subprocess
 import sys
@@ -307,6 +308,50 @@ def test_cli_import_does_not_import_pandas():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout
     assert out.strip() == "False"
+
+
+def _thp_mode() -> str | None:
+    try:
+        text = open("/sys/kernel/mm/transparent_hugepage/enabled").read()
+    except OSError:
+        return None
+    return text[text.index("[") + 1:text.index("]")]
+
+
+_HEAP_VMAS = """
+import json, dem_strain.kernel
+vmas, cur = [], None
+for line in open("/proc/self/smaps"):
+    head = line.split()
+    if "-" in head[0] and len(head) >= 5:  # a mapping's first line
+        cur = {"heap": line.rstrip().endswith("[heap]")}
+        vmas.append(cur)
+    elif head[0] == "Size:":
+        cur["size"] = int(head[1]) << 10
+    elif head[0] == "VmFlags:":
+        cur["huge"] = "hg" in head[1:]
+rss = [int(l.split()[1]) << 10 for l in open("/proc/self/status") if l.startswith("VmRSS:")]
+print(json.dumps({"heap": [v for v in vmas if v["heap"]], "rss": rss[0]}))
+"""
+
+
+@needs_kernel
+@pytest.mark.skipif(not sys.platform.startswith("linux") or _thp_mode() in (None, "never"),
+                    reason="Linux with transparent huge pages")
+@pytest.mark.parametrize("heap_only", ["1", "0"])
+def test_the_kernel_advises_huge_pages_on_a_heap_it_does_not_touch(heap_only):
+    env = dict(os.environ, DEM_STRAIN_HEAP_ONLY=heap_only)
+    env.pop("DEM_STRAIN_KERNEL", None)
+    got = json.loads(subprocess.run([sys.executable, "-c", _HEAP_VMAS], capture_output=True,
+                                    text=True, env=env, check=True).stdout)
+    advised = sum(v["size"] for v in got["heap"] if v["huge"])
+    if heap_only == "0":  # glibc's own mapping of large blocks: nothing advised
+        assert advised == 0
+        return
+    # the reservation less its ends' alignment to 2 MB
+    assert kernel.HUGEPAGE_HEAP - (4 << 20) <= advised <= kernel.HUGEPAGE_HEAP
+    # address space only: the process is resident in far less than the reservation
+    assert got["rss"] < kernel.HUGEPAGE_HEAP // 2
 
 
 @pytest.mark.skipif(os.environ.get("DEM_STRAIN_REQUIRE_KERNEL") != "1",

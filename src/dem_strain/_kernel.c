@@ -45,6 +45,7 @@
 #endif
 #ifdef __GLIBC__
 #include <malloc.h>
+#include <unistd.h> /* sbrk */
 #endif
 
 /* Scratch buffers of the kernels. Large ones are 2 MB aligned and advised as transparent
@@ -2158,6 +2159,40 @@ static PyObject *keep_freed_memory(PyObject *self, PyObject *args)
 #endif
 }
 
+/* reserve_hugepage_heap(nbytes) -> int: grow the heap by about nbytes at once (one block
+ * malloc'ed and freed: with keep_freed_memory's trim threshold above nbytes the free heap is
+ * kept, untouched, so it costs address space, not memory) and advise transparent huge pages
+ * on the new part (madvise MADV_HUGEPAGE). Blocks later carved from it are faulted in 2 MB at
+ * a time instead of 4 kB: a 200 000-disk frame in a fresh process takes ~20 000 page faults
+ * fewer. Returns the bytes advised, 0 where the block did not come from the heap (mmap'ed,
+ * or not glibc), the kernel has no THP, or madvise refused. */
+static PyObject *reserve_hugepage_heap(PyObject *self, PyObject *args)
+{
+    Py_ssize_t nbytes;
+    if (!PyArg_ParseTuple(args, "n", &nbytes))
+        return NULL;
+    long advised = 0;
+#if defined(__GLIBC__) && defined(MADV_HUGEPAGE)
+    const uintptr_t huge = (uintptr_t)2 << 20;
+    if (nbytes > 0) {
+        uintptr_t lo = (uintptr_t)sbrk(0);
+        void *block = malloc((size_t)nbytes);
+        uintptr_t hi = (uintptr_t)sbrk(0);
+        /* from the heap only if the block ends below the break and the break moved (it
+         * may start in the free top of the heap, below the old break) */
+        int from_heap = block && lo != (uintptr_t)-1 && hi > lo
+                        && (uintptr_t)block + (size_t)nbytes <= hi;
+        free(block);
+        if (from_heap) {
+            uintptr_t start = (lo + huge - 1) & ~(huge - 1), end = hi & ~(huge - 1);
+            if (end > start && madvise((void *)start, end - start, MADV_HUGEPAGE) == 0)
+                advised = (long)(end - start);
+        }
+    }
+#endif
+    return PyLong_FromLong(advised);
+}
+
 /* line_end(data, offset, n) -> (end, count): end is the offset just past the n-th newline
  * at or after offset, or -1 when fewer follow; count is how many were found (at most n).
  * memchr per line, without the GIL: the readers' row counting (bytes.count runs at about
@@ -2194,6 +2229,8 @@ static PyObject *line_end(PyObject *self, PyObject *args)
 
 static PyMethodDef methods[] = {
     FRAME_METHODS
+    {"reserve_hugepage_heap", reserve_hugepage_heap, METH_VARARGS,
+     "reserve_hugepage_heap(nbytes) -> bytes advised"},
     {"keep_freed_memory", keep_freed_memory, METH_VARARGS,
      "keep_freed_memory(mmap_threshold, trim_threshold[, mmap_max]) -> bool"},
     {"parse_rows", parse_rows, METH_VARARGS,

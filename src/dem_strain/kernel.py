@@ -46,6 +46,10 @@ except ImportError:  # not built: the numpy paths
 
 _enabled = os.environ.get("DEM_STRAIN_KERNEL", "1") not in ("0", "no", "off", "false")
 
+# Heap advised as transparent huge pages when the kernel loads (reserve_hugepage_heap):
+# address space, not memory; what a frame allocates from it is faulted in 2 MB at a time.
+HUGEPAGE_HEAP = 256 << 20
+
 if _compiled is not None and _enabled:
     # glibc returns freed blocks above 128 kB to the system at once (and trims the heap
     # top), so each frame's arrays were faulted in afresh: system time that grew with the
@@ -55,6 +59,8 @@ if _compiled is not None and _enabled:
     # (faulted in and zeroed by the system) each time.
     if os.environ.get("DEM_STRAIN_HEAP_ONLY", "1") != "0":
         _compiled.keep_freed_memory(32 << 20, 1 << 30, 0)
+        # and fault the first HUGEPAGE_HEAP of it in 2 MB pages
+        _compiled.reserve_hugepage_heap(HUGEPAGE_HEAP)
     else:
         _compiled.keep_freed_memory(32 << 20, 1 << 30)
 
