@@ -438,8 +438,10 @@ def uneven(scene, tmp_path_factory):
     common = [s for k, s in enumerate(snaps) if k not in no_atoms | no_contacts]
     root = tmp_path_factory.mktemp("uneven")
     inputs = _write(root / "uneven", atoms, contacts)
-    ref = analyze(*_write(root / "common", common)["plain"])
-    return {"inputs": inputs, "ref_json": json.dumps(ref.as_dict()), "n": len(common)}
+    common_plain = _write(root / "common", common)["plain"]
+    ref = analyze(*common_plain)
+    return {"inputs": inputs, "ref_json": json.dumps(ref.as_dict()), "n": len(common),
+            "common": common_plain}
 
 
 @pytest.mark.parametrize("kind", ["plain", "gzip", "per-frame"])
@@ -485,6 +487,29 @@ def test_common_timesteps_from_the_cli(uneven, tmp_path, capsys):
     assert {k: record[k] for k in reference} == reference
     with pytest.raises(InputError, match="timesteps must be one of paired, common"):
         analyze(atoms, contacts, timesteps="some")
+
+
+def test_compare_takes_common_timesteps_too(uneven, tmp_path, capsys):
+    # the refusal names --common-timesteps: compare must take it as analyze does
+    atoms, contacts = uneven["inputs"]["plain"]
+    out, ref_out = tmp_path / "c.json", tmp_path / "ref.json"
+    args = ["--quiet", "compare", "--atoms", atoms, "--contacts", contacts,
+            "--methods", "kruyt-rothenburg,bagi", "--json", str(out)]
+    assert main(args) == 2
+    assert "--common-timesteps" in capsys.readouterr().err and not out.exists()
+    assert main(args + ["--common-timesteps"]) == 0
+    assert "timestep 200: not in" in capsys.readouterr().err
+    assert main(["--quiet", "compare", "--atoms", uneven["common"][0], "--contacts",
+                 uneven["common"][1], "--methods", "kruyt-rothenburg,bagi",
+                 "--json", str(ref_out)]) == 0
+    got, want = json.loads(out.read_text()), json.loads(ref_out.read_text())
+    assert got["n_increments"] == want["n_increments"] == uneven["n"] - 1
+    assert got["reference"] == want["reference"]
+    for name in ("kruyt-rothenburg", "bagi"):
+        g, w = got["methods"][name], want["methods"][name]
+        assert [i["displacement_gradient"] for i in g["increments"]] \
+            == [i["displacement_gradient"] for i in w["increments"]]
+        assert g["max_error"] == w["max_error"] and g["max_error"] < 1e-10
 
 
 def test_common_timesteps_on_dask_skip_the_same_frames(uneven, dask_client):

@@ -72,11 +72,7 @@ def _add_analyze(sub):
                    "warning, keep them as contacts, or refuse the dump")
     p.add_argument("--method", default="fast", choices=["fast", "reference"],
                    help="tessellation: vectorised 'fast' or the networkx/shapely 'reference'")
-    p.add_argument("--common-timesteps", action="store_true",
-                   help="analyse only the timesteps both dumps hold, skipping the others "
-                   "with one warning (dumps written at different intervals, or a run "
-                   "stopped between writing the two); default: every timestep must be in "
-                   "both", dest="common_timesteps")
+    O.add_common_timesteps(p)
     p.add_argument("--json", default=None, help="output JSON file, written atomically; "
                    "'-': standard output, once the analysis is complete (the summary then "
                    "goes to stderr) (default: none; give --json and/or --csv)")
@@ -185,7 +181,7 @@ def _cmd_analyze(args) -> int:
                              on_payload=pending.append,
                              wall_kinematics=args.wall_kinematics,
                              non_touching=args.non_touching,
-                             timesteps="common" if args.common_timesteps else "paired")
+                             timesteps=O.timesteps(args))
         except KeyboardInterrupt as exc:
             if not finished.frames:
                 raise

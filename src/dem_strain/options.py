@@ -61,5 +61,21 @@ def span(lo, hi, *, lo_open: bool = False, hi_open: bool = False) -> str:
             f"{')' if hi_open else ']'})")
 
 
-__all__ = ["integer", "number", "span", "PARTICLES", "SEED", "EVERY", "STRAIN", "FRICTION",
+def add_common_timesteps(parser: argparse.ArgumentParser) -> None:
+    """``--common-timesteps`` (dest ``common_timesteps``), as ``analyze`` and ``compare``
+    take it: the pairing of the two dumps' frames (``timesteps="common"`` of
+    :func:`dem_strain.readers.read_snapshots`)."""
+    parser.add_argument("--common-timesteps", action="store_true",
+                        help="analyse only the timesteps both dumps hold, skipping the "
+                        "others with one warning (dumps written at different intervals, or "
+                        "a run stopped between writing the two); default: every timestep "
+                        "must be in both", dest="common_timesteps")
+
+
+def timesteps(args: argparse.Namespace) -> str:
+    """The ``timesteps=`` of the readers that ``--common-timesteps`` asks for."""
+    return "common" if args.common_timesteps else "paired"
+
+
+__all__ = ["integer", "number", "span", "add_common_timesteps", "timesteps", "PARTICLES", "SEED", "EVERY", "STRAIN", "FRICTION",
            "DPI", "CLASSES"]

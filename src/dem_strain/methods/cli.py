@@ -26,6 +26,7 @@ def register(sub, studies=None) -> None:
                    help="the assembly is bounded by four walls: the IDs of the fix "
                    "wall/gran(/region) ... contacts in the atoms dump, or 'box': walls on "
                    "the faces of the dump's box (as for analyze; default: no walls)")
+    options.add_common_timesteps(p)
     p.add_argument("--methods", default=None, metavar="LIST",
                    help="comma-separated method names (default: all)")
     p.add_argument("--every", type=options.integer(*options.EVERY), default=1, metavar="K",
@@ -95,7 +96,8 @@ def _cmd_compare(args) -> int:
                          "give at least one")
     names = parse_methods(args.methods)     # before reading anything
     result = compare(args.atoms, args.contacts, names, args.columns, walls=args.walls,
-                     every=args.every, cutoff=args.cutoff)
+                     every=args.every, cutoff=args.cutoff,
+                     timesteps=options.timesteps(args))
     data = result.as_dict()
     # the JSON and the CSVs appear together or not at all (standard output last)
     with OutputSet() as outputs:

@@ -240,12 +240,14 @@ def compare_snapshots(snapshots: Iterable[Snapshot], methods=None, *, every: int
 
 def compare(atoms: str | os.PathLike, contacts: str | os.PathLike, methods=None,
             columns: str | None = None, *, walls=None, every: int = 1,
-            cutoff: float | None = None) -> CompareResult:
+            cutoff: float | None = None, timesteps: str = "paired") -> CompareResult:
     """Read a ``dump custom`` + ``dump local`` pair and run each strain definition on every
     increment (``every``-th frame). ``methods``: names of :data:`METHODS` (default: all);
-    ``columns`` as for :func:`dem_strain.analyze`; ``cutoff`` for ``falk-langer``."""
+    ``columns`` and ``timesteps`` as for :func:`dem_strain.analyze` (``"common"``: only the
+    timesteps both dumps hold); ``cutoff`` for ``falk-langer``."""
     from ..readers import read_snapshots
-    return compare_snapshots(read_snapshots(atoms, contacts, columns=columns, walls=walls),
+    return compare_snapshots(read_snapshots(atoms, contacts, columns=columns, walls=walls,
+                                            timesteps=timesteps),
                              methods, every=every, cutoff=cutoff)
 
 
