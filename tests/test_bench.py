@@ -114,7 +114,8 @@ def _fake_results():
             "analyze_process": {"process_wall_s": 0.5, "process_cpu_s": 0.45,
                                 "process_sys_s": 0.05, "process_peak_mb": 300, "runs": 10,
                                 "all_process_wall_s": [0.5] * 9 + [0.7],
-                                "all_process_sys_s": [0.05] * 10},
+                                "all_process_sys_s": [0.05] * 10,
+                                "all_reported_to_host_mb": [0.0, 80.0] + [0.0] * 7 + [96.0]},
             "pandas_process": {"process_wall_s": 0.42, "process_cpu_s": 0.5,
                                "process_peak_mb": 200, "wall_s": 0.12, "import_s": 0.25},
             "api_process": {"process_wall_s": 0.5, "process_cpu_s": 0.45,
@@ -148,6 +149,10 @@ def test_report_marks_targets_and_writes_figures(tmp_path):
     assert steady["met"] is False
     # the host's own speed before each run, to read the spread against
     assert "slowest / median 1.35x, before the slowest run 1.30x its median" in steady["text"]
+    # the VM's free page reporting, beside the slow runs
+    assert ("over the runs 176 MB, in 2 of the 10 runs' windows; of the 1 runs slower than "
+            "1.2x the median, 1 had a report in their window or the next run's, against 1 of "
+            "the other 9 in their own") in steady["text"]
     name = ("`analyze` / fastest pandas parse `sep=' '` of both files, whole processes, "
             "200000 disks, lattice")
     assert targets[name]["met"] is True

@@ -205,6 +205,20 @@ def _steady_note(f: dict) -> str:
         slowest = max(range(len(walls)), key=walls.__getitem__)
         parts.append(f"CPU time taken by the hypervisor (steal, both cores) during the "
                      f"slowest run {steal[slowest]:.2f} s, median run {median(steal):.2f} s")
+    reported = a.get("all_reported_to_host_mb")
+    if reported and walls and len(reported) == len(walls):
+        mid = median(walls)
+        slow = [k for k, w in enumerate(walls) if w > 1.2 * mid]
+        rest = [k for k in range(len(walls)) if k not in slow]
+        # a burst reported in a run's window or the next one's (the counter moves when the
+        # host has taken the pages, after the guest's allocations may have met them)
+        near = [k for k in slow if any(reported[j] > 0 for j in (k, k + 1) if j < len(walls))]
+        parts.append(f"freed memory handed back to the host by the VM (free page reporting) "
+                     f"over the runs {sum(reported):.0f} MB, in {sum(x > 0 for x in reported)} "
+                     f"of the {len(walls)} runs' windows; of the {len(slow)} runs slower than "
+                     f"1.2x the median, {len(near)} had a report in their window or the next"
+                     f" run's, against {sum(reported[k] > 0 for k in rest)} of the other "
+                     f"{len(rest)} in their own")
     if "all_load_1min_at_end" in a:
         parts.append(f"1-min load {min(a['all_load_1min_at_end']):.1f}-"
                      f"{max(a['all_load_1min_at_end']):.1f}")

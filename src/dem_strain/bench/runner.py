@@ -94,6 +94,20 @@ def steal_seconds() -> float | None:
         return None
 
 
+REPORTED_KIB = "/sys/module/page_reporting/parameters/reported_kib"
+
+
+def reported_to_host_mb() -> float | None:
+    """MB of freed memory this VM has handed back to the host so far (free page reporting,
+    virtio-balloon: the host drops those pages, and the guest's next first touch of them
+    makes the host back them again); None where the kernel has no page reporting."""
+    try:
+        with open(REPORTED_KIB) as f:
+            return int(f.read()) / 1024.0
+    except (OSError, ValueError):
+        return None
+
+
 # Iterations of host_probe_s's loop: ~0.1 s on this machine at its usual speed.
 PROBE_LOOPS = 2_000_000
 
@@ -312,14 +326,24 @@ def bench_files(n, repeat, steady_runs=10, cutoff=1.5) -> dict:
         # previous section pays for the page cache and the system's memory bookkeeping it
         # left, which is the machine's state, not the command's steadiness
         warmup = run_analyze()
-        probes = []
+        probes, reported, last = [], [], [reported_to_host_mb()]
 
         def probed_analyze():
             probes.append(host_probe_s())  # the host's CPU speed just before the run
-            return run_analyze()
+            run = run_analyze()
+            # memory handed back to the host between the end of the run before and the end
+            # of this one: the window in which this run's fresh pages may be ones the host
+            # must back again
+            now = reported_to_host_mb()
+            if now is not None and last[0] is not None:
+                reported.append(now - last[0])
+            last[0] = now
+            return run
         analyze = repeated(probed_analyze, steady_runs)
         analyze["warmup_wall_s"] = warmup["process_wall_s"]
         analyze["all_host_probe_s"] = probes
+        if len(reported) == steady_runs:
+            analyze["all_reported_to_host_mb"] = reported
         pandas_ = repeated(lambda: child([PY, "-c", PANDAS_SCRIPT, str(atoms),
                                           str(contacts)]), repeat)
         api = repeated(lambda: child([PY, "-c", API_SCRIPT, str(atoms), str(contacts),
@@ -744,7 +768,7 @@ def run_all(quick: bool = False, sections=SECTIONS, previous: dict | None = None
 
 
 __all__ = ["PY", "BIN", "ONE_THREAD", "ChildError", "child", "task", "repeated", "summarized", "log", "compile_package", "machine",
-           "scene_dumps", "OVITO_SCRIPT",
+           "reported_to_host_mb", "scene_dumps", "OVITO_SCRIPT",
            "bench_scale", "dump_pair", "PANDAS_SCRIPT", "API_SCRIPT", "bench_files", "bench_ovito",
            "bench_reference", "bench_streaming", "bench_lammps", "FULL", "QUICK", "SECTIONS",
            "run_all"]
