@@ -489,6 +489,23 @@ def test_common_timesteps_from_the_cli(uneven, tmp_path, capsys):
         analyze(atoms, contacts, timesteps="some")
 
 
+@pytest.mark.parametrize("timesteps", ["paired", "common"])
+def test_per_frame_files_have_their_header_read_once(uneven, monkeypatch, timesteps):
+    from dem_strain.readers import sources
+    atoms, contacts = uneven["inputs"]["per-frame"]
+    read = []
+    real = sources.first_timestep
+    monkeypatch.setattr(sources, "first_timestep", lambda p: read.append(p) or real(p))
+    if timesteps == "paired":
+        with pytest.raises(InputError, match="but not in"):
+            make_plan(atoms, contacts)
+    else:
+        plan = make_plan(atoms, contacts, timesteps)
+        assert plan.n_frames == uneven["n"]
+    assert sorted(read) == sorted(set(read)) and len(read) == len(
+        sources.expand_sources(atoms)) + len(sources.expand_sources(contacts))
+
+
 def test_compare_takes_common_timesteps_too(uneven, tmp_path, capsys):
     # the refusal names --common-timesteps: compare must take it as analyze does
     atoms, contacts = uneven["inputs"]["plain"]

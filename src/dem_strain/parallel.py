@@ -268,12 +268,18 @@ class _IndexedPlan(_Plan):
 class _FilesPlan(_Plan):
     """One frame per file: frame k is the k-th file pair, in timestep order."""
 
-    def __init__(self, atoms: list[str], contacts: list[str], common: bool = False):
+    def __init__(self, atoms: list[str], contacts: list[str], common: bool = False,
+                 starts_of: dict[str, int] | None = None):
         # paired by timestep as the serial reader pairs them (one frame a file): the same
-        # refusal, or with ``common`` the same files skipped
+        # refusal, or with ``common`` the same files skipped. ``starts_of``: the files'
+        # first timesteps, as time_ordered read them
         from .readers import unpaired_error
         from .readers.pairing import paired, skip_warner
-        from .readers.sources import describe, first_timestep
+        from .readers.sources import describe, first_timestep as read_first
+
+        def first_timestep(path: str) -> int:
+            t = None if starts_of is None else starts_of.get(path)
+            return read_first(path) if t is None else t
         a_name, c_name = describe(atoms), describe(contacts)
         pairs = list(paired(iter(atoms), iter(contacts), first_timestep, common,
                             lambda a, c, k: unpaired_error(
@@ -375,13 +381,14 @@ def make_plan(atoms, contacts, timesteps: str = "paired") -> _Plan:
     :func:`dem_strain.readers.read_snapshots` pairs them."""
     from .readers import indexable
     from .readers.sources import time_ordered
-    fa, fc = time_ordered(atoms), time_ordered(contacts)
+    starts_of: dict[str, int] = {}
+    fa, fc = time_ordered(atoms, starts_of), time_ordered(contacts, starts_of)
     if (len(fa) > 1) != (len(fc) > 1):
         raise InputError("give per-frame files (a list, a pattern or a folder) for both the "
                          "particles and the contacts, or one dump each")
     common = timesteps == "common"
     if len(fa) > 1:
-        return _FilesPlan(fa, fc, common)
+        return _FilesPlan(fa, fc, common, starts_of)
     a, c = fa[0], fc[0]
     if indexable(a) and indexable(c):
         return _IndexedPlan(a, c, common)

@@ -83,14 +83,18 @@ def first_timestep(path: str) -> int:
                      file=path)
 
 
-def time_ordered(spec: Sources) -> list[str]:
+def time_ordered(spec: Sources, starts_of: dict[str, int] | None = None) -> list[str]:
     """:func:`expand_sources`, sorted by each file's first timestep (one file: as is).
+    ``starts_of``: a dict that receives each file's first timestep, as read here (so a
+    caller that pairs the files by timestep does not read each header again).
 
     Two files that start at the same timestep hold the same frame: an InputError."""
     paths = expand_sources(spec)
     if len(paths) == 1:
         return paths
     starts = [(first_timestep(p), k, p) for k, p in enumerate(paths)]
+    if starts_of is not None:
+        starts_of.update((p, t) for t, _, p in starts)
     starts.sort()
     for (t0, _, p0), (t1, _, p1) in zip(starts, starts[1:]):
         if t0 == t1:
