@@ -427,6 +427,57 @@ def test_signal_keeps_every_finished_frame(long_scene, tmp_path, how):
     assert data["increments"] == ref["increments"][:k - 1]
 
 
+def test_a_stopped_process_pool_lets_its_workers_end_their_chunks(long_scene):
+    # terminated at once, a worker could die while sending a result, and the part of a
+    # message left in the pipe hung the executor's thread (and the interpreter's exit)
+    from concurrent.futures import wait
+    from dem_strain.parallel import Settings, _ProcessPool, chunk_jobs
+    n, atoms, contacts, _ = long_scene
+    pool = _ProcessPool(2)
+    jobs = list(chunk_jobs(make_plan(atoms, contacts), Settings(), 20))
+    handles = [pool.submit(job) for job in jobs]
+    wait(handles[:1])
+    processes = list(pool.ex._processes.values())
+    pool.stop()
+    pool.close()
+    assert all(h.done() for h in handles)
+    results = [h.result() for h in handles if not h.cancelled()]
+    # asked, they ended their chunks at a frame's end (the chunk ahead in the queue too)
+    assert any(r.stopped for r in results), [(r.number, len(r.frames)) for r in results]
+    assert len(results) < len(jobs)  # the others were never begun
+    for p in processes:
+        p.join(30)
+    assert [p.exitcode for p in processes] == [0, 0]  # and left on their own
+
+
+def test_a_signal_while_waiting_for_chunks_is_raised_outside_the_executor(long_scene):
+    # raised inside concurrent.futures.wait, it once left the lock of the wait's event held:
+    # the executor's thread blocked on it for ever when the next chunk finished
+    from concurrent.futures import Future
+    from dem_strain import interrupts
+    from dem_strain.parallel import _ProcessPool
+    import threading
+    import traceback
+    previous = interrupts.install()
+    main_thread = threading.main_thread().ident
+    timer = threading.Timer(0.3, signal.pthread_kill, (main_thread, signal.SIGTERM))
+    try:
+        never = Future()
+        timer.start()
+        with pytest.raises(interrupts.Interrupted) as caught:
+            _ProcessPool.wait(object.__new__(_ProcessPool), [never])
+    finally:
+        timer.cancel()
+        interrupts.restore(previous)
+    files = [f.filename for f in traceback.extract_tb(caught.value.__traceback__)]
+    assert files[-1].endswith("interrupts.py")
+    assert not any("concurrent" in f or f.endswith("threading.py") for f in files), files
+    setter = threading.Thread(target=never.set_result, args=(None,))
+    setter.start()
+    setter.join(5)  # what the executor's thread does when a chunk finishes: not blocked
+    assert not setter.is_alive()
+
+
 # --- common timesteps: dumps written at different intervals, or a run stopped between ------
 @pytest.fixture(scope="module")
 def uneven(scene, tmp_path_factory):

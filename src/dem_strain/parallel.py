@@ -41,6 +41,7 @@ from collections import deque
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Iterator
 
+from . import interrupts
 from .errors import DemStrainError, InputError
 from .trajectory import Trajectory, TrajectoryResult
 
@@ -431,6 +432,45 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
+# How often a pool's wait for a finished chunk looks up, so that a signal held meanwhile is
+# raised within this many seconds (see _between_calls).
+WAIT_POLL_S = 0.1
+
+
+def _between_calls(method):
+    """Run a pool method with SIGINT/SIGTERM held (:func:`dem_strain.interrupts.deferred`):
+    a signal is raised as Interrupted when the call returns, never inside the executor's
+    own Python-level locks. Raised inside ``concurrent.futures.wait`` it once left the lock
+    of that wait's event held; the executor's thread then blocked on it for ever, and so did
+    the interpreter's exit, which joins that thread."""
+    import functools
+
+    @functools.wraps(method)
+    def call(*args, **kwargs):
+        with interrupts.deferred():
+            return method(*args, **kwargs)
+    return call
+
+
+# A process pool's workers: the parent's stop event (set: end the chunk at the next frame)
+_stop_event = None
+
+
+def _pool_worker_init(stop_event) -> None:
+    global _stop_event
+    _ignore_sigint()
+    _stop_event = stop_event
+
+
+def _run_pool_job(job: Job) -> ChunkResult:
+    return run_job(job, None if _stop_event is None else _stop_event.is_set)
+
+
+# Seconds the process pool's workers get to end their chunk at a frame's end once asked to
+# stop, before they are terminated: a frame takes milliseconds to a second or so.
+STOP_GRACE_S = 5.0
+
+
 class _ProcessPool:
     def __init__(self, n_workers: int | None):
         import multiprocessing as mp
@@ -448,28 +488,56 @@ class _ProcessPool:
                                         "dem_strain.trajectory", "dem_strain.local"])
         else:
             ctx = mp.get_context("spawn")
+        self._stop_event = ctx.Event()
+        self._running: set = set()
         self.ex = ProcessPoolExecutor(self.n_workers, mp_context=ctx,
-                                      initializer=_ignore_sigint)
+                                      initializer=_pool_worker_init,
+                                      initargs=(self._stop_event,))
 
+    @_between_calls
     def submit(self, job):
-        return self.ex.submit(run_job, job)
+        handle = self.ex.submit(_run_pool_job, job)
+        self._running.add(handle)
+        handle.add_done_callback(self._running.discard)
+        return handle
 
     def wait(self, handles):
         from concurrent.futures import FIRST_COMPLETED, wait
-        return list(wait(handles, return_when=FIRST_COMPLETED).done)
+        while True:  # in short waits, so that a held signal is raised between them
+            with interrupts.deferred():
+                done = wait(handles, timeout=WAIT_POLL_S, return_when=FIRST_COMPLETED).done
+            if done:
+                return list(done)
 
+    @_between_calls
     def result(self, handle) -> ChunkResult:
         return handle.result()
 
+    @_between_calls
     def stop(self):
-        terminate = getattr(self.ex, "terminate_workers", None)  # Python >= 3.14
-        if terminate is not None:
-            terminate()
-            return
-        for p in list((getattr(self.ex, "_processes", None) or {}).values()):
-            p.terminate()
+        # Ask, then wait: each worker ends its chunk at the next frame's end and sends a
+        # stopped result. A worker terminated at once could die in the middle of sending a
+        # result, leaving part of a message in the result pipe that the executor's thread
+        # then waits on for ever (the shutdown below, and the interpreter's exit, hung).
+        # Only workers that do not stop within STOP_GRACE_S are terminated.
+        from concurrent.futures import wait
+        self._stop_event.set()
         self.ex.shutdown(wait=False, cancel_futures=True)
+        # done() and not wait(): a future the executor cancels as it shuts down is done()
+        # but never counted as done by wait()
+        running = list(self._running)
+        deadline = time.monotonic() + STOP_GRACE_S
+        while any(not h.done() for h in running) and time.monotonic() < deadline:
+            wait(running, timeout=WAIT_POLL_S)
+        if any(not h.done() for h in running):
+            terminate = getattr(self.ex, "terminate_workers", None)  # Python >= 3.14
+            if terminate is not None:
+                terminate()
+                return
+            for p in list((getattr(self.ex, "_processes", None) or {}).values()):
+                p.terminate()
 
+    @_between_calls
     def close(self):
         self.ex.shutdown(wait=True)
 
@@ -506,11 +574,19 @@ class _DaskPool:
 
     def wait(self, handles):
         from distributed import wait
-        return list(wait(list(handles), return_when="FIRST_COMPLETED").done)
+        while True:  # in short waits, so that a held signal is raised between them
+            with interrupts.deferred():
+                try:
+                    return list(wait(list(handles), timeout=WAIT_POLL_S,
+                                     return_when="FIRST_COMPLETED").done)
+                except TimeoutError:  # none finished within the poll
+                    pass
 
+    @_between_calls
     def result(self, handle) -> ChunkResult:
         return handle.result()
 
+    @_between_calls
     def stop(self):
         pending = [f for f in self._handles if not f.done()]
         if pending:
