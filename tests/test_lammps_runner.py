@@ -436,6 +436,71 @@ def test_blowup_and_lost_atoms_raise(prepared):
     run.close()
 
 
+def test_atoms_lost_inside_a_run_stop_it_at_the_first_frame_without_them(prepared):
+    # LAMMPS's own atom count (lmp.get_natoms) is refreshed only by its thermo output: with
+    # none during the run, the frames after the loss were analysed with the atom missing
+    run = LammpsRun(deck_path("biaxial-walls"), {"restart": prepared, "steps": 0})
+    run.commands("""
+        thermo_modify lost ignore
+        thermo 1000000
+        set atom 1 vx 1.0e4
+        variable kn delete
+    """)  # no kn: no kinetic-energy check, which would call the run a blow-up first
+    seen = []
+    start = run.timestep
+    with pytest.raises(LammpsError, match=r"timestep \d+: lost atoms: 1 of \d+ .*time step dt"):
+        run.run(400, analyze_every=5, callback=lambda f: seen.append(f.snapshot.n_particles))
+    assert seen and set(seen) == {seen[0]}  # the callback never saw a frame without it
+    assert run.timestep < start + 400  # stopped at that frame, not at the run's end
+    run.close()
+
+
+def _planar_deck(dimension: int, boundary: str) -> str:
+    z = "-0.5 0.5" if dimension == 2 else "0 4"
+    return f"""
+        units lj
+        dimension {dimension}
+        atom_style sphere
+        boundary {boundary}
+        region box block 0 4 0 4 {z}
+        create_box 1 box
+        create_atoms 1 random 8 4711 NULL overlap 1.0
+        set group all diameter 1.0
+        pair_style granular
+        pair_coeff * * hooke 1000.0 50.0 tangential linear_history 800.0 0.5 0.5
+        comm_modify vel yes
+        fix 1 all nve/sphere {"disc" if dimension == 2 else ""}
+    """ + ("fix 2 all enforce2d\n" if dimension == 2 else "")
+
+
+@pytest.mark.parametrize("dimension, boundary, msg", [
+    (3, "p p p", r"timestep 0: the deck runs in 3D"),
+    (2, "p f p", r"timestep 0: box is periodic in one direction only \(boundary p f\)"),
+    (2, "f p p", r"box is periodic in one direction only \(boundary f p\)")])
+def test_runs_the_analysis_cannot_take_are_refused_before_they_start(dimension, boundary,
+                                                                      msg):
+    run = LammpsRun()
+    run.commands(_planar_deck(dimension, boundary))
+    with pytest.raises(LammpsError, match=msg):
+        run.run(10, analyze_every=5)
+    assert run.timestep == 0
+    run.close()
+
+
+@pytest.mark.parametrize("kw", [{"steps": 300.7}, {"steps": "300"},
+                                {"analyze_every": 99.5}, {"dump_every": 2.0},
+                                {"analyze_every": True}])
+def test_step_counts_must_be_whole_numbers(prepared, kw):
+    run = LammpsRun(deck_path("shear"), {"restart": prepared, "steps": 0})
+    steps = kw.pop("steps", 10)
+    name = "steps" if not kw else next(iter(kw))
+    with pytest.raises(LammpsError, match=f"{name} must be a whole number of steps, got"):
+        run.run(steps, **kw)
+    frames = run.run(np.int64(4), analyze_every=np.int64(2))  # numpy integers are whole
+    assert [f.timestep - frames[0].timestep for f in frames] == [0, 2, 4]
+    run.close()
+
+
 def test_exploding_kinetic_energy_stops_with_the_critical_time_step(prepared):
     # a time step far above the contact time: the disks fly apart within a few steps
     run = LammpsRun(deck_path("shear"), {"restart": prepared, "steps": 0, "dt": 0.05})

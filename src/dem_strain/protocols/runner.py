@@ -45,6 +45,7 @@ import shlex
 import sys
 import time
 from dataclasses import dataclass, field
+from numbers import Integral
 from pathlib import Path
 from typing import Callable, Iterable, Mapping, Sequence
 
@@ -191,7 +192,7 @@ class LammpsRun:
         except Exception as exc:
             raise LammpsError(self._args.translate(_lammps_message(exc, None)),
                               file=str(path)) from None
-        self.natoms0 = int(self.lmp.get_natoms())
+        self.natoms0 = self._count_atoms()
 
     def close(self, keep_outputs: bool = True) -> None:
         """Close LAMMPS; then the files it wrote under an output prefix (a variable given as
@@ -339,10 +340,13 @@ class LammpsRun:
         lmp = self.lmp
         step = self.timestep
         (xlo, ylo, _), (xhi, yhi, _), xy, _, _, periodicity, _ = lmp.extract_box()
-        natoms = int(lmp.get_natoms())
+        natoms = self._count_atoms()
         if self.natoms0 is not None and natoms != self.natoms0:
-            raise LammpsError(f"lost atoms: {self.natoms0 - natoms} of {self.natoms0}",
-                              timestep=step)
+            # atoms leave when a run blows up (or through a non-periodic face): say the
+            # time step's limit too
+            raise LammpsError(f"lost atoms: {self.natoms0 - natoms} of {self.natoms0} (a run "
+                              f"that blew up, or atoms out through a non-periodic face); "
+                              f"{self._critical_time_step()}", timestep=step)
         walls = None
         if self._wall_fixes():
             vals = [self.variable(n) for n in ("wall_xlo", "wall_xhi", "wall_ylo", "wall_yhi")]
@@ -358,6 +362,29 @@ class LammpsRun:
                 "pressure": (float(press[0]), float(press[1]), float(press[3])),
                 "kinetic_energy": ke, "walls": walls, "n_walls": len(self._wall_fixes()),
                 "wall_fixes": tuple(self._wall_fixes())}
+
+    def _count_atoms(self) -> int:
+        """The atoms LAMMPS holds now, summed over the ranks (every rank must ask).
+        ``lmp.get_natoms()`` is LAMMPS's count as of its last thermo output, stale inside a
+        run: atoms lost since went unnoticed, and their frames were analysed."""
+        n = int(self.lmp.extract_global("nlocal"))
+        if self.comm is not None and self.comm.Get_size() > 1:
+            n = int(self.comm.allreduce(n))
+        return n
+
+    def _check_planar_box(self) -> None:
+        """Refuse what the analysis cannot be: a 3D run, or a box periodic in one of x, y
+        only (the dump reader refuses the same dumps)."""
+        if int(self.lmp.extract_setting("dimension")) != 2:
+            raise LammpsError("the deck runs in 3D (dimension 3): dem_strain analyses 2D "
+                              "assemblies (dimension 2, with fix enforce2d)",
+                              timestep=self.timestep)
+        periodicity = self.lmp.extract_box()[5]
+        if bool(periodicity[0]) != bool(periodicity[1]):
+            flags = ["p" if periodicity[k] else "f" for k in (0, 1)]
+            raise LammpsError(f"box is periodic in one direction only (boundary {flags[0]} "
+                              f"{flags[1]}); dem_strain needs x and y both periodic or both "
+                              f"bounded", timestep=self.timestep)
 
     def _gather(self, parts):
         if self.comm is None or self.comm.Get_size() == 1:
@@ -474,15 +501,22 @@ class LammpsRun:
 
     def _run(self, steps, analyze_every, callback, *, dump_every, dump_dir, keep,
              worker) -> list[Frame]:
+        for name, val in (("steps", steps), ("analyze_every", analyze_every),
+                          ("dump_every", dump_every)):
+            # a float would have been truncated: run(300.7) ran 300 steps, analyze_every=99.5
+            # analysed every 99th
+            if val is not None and (isinstance(val, bool) or not isinstance(val, Integral)):
+                raise LammpsError(f"{name} must be a whole number of steps, got {val!r}")
         steps = int(steps)
         if steps < 0:
             raise LammpsError(f"negative run length {steps}")
         for name, val in (("analyze_every", analyze_every), ("dump_every", dump_every)):
             if val is not None and int(val) < 1:
                 raise LammpsError(f"{name} must be >= 1, got {val}")
+        self._check_planar_box()
         self._define()
         if self.natoms0 is None:  # commands given by hand, no deck: count from here
-            self.natoms0 = int(self.lmp.get_natoms())
+            self.natoms0 = self._count_atoms()
         self._kn = _UNSET
         start = self.timestep
         want_any = analyze_every is not None or dump_every is not None
@@ -576,6 +610,8 @@ class LammpsRun:
         if self._pending is not None:
             err, self._pending = self._pending, None
             raise err
+        # LAMMPS's own count is current at a run's end (its last step writes thermo), and
+        # asking it needs no agreement between ranks that may have left the run apart
         natoms = int(self.lmp.get_natoms())
         if self.natoms0 is not None and natoms != self.natoms0:
             raise LammpsError(f"lost atoms: {self.natoms0 - natoms} of {self.natoms0}",
