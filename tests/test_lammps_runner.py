@@ -563,6 +563,22 @@ def test_gran_hooke_history_family(prepared):
     run.close()
 
 
+def test_a_gran_style_without_pair_gran_is_told_which_family(prepared):
+    run = LammpsRun()  # pair="granular": pair/local asks for p10 p11
+    run.commands(f"""
+        read_restart {prepared}
+        comm_modify vel yes
+        pair_style gran/hooke/history 1.0e4 0.5e4 50.0 50.0 0.5 1
+        pair_coeff * *
+        fix integ all nve/sphere
+        fix 2d all enforce2d
+    """)
+    with pytest.raises(LammpsError, match=r"extra field requested by compute pair/local.*"
+                                          r"needs LammpsRun\(\.\.\., pair='gran'\)"):
+        run.run(10, analyze_every=5)
+    run.close()
+
+
 # the decks as plain LAMMPS input (steps > 0 runs them to the end) -------------------------
 def test_biaxial_deck_strain_control(prepared):
     steps, erate, dt = 1000, -0.01, 2.0e-4

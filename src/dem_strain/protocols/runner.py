@@ -172,7 +172,14 @@ class LammpsRun:
         try:
             self.lmp.command(line)
         except Exception as exc:
-            raise LammpsError(self._args.translate(_lammps_message(exc, line))) from None
+            msg = self._args.translate(_lammps_message(exc, line))
+            if "does not have extra field requested by compute pair/local" in msg:
+                # our pair/local asks for pair granular's fields (PAIR_FIELDS)
+                msg += (f" (LammpsRun(pair={self.pair!r}) reads "
+                        f"'{PAIR_FIELDS[self.pair]}' from compute pair/local; a gran/* pair "
+                        f"style (gran/hooke, gran/hooke/history, gran/hertz/history) needs "
+                        f"LammpsRun(..., pair='gran'))")
+            raise LammpsError(msg) from None
 
     def commands(self, lines: Iterable[str] | str) -> None:
         if isinstance(lines, str):
