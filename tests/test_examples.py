@@ -65,6 +65,22 @@ def test_c_reference_checks_in_your_own_tests():
     assert "4 passed" in proc.stdout
 
 
+@pytest.mark.parametrize("value, ok", [("1e-9", True), ("1e-1O", False), ("-1", False)])
+def test_the_plugin_reads_its_ini_tolerance_or_names_it(tmp_path, value, ok):
+    (tmp_path / "pytest.ini").write_text(f"[pytest]\ndem_strain_rtol = {value}\n")
+    (tmp_path / "test_mine.py").write_text(
+        "def test_rtol(dem_strain_rtol):\n    assert dem_strain_rtol == 1e-9\n")
+    proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                           str(tmp_path)], capture_output=True, text=True, cwd=tmp_path,
+                          timeout=120)
+    if ok:
+        assert proc.returncode == 0 and "1 passed" in proc.stdout, proc.stdout
+    else:
+        assert proc.returncode != 0
+        assert f"ini option dem_strain_rtol = '{value}': not a positive number" in (
+            proc.stdout + proc.stderr), proc.stdout + proc.stderr
+
+
 # ---------------------------------------------------------------------------------------
 # the reference checks of example (c) themselves
 # ---------------------------------------------------------------------------------------

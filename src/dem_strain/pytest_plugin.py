@@ -15,6 +15,7 @@ project whose environment has dem-strain; no conftest needed:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -37,7 +38,16 @@ def dem_strain_rtol(request) -> float:
     """Relative tolerance for :mod:`dem_strain.testing` checks."""
     from .testing import RTOL
     value = request.config.getini("dem_strain_rtol")
-    return float(value) if value not in (None, "") else RTOL
+    if value in (None, ""):
+        return RTOL
+    try:
+        rtol = float(value)
+    except ValueError:
+        rtol = math.nan
+    if not (math.isfinite(rtol) and rtol > 0):
+        raise pytest.UsageError(f"ini option dem_strain_rtol = {value!r}: not a positive "
+                                f"number (e.g. dem_strain_rtol = 1e-10)")
+    return rtol
 
 
 @pytest.fixture

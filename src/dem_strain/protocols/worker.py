@@ -52,10 +52,9 @@ class AnalysisWorker:
     :meth:`finish` / :meth:`close`.
 
     As with every spawned process, the worker imports the main module: a script using it
-    must guard its top level with ``__all__ = ["DEFAULT_SLOTS", "AnalysisWorker"]
-
-
-if __name__ == "__main__":``.
+    must guard its top level with ``if __name__ == "__main__":``. The callback's state
+    comes back with :meth:`finish` (the runner's :attr:`LammpsRun.worker_callback` is set
+    only when the run made its own worker, ``worker=True``).
     """
 
     def __init__(self, callback: Callable | None = None, *, slots: int = DEFAULT_SLOTS,
@@ -345,3 +344,6 @@ def _attach(name: str) -> shared_memory.SharedMemory:
     # share the runner's tracker, which keeps a set, so this is a no-op and the runner's
     # unlink unregisters it once. (Unregistering here would make that unlink complain.)
     return shared_memory.SharedMemory(name=name)
+
+
+__all__ = ["DEFAULT_SLOTS", "AnalysisWorker"]
