@@ -501,6 +501,20 @@ def test_step_counts_must_be_whole_numbers(prepared, kw):
     run.close()
 
 
+def test_wrong_argument_types_are_refused_before_lammps_runs(prepared):
+    with pytest.raises(LammpsError, match="variables must be a mapping .* got list"):
+        LammpsRun(deck_path("shear"), ["kn", 1])
+    run = LammpsRun(deck_path("shear"), {"restart": prepared, "steps": 0})
+    start = run.timestep
+    with pytest.raises(LammpsError, match="callback must be callable .* got str"):
+        run.run(10, analyze_every=5, callback="InSituTrajectory")
+    with pytest.raises(LammpsError, match="worker must be True, False, None or an "
+                                          "AnalysisWorker, got 'yes'"):
+        run.run(10, analyze_every=5, worker="yes")
+    assert run.timestep == start
+    run.close()
+
+
 def test_exploding_kinetic_energy_stops_with_the_critical_time_step(prepared):
     # a time step far above the contact time: the disks fly apart within a few steps
     run = LammpsRun(deck_path("shear"), {"restart": prepared, "steps": 0, "dt": 0.05})

@@ -119,7 +119,13 @@ class LammpsRun:
         self._lammps = import_lammps()
         self.comm = comm if comm is not None else _world_comm()
         if pair not in PAIR_FIELDS:
-            raise LammpsError(f"unknown pair family {pair!r}; one of {sorted(PAIR_FIELDS)}")
+            raise LammpsError(f"unknown pair family {pair!r}; one of {sorted(PAIR_FIELDS)} "
+                              f"('granular' for pair_style granular, 'gran' for the gran/* "
+                              f"styles)")
+        if variables is not None and not isinstance(variables, Mapping):
+            raise LammpsError(f"variables must be a mapping of LAMMPS variable names to "
+                              f"values (e.g. {{'kn': 1000.0}}), got "
+                              f"{type(variables).__name__}")
         self.pair = pair
         # Largest overlap / smaller radius accepted before a state counts as blown up.
         self.max_overlap = float(max_overlap)
@@ -514,6 +520,12 @@ class LammpsRun:
             # analysed every 99th
             if val is not None and (isinstance(val, bool) or not isinstance(val, Integral)):
                 raise LammpsError(f"{name} must be a whole number of steps, got {val!r}")
+        if callback is not None and not callable(callback):
+            raise LammpsError(f"callback must be callable (called with each Frame), got "
+                              f"{type(callback).__name__} {callback!r}")
+        if not (worker is None or isinstance(worker, bool) or hasattr(worker, "start")):
+            raise LammpsError(f"worker must be True, False, None or an AnalysisWorker, got "
+                              f"{worker!r}")
         steps = int(steps)
         if steps < 0:
             raise LammpsError(f"negative run length {steps}")
