@@ -555,8 +555,8 @@ def test_walls_deck_wall_contacts_balance_forces(prepared):
 
 
 # gran/hooke/history: the same split (fx fy normal, p1 p2 tangential), dx dy for the branch --
-def test_gran_hooke_history_family(prepared):
-    run = LammpsRun(pair="gran")
+def _hooke_history_run(prepared, **kw) -> LammpsRun:
+    run = LammpsRun(**kw)
     run.commands(f"""
         read_restart {prepared}
         comm_modify vel yes
@@ -564,8 +564,13 @@ def test_gran_hooke_history_family(prepared):
         pair_coeff * *
         fix integ all nve/sphere
         fix 2d all enforce2d
-        run 50
     """)
+    return run
+
+
+def test_gran_hooke_history_family(prepared):
+    run = _hooke_history_run(prepared, pair="gran")
+    run.command("run 50")
     frame = run.extract()
     s = frame.snapshot
     ids, x, r, f, index = _atoms(run)
@@ -578,15 +583,7 @@ def test_gran_hooke_history_family(prepared):
 
 
 def test_a_gran_style_without_pair_gran_is_told_which_family(prepared):
-    run = LammpsRun()  # pair="granular": pair/local asks for p10 p11
-    run.commands(f"""
-        read_restart {prepared}
-        comm_modify vel yes
-        pair_style gran/hooke/history 1.0e4 0.5e4 50.0 50.0 0.5 1
-        pair_coeff * *
-        fix integ all nve/sphere
-        fix 2d all enforce2d
-    """)
+    run = _hooke_history_run(prepared)  # pair="granular": pair/local asks for p10 p11
     with pytest.raises(LammpsError, match=r"extra field requested by compute pair/local.*"
                                           r"needs LammpsRun\(\.\.\., pair='gran'\)"):
         run.run(10, analyze_every=5)
