@@ -77,5 +77,5 @@ def timesteps(args: argparse.Namespace) -> str:
     return "common" if args.common_timesteps else "paired"
 
 
-__all__ = ["integer", "number", "span", "add_common_timesteps", "timesteps", "PARTICLES", "SEED", "EVERY", "STRAIN", "FRICTION",
-           "DPI", "CLASSES"]
+__all__ = ["integer", "number", "span", "add_common_timesteps", "timesteps", "PARTICLES",
+           "SEED", "EVERY", "STRAIN", "FRICTION", "DPI", "CLASSES"]

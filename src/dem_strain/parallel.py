@@ -32,6 +32,7 @@ turned into KeyboardInterrupt) the result keeps every frame up to the first unfi
 
 from __future__ import annotations
 
+import functools
 import glob
 import os
 import signal
@@ -443,8 +444,6 @@ def _between_calls(method):
     own Python-level locks. Raised inside ``concurrent.futures.wait`` it once left the lock
     of that wait's event held; the executor's thread then blocked on it for ever, and so did
     the interpreter's exit, which joins that thread."""
-    import functools
-
     @functools.wraps(method)
     def call(*args, **kwargs):
         with interrupts.deferred():
