@@ -74,6 +74,18 @@ def test_plot_refuses_bad_frames_and_leaves_nothing(scene, tmp_path, capsys, arg
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize("figure, args", [
+    ("strain", ["--frames", "0", "1", "--timesteps", "0", "3000"]),
+    ("rose", ["--frame", "1", "--timestep", "150"])])
+def test_plot_takes_frames_by_index_or_by_timestep_not_both(tmp_path, capsys, figure, args):
+    out = tmp_path / "fig.png"
+    with pytest.raises(SystemExit) as stop:
+        main(["plot", figure, "--atoms", "a.dump", "--contacts", "c.dump", *args,
+              "--out", str(out)])
+    assert stop.value.code == 2 and "not allowed with argument" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
 @pytest.mark.lammps
 def test_plot_refuses_an_unknown_format_before_any_work(scene, tmp_path, capsys):
     assert main(["plot", "forces", *_src(scene), "--out", str(tmp_path / "f.jpg")]) != 0

@@ -38,21 +38,25 @@ def register(sub, studies) -> None:
         p.add_argument("--walls", default=None, metavar="xlo=ID,xhi=ID,ylo=ID,yhi=ID",
                        help="wall fixes whose contacts arrays f_ID[1..8] the atoms dump "
                        "holds (as for analyze), or 'box' (default: none)")
+        # by index or by timestep, not both (both were taken, the timesteps silently winning)
+        which = p.add_mutually_exclusive_group()
         if frames:
-            p.add_argument("--frames", type=int, nargs=2, default=(0, -1),
-                           metavar=("K0", "K1"), help="reference and current frame index "
-                           "(default: first and last)")
-            p.add_argument("--timesteps", type=int, nargs=2, default=None,
-                           metavar=("T0", "T1"), help="select the frames by timestep "
-                           "instead (default: by --frames)")
+            which.add_argument("--frames", type=int, nargs=2, default=(0, -1),
+                               metavar=("K0", "K1"), help="reference and current frame "
+                               "index (default: first and last)")
+            which.add_argument("--timesteps", type=int, nargs=2, default=None,
+                               metavar=("T0", "T1"), help="select the frames by timestep "
+                               "instead (default: by --frames)")
         else:
-            p.add_argument("--frame", type=int, default=0,
-                           help="frame index (default 0; negative counts from the end)")
-            p.add_argument("--timestep", type=int, default=None,
-                           help="select the frame by timestep instead (default: by --frame)")
+            which.add_argument("--frame", type=int, default=0,
+                               help="frame index (default 0; negative counts from the end)")
+            which.add_argument("--timestep", type=int, default=None,
+                               help="select the frame by timestep instead (default: by "
+                               "--frame)")
         p.add_argument("--out", action="append", required=True,
                        help="output file, .png .svg or .pdf (repeat for several)")
-        p.add_argument("--title", default=None, help="figure title (default: none)")
+        p.add_argument("--title", default=None, help="figure title (default: the figure's "
+                       "own, saying what it shows)")
         p.add_argument("--dpi", type=O.integer(*O.DPI), default=150,
                        help=f"resolution of a PNG {O.span(*O.DPI)}")
 
