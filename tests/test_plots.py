@@ -147,8 +147,14 @@ def test_figure_api_on_walls_and_torus(tmp_path):
     s0 = with_zero_images(random_periodic_network(80, seed=2))
     s1 = deformed(s0, [[0.01, 0.02], [0.0, 0.0]], 0.05, contacts=False)
     local = local_strain(Increment(ContactNetwork().compute(s0)).compute(s1))
-    _check_files(save_figure(plot_local_strain(local, "xy", particles=True),
-                             tmp_path / "torus.svg"))
+    fig = plot_local_strain(local, "xy", particles=True)
+    _check_files(save_figure(fig, tmp_path / "torus.svg"))
+    # the footer gives the mean gradient (19) and the plotted field's value of it: the xy
+    # field's area-weighted mean, 0.01 here (the cell's xy shear 0.02, halved)
+    footer = [t.get_text() for t in fig.axes[0].texts if "eq. (19)" in t.get_text()][0]
+    theta = np.asarray(local.average())
+    assert f"; its xy: {0.5 * (theta[0, 1] + theta[1, 0]):.3e}" in footer
+    assert abs(0.5 * (theta[0, 1] + theta[1, 0]) - 0.01) < 1e-12
 
 
 def test_rose_needs_contacts_and_fields_must_exist():

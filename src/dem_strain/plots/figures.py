@@ -420,8 +420,12 @@ def plot_local_strain(local: LocalStrain, field: str = "shear", *,
     cb.set_label(f"{field} strain of each polygon" if field != "rotation"
                  else "rotation of each polygon (rad)")
     theta = np.asarray(local.average())
+    # the mean gradient's own value of the field too: the footer's matrix is the gradient,
+    # not the field plotted (for the linear fields this is the field's area-weighted mean)
+    own = float(fn(theta[None])[0])
     ax.text(0.0, -0.01, "area-weighted mean = eq. (19): "
-            f"[[{theta[0, 0]:.3e}, {theta[0, 1]:.3e}], [{theta[1, 0]:.3e}, {theta[1, 1]:.3e}]]",
+            f"[[{theta[0, 0]:.3e}, {theta[0, 1]:.3e}], [{theta[1, 0]:.3e}, {theta[1, 1]:.3e}]]"
+            f"; its {field}: {own:.3e}",
             transform=ax.transAxes, fontsize=8, va="top")
     return fig
 
