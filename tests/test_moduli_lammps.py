@@ -225,6 +225,17 @@ def test_lammps_agrees_with_linear_on_disordered_networks(gamma, lam, seed, tmp_
     assert all(s > 0 for s in lmp.extra["steps"].values())
 
 
+def test_a_floppy_network_is_a_mechanism_for_lammps_too(tmp_path):
+    # gamma < 4 and k_t = 0: the linear moduli vanish, but the relaxation leaves the floppy
+    # modes unrelaxed and its K, G (1.4e-3, 3.6e-4) were above the mechanism threshold
+    path = write_data(tmp_path / "a.data", make_assembly(80, 3.8, seed=3))
+    lin = solve_linear(read_data(path).snapshot(), 1.0, 0.0)
+    assert lin.status == "mechanism" and lin.floppy_modes > 0
+    lmp = solve_lammps(path, 1.0, 0.0)
+    assert lmp.floppy_modes == lin.floppy_modes
+    assert lmp.status == "mechanism" and lmp.extra["linear_status"] == "mechanism"
+
+
 def test_lammps_triangular_lattice(tmp_path):
     s = lattice("triangular", 8, 8, spacing=1.0, origin=(1.0, 2.0))
     r = solve_lammps(s, 1.0, 0.4, workdir=tmp_path)

@@ -62,7 +62,11 @@ first chunk (all the non-rotating ones measured) is unchanged.
 Status: ``ok``; ``not-converged`` when a load's relaxation hits its step budget with
 residual >= ftol plus the slack (the numbers are still reported, flagged); ``mechanism``
 when a modulus is below what the residual can resolve, 100 rtol times the affine normal modulus
-(1/4S) sum k_n |l|^2 (the linear solver's threshold is 1e-8).
+(1/4S) sum k_n |l|^2 (the linear solver's threshold is 1e-8), or when the network has
+floppy modes (or they were not counted) and the linear solve of the same network says
+``mechanism``: the relaxation meets ftol while a floppy mode, with no restoring force, is
+left unrelaxed, so a vanishing modulus can stay above the threshold (``extra
+["linear_status"]``: that answer, None when not asked).
 """
 
 from __future__ import annotations
@@ -443,6 +447,19 @@ def solve_lammps(source: str | os.PathLike | Snapshot, kn: float, kt: float, *,
             floppy = count_floppy_modes(A)
         else:
             floppy = None
+        linear_status = None
+        if status == "ok" and floppy != 0:
+            # Floppy modes (or not counted): the relaxation's residual met ftol, yet along a
+            # floppy mode there is no restoring force to finish it, so a modulus that
+            # vanishes can stay well above the threshold (measured: 80 disks, gamma 3.8,
+            # k_t = 0: K 1.4e-3 here against 1e-15 by the linear solve, which counted 6
+            # floppy modes). Whether they carry the load is the linear theory's answer.
+            from .linear import solve_linear
+            linear_status = solve_linear(ref, kn, kt, count_floppy=False, network=bn,
+                                         rotations=rotations,
+                                         contact_point="midpoint").status
+            if linear_status == "mechanism":
+                status = "mechanism"
         extra = {"steps": {k: r["steps"] for k, r in runs.items()},
                  "fmax_lammps": {k: r["fmax_lammps"] for k, r in runs.items()},
                  "torque_max_over_r": {k: r["torque_max_over_r"] for k, r in runs.items()},
@@ -452,7 +469,9 @@ def solve_lammps(source: str | os.PathLike | Snapshot, kn: float, kt: float, *,
                  "stress_source": "LAMMPS bond virial (compute pressure NULL virial), "
                                   "sigma = -P",
                  "central_difference": bool(central),
-                 "rotations": bool(rotations)}
+                 "rotations": bool(rotations),
+                 # the linear solve's status, asked when the network has floppy modes
+                 "linear_status": linear_status}
         if rotations:
             extra.update({"contact_point": "midpoint", "dof_per_particle": 3,
                           "damp_rot": damp_rot})
