@@ -57,3 +57,26 @@ def test_bonds_a_data_file_cannot_fix_are_refused():
         bonded_snapshot(random_planar_network(20, seed=1))
     with pytest.raises(InputError, match="--gap must be"):
         bonded_snapshot(_with_radii(random_periodic_network(30, seed=1)), gap=-1.0)
+
+
+@pytest.mark.parametrize("gap, crossing", [(0.01, False), (0.8, True)])
+def test_bond_warns_when_the_gap_pairs_cross_the_contacts(tmp_path, capsys, gap, crossing):
+    from dataclasses import replace
+    from dem_strain.cli import main
+    from dem_strain.snapshot import Contacts
+    from dem_strain.testing import write_dumps
+    # touching disks of a triangular lattice, 10 of the contacts left out of the dump: gap
+    # 0.01 bonds them again (planar), gap 0.8 also the second neighbours across each rhombus
+    full = _with_radii(lattice("triangular", 6, 6, spacing=1.0), radius=0.5)
+    c, keep = full.contacts, slice(10, None)
+    snap = replace(full, contacts=Contacts(c.id1[keep], c.id2[keep], c.force[keep],
+                                           c.branch[keep]), _cache={}).validated()
+    assert bonded_snapshot(snap, gap)[1]["gap_pairs"] >= 10  # the check is made
+    atoms, contacts = write_dumps(tmp_path, [snap])
+    out = tmp_path / "b.data"
+    assert main(["--quiet", "bond", "--atoms", str(atoms), "--contacts", str(contacts),
+                 "--gap", str(gap), "--out", str(out)]) == 0
+    assert out.exists()  # a valid data file for LAMMPS either way
+    err = capsys.readouterr().err
+    assert ("is not planar (bonds cross), so dem-strain moduli will refuse it" in err) \
+        == crossing, err

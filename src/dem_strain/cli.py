@@ -278,6 +278,19 @@ def _cmd_bond(args) -> int:
         raise InputError(f"no frame {k}: the dumps have {'only ' if k >= 0 else ''}{n} "
                          f"frame(s){' from the end' if k < 0 else ''}")
     bonded, counts = bonded_snapshot(snap, args.gap)
+    if counts["gap_pairs"]:
+        # pairs across a gap can cross the contacts: a valid BPM data file for LAMMPS, but
+        # not a tessellation, which moduli and analyze need (they refused it, the message
+        # then about faces that wrap, not about the gap)
+        from .errors import NetworkError
+        from .network import ContactNetwork
+        try:
+            ContactNetwork().compute(bonded)
+        except NetworkError as exc:
+            warnings.warn(f"the {counts['gap_pairs']} pairs within --gap {args.gap:g} make "
+                          f"the bonds a network that is not planar (bonds cross), so "
+                          f"dem-strain moduli will refuse it ({exc}); a smaller --gap adds "
+                          f"fewer", DemStrainWarning, stacklevel=1)
     write_bonded_data(args.out, bonded, density=args.density,
                       title=f"bonds of {snap.source}")
     if not args.quiet:
