@@ -128,7 +128,8 @@ def test_failing_callback_in_the_worker_stops_the_run_and_is_reraised(prepared):
 
 def test_an_unpicklable_callback_is_a_clear_error(prepared):
     with _shear(prepared) as lr:
-        with pytest.raises(Exception, match="(?i)pickle"):
+        with pytest.raises(LammpsError, match="the worker's callback must be picklable "
+                                              r"\(a module-level function.*not a lambda"):
             lr.run(10, analyze_every=5, worker=True, callback=lambda frame: None)
         assert len(lr.run(5, analyze_every=5)) == 2
 

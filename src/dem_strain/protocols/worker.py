@@ -80,6 +80,12 @@ class AnalysisWorker:
         if self.process is not None:
             return self
         import multiprocessing as mp  # noqa: PLC0415
+        try:  # the spawned process gets it pickled: say so before starting one
+            pickle.dumps(self.callback)
+        except Exception as exc:  # noqa: BLE001 - any pickling failure, said plainly
+            raise LammpsError(f"the worker's callback must be picklable (a module-level "
+                              f"function, or an instance of a module-level class; not a "
+                              f"lambda or a nested function): {exc}") from None
         ctx = mp.get_context("spawn")  # never fork a process holding MPI / LAMMPS
         here, there = ctx.Pipe(duplex=True)
         proc = ctx.Process(target=_worker_main, args=(there, self.callback),
