@@ -427,17 +427,21 @@ def test_signal_keeps_every_finished_frame(long_scene, tmp_path, how):
     assert data["increments"] == ref["increments"][:k - 1]
 
 
-def test_a_stopped_process_pool_lets_its_workers_end_their_chunks(long_scene):
+def test_a_stopped_process_pool_lets_its_workers_end_their_chunks(long_scene, monkeypatch):
     # terminated at once, a worker could die while sending a result, and the part of a
     # message left in the pipe hung the executor's thread (and the interpreter's exit)
+    import multiprocessing.process
     from concurrent.futures import wait
     from dem_strain.parallel import Settings, _ProcessPool, chunk_jobs
+    terminated = []
+    real_terminate = multiprocessing.process.BaseProcess.terminate
+    monkeypatch.setattr(multiprocessing.process.BaseProcess, "terminate",
+                        lambda self: terminated.append(self.pid) or real_terminate(self))
     n, atoms, contacts, _ = long_scene
     pool = _ProcessPool(2)
     jobs = list(chunk_jobs(make_plan(atoms, contacts), Settings(), 20))
     handles = [pool.submit(job) for job in jobs]
     wait(handles[:1])
-    processes = list(pool.ex._processes.values())
     pool.stop()
     pool.close()
     assert all(h.done() for h in handles)
@@ -445,9 +449,9 @@ def test_a_stopped_process_pool_lets_its_workers_end_their_chunks(long_scene):
     # asked, they ended their chunks at a frame's end (the chunk ahead in the queue too)
     assert any(r.stopped for r in results), [(r.number, len(r.frames)) for r in results]
     assert len(results) < len(jobs)  # the others were never begun
-    for p in processes:
-        p.join(30)
-    assert [p.exitcode for p in processes] == [0, 0]  # and left on their own
+    assert terminated == []  # and none was terminated
+    # (their exit codes are not asked here: the executor's own thread joins them too, and
+    # two threads reading a fork-server child's status race for it)
 
 
 def test_a_signal_while_waiting_for_chunks_is_raised_outside_the_executor(long_scene):
