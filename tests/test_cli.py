@@ -205,3 +205,15 @@ def test_lammps_fact_dump_local_forces_miss_the_virial_with_damping(tmp_path):
     f = data["frames"][-1]
     pxx = virial[f["timestep"]][0]
     assert abs(f["stress"][0][0] + pxx) > 1e-8 * abs(pxx)
+
+
+def test_csv_text_writes_negative_zero_as_zero_and_keeps_every_digit():
+    import pandas as pd
+    from dem_strain.reports import csv_text
+    table = pd.DataFrame({"from": [0, 1], "t_xy": [-0.0, 0.1 + 0.2], "kind": ["a", "b"],
+                          "t_yx": [-1e-300, -0.0]})
+    text = csv_text(table)
+    assert text.splitlines() == ["from,t_xy,kind,t_yx", "0,0,a,-1e-300",
+                                 "1,0.30000000000000004,b,0"]
+    assert np.signbit(table["t_xy"][0])  # the caller's table is left as it was
+

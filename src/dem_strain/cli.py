@@ -117,12 +117,13 @@ def _increment_csv(increment, inc) -> tuple[str, str]:
     """The contacts.csv and particles.csv rows of one increment, each with its header line
     (module level: the parallel backends run it in the worker that has the increment)."""
     from .local import contacts_table, local_strain
+    from .reports import csv_text
     out = []
     for table in (contacts_table(increment.network, increment),
                   local_strain(increment).particles_table()):
         table.insert(0, "to", inc.end)
         table.insert(0, "from", inc.start)
-        out.append(table.to_csv(None, index=False, float_format="%.17g"))
+        out.append(csv_text(table))
     return out[0], out[1]
 
 
@@ -133,7 +134,7 @@ def _cmd_analyze(args) -> int:
     from . import interrupts
     from .api import analyze
     from .interrupts import deferred
-    from .reports import STDOUT, OutputSet, format_tensor, strict_json
+    from .reports import STDOUT, OutputSet, csv_text, format_tensor, strict_json
     from .trajectory import TrajectoryResult
     if args.json is None and args.csv is None:
         raise InputError("analyze writes its results to --json FILE and/or --csv DIR; "
@@ -207,8 +208,7 @@ def _cmd_analyze(args) -> int:
                 fp.write("from,to,id,x,y,t_xx,t_xy,t_yx,t_yy,volumetric,shear\n")
             for name, table in (("frames.csv", result.frames_table()),
                                 ("increments.csv", result.increments_table())):
-                table.to_csv(outputs.open(csv_dir / name, what="--csv"), index=False,
-                             float_format="%.17g")
+                outputs.open(csv_dir / name, what="--csv").write(csv_text(table))
     if not args.quiet:
         last = result.frames[-1]
         print(f"{len(result.frames)} frame(s), {len(result.increments)} increment(s); "

@@ -269,6 +269,16 @@ def _finite_or_null(value, where: str, found: dict):
     return value
 
 
+def csv_text(table, float_format: str = "%.17g") -> str:
+    """A pandas table as CSV text, floats at full precision (``%.17g``: each value reads back
+    as the same double) and -0.0 written as 0 (pandas prints IEEE -0 as ``-0``)."""
+    floats = table.select_dtypes("float").columns
+    if len(floats):
+        table = table.copy()
+        table[floats] = table[floats] + 0.0  # -0.0 + 0.0 is +0.0
+    return table.to_csv(None, index=False, float_format=float_format)
+
+
 def format_tensor(name: str, t) -> str:
     """Two aligned rows of a 2x2 tensor, for terminal output."""
     import numpy as np
@@ -305,7 +315,7 @@ def remove_if_empty(folder: str | os.PathLike | None) -> None:
             pass
 
 
-__all__ = ["atomic_open", "atomic_write_text", "atomic_write_json", "format_tensor",
+__all__ = ["atomic_open", "atomic_write_text", "atomic_write_json", "csv_text", "format_tensor",
            "OutputSet", "check_output", "protect_inputs", "clear_inputs", "strict_json",
            "UNDEFINED",
            "fresh_folder", "remove_if_empty"]

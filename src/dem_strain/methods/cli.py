@@ -89,7 +89,7 @@ def _cmd_compare(args) -> int:
     from pathlib import Path
 
     from ..errors import InputError
-    from ..reports import STDOUT, OutputSet, strict_json
+    from ..reports import STDOUT, OutputSet, csv_text, strict_json
     from .compare import compare, parse_methods
     if args.json is None and args.csv is None:
         raise InputError("compare writes its results to --json FILE and/or --csv DIR; "
@@ -107,8 +107,7 @@ def _cmd_compare(args) -> int:
             out.write(strict_json(data))
         if args.csv is not None:
             for name, table in zip(COMPARE_CSV, (result.table(), result.summary())):
-                table.to_csv(outputs.open(Path(args.csv) / name, what="--csv"), index=False,
-                             float_format="%.17g")
+                outputs.open(Path(args.csv) / name, what="--csv").write(csv_text(table))
     for name in names:
         refused = result.refusals(name)
         if refused:

@@ -111,6 +111,7 @@ def write_run(out: Path, result, complete: bool = True, *, error=None,
 
 
 def _write_record(out, result, complete, error, interrupted, OutputSet, strict_json) -> None:
+    from ..reports import csv_text
     record = result.as_dict()
     record["complete"] = complete
     if error is not None:
@@ -126,7 +127,7 @@ def _write_record(out, result, complete, error, interrupted, OutputSet, strict_j
         for name, table in (("frames.csv", result.trajectory.frames_table()),
                             ("increments.csv", result.trajectory.increments_table()),
                             ("verification.csv", result.verification_table())):
-            outputs.open(out / name).write(table.to_csv(index=False, float_format="%.17g"))
+            outputs.open(out / name).write(csv_text(table))
 
 
 def _clear_previous_run(out: Path, overwrite: bool) -> None:
