@@ -451,6 +451,16 @@ def _between_calls(method):
     return call
 
 
+def _poll(once: Callable[[], Any]) -> list:
+    """``once()`` (a wait of at most WAIT_POLL_S for finished chunks, returning them) until
+    it returns some, with signals held during each wait (see _between_calls)."""
+    while True:
+        with interrupts.deferred():
+            done = once()
+        if done:
+            return list(done)
+
+
 # A process pool's workers: the parent's stop event (set: end the chunk at the next frame)
 _stop_event = None
 
@@ -502,11 +512,8 @@ class _ProcessPool:
 
     def wait(self, handles):
         from concurrent.futures import FIRST_COMPLETED, wait
-        while True:  # in short waits, so that a held signal is raised between them
-            with interrupts.deferred():
-                done = wait(handles, timeout=WAIT_POLL_S, return_when=FIRST_COMPLETED).done
-            if done:
-                return list(done)
+        return _poll(lambda: wait(handles, timeout=WAIT_POLL_S,
+                                  return_when=FIRST_COMPLETED).done)
 
     @_between_calls
     def result(self, handle) -> ChunkResult:
@@ -573,13 +580,14 @@ class _DaskPool:
 
     def wait(self, handles):
         from distributed import wait
-        while True:  # in short waits, so that a held signal is raised between them
-            with interrupts.deferred():
-                try:
-                    return list(wait(list(handles), timeout=WAIT_POLL_S,
-                                     return_when="FIRST_COMPLETED").done)
-                except TimeoutError:  # none finished within the poll
-                    pass
+
+        def once():
+            try:
+                return wait(list(handles), timeout=WAIT_POLL_S,
+                            return_when="FIRST_COMPLETED").done
+            except TimeoutError:  # none finished within the poll
+                return None
+        return _poll(once)
 
     @_between_calls
     def result(self, handle) -> ChunkResult:

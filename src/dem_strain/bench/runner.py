@@ -326,18 +326,20 @@ def bench_files(n, repeat, steady_runs=10, cutoff=1.5) -> dict:
         # previous section pays for the page cache and the system's memory bookkeeping it
         # left, which is the machine's state, not the command's steadiness
         warmup = run_analyze()
-        probes, reported, last = [], [], [reported_to_host_mb()]
+        probes, reported = [], []
+        last = reported_to_host_mb()
 
         def probed_analyze():
+            nonlocal last
             probes.append(host_probe_s())  # the host's CPU speed just before the run
             run = run_analyze()
             # memory handed back to the host between the end of the run before and the end
             # of this one: the window in which this run's fresh pages may be ones the host
             # must back again
             now = reported_to_host_mb()
-            if now is not None and last[0] is not None:
-                reported.append(now - last[0])
-            last[0] = now
+            if now is not None and last is not None:
+                reported.append(now - last)
+            last = now
             return run
         analyze = repeated(probed_analyze, steady_runs)
         analyze["warmup_wall_s"] = warmup["process_wall_s"]
